@@ -1,11 +1,21 @@
-//! wavedb: editing water animation with a database of 2D simulations
-//! (Chiba, Dobashi & Yamamoto, "Editing Water Animation by Using Database").
+//! wavedb: editing water animation with a database of 2D simulations, after Chiba, Dobashi &
+//! Yamamoto, "Editing Water Animation by Using Database".
+//!
+//! The library does the work; the `wavedb` binary is a thin CLI over [`app`]. Layers, from the
+//! bottom: pure kernels ([`mps`], [`field`], [`features`], [`selection`], [`mesh`], [`render`]),
+//! stage kinds that adapt them ([`stages`]), the pipeline format ([`pipeline`]), the store
+//! ([`cache`]) and the engine that schedules nodes ([`engine`]). See ARCHITECTURE.md.
 
+pub mod app;
+pub mod cache;
 pub mod codec;
+pub mod engine;
 pub mod features;
 pub mod field;
 pub mod mesh;
 pub mod mps;
 pub mod params;
+pub mod pipeline;
 pub mod render;
 pub mod selection;
+pub mod stages;

@@ -1,1 +1,313 @@
-fn main() {}
+//! The `wavedb` command line: a thin layer over [`wavedb::app`].
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand};
+use wavedb::app::{self, AppError, Common};
+use wavedb::engine::exec::Status;
+
+#[derive(Parser)]
+#[command(
+    name = "wavedb",
+    version,
+    about = "Edit water animation with a database of 2D simulations"
+)]
+struct Cli {
+    /// More log output (-v info, -vv debug).
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    verbose: u8,
+    /// Only errors.
+    #[arg(short, long, global = true)]
+    quiet: bool,
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Args, Clone)]
+struct PipelineArgs {
+    /// The pipeline file, e.g. pipelines/quick.toml.
+    pipeline: PathBuf,
+    /// Override a value: `stages.select.alpha=0.4` (TOML syntax; a sweep allowed). Repeatable.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    #[command(flatten)]
+    cache: CacheArg,
+}
+
+#[derive(Args, Clone)]
+struct CacheArg {
+    /// Cache directory (default ./cache, or $WAVEDB_CACHE).
+    #[arg(long, env = "WAVEDB_CACHE", default_value = "cache")]
+    cache_dir: PathBuf,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Compute what the targets need (default: every sink), reading cached nodes.
+    Run {
+        #[command(flatten)]
+        p: PipelineArgs,
+        /// Compute only what this stage needs. Repeatable.
+        #[arg(long)]
+        target: Vec<String>,
+        /// Compute exactly this node (its inputs must be cached) and store it.
+        #[arg(long)]
+        node: Option<String>,
+        /// Threads (default: all cores).
+        #[arg(long, short)]
+        jobs: Option<usize>,
+        /// Print a JSON report on stdout.
+        #[arg(long)]
+        json: bool,
+        /// Output directory (default: the pipeline's `output`).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Dry run: what is cached and why the rest must run.
+    Plan {
+        #[command(flatten)]
+        p: PipelineArgs,
+        /// Plan only what this stage needs. Repeatable.
+        #[arg(long)]
+        target: Vec<String>,
+        /// Print JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Show a node's lineage: parameters, inputs with digests, and what changed.
+    Explain {
+        #[command(flatten)]
+        p: PipelineArgs,
+        /// Node id, e.g. `select[alpha=0.7]`.
+        node: String,
+    },
+    /// Write a node's output in an open format (computing it first if needed).
+    Export {
+        #[command(flatten)]
+        p: PipelineArgs,
+        /// Node id.
+        node: String,
+        /// Format: see README for each kind's formats.
+        #[arg(long)]
+        format: String,
+        /// Output directory (or file, for single-file formats).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Inspect and maintain the cache.
+    Cache {
+        #[command(subcommand)]
+        cmd: CacheCmd,
+    },
+}
+
+#[derive(Subcommand)]
+enum CacheCmd {
+    /// Entries and sizes, per kind.
+    Stats {
+        #[command(flatten)]
+        cache: CacheArg,
+        /// JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Read every blob and entry; exit 1 when anything is damaged.
+    Verify {
+        #[command(flatten)]
+        cache: CacheArg,
+    },
+    /// Remove entries: those the given pipelines do not reach, then least recently used ones
+    /// until the store fits --max-size.
+    Gc {
+        #[command(flatten)]
+        cache: CacheArg,
+        /// Keep what these pipelines reach. Repeatable.
+        #[arg(long)]
+        pipeline: Vec<PathBuf>,
+        /// `--set` overrides applied to those pipelines.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// Largest store size to keep, e.g. 2G.
+        #[arg(long)]
+        max_size: Option<String>,
+    },
+}
+
+fn common(p: &PipelineArgs) -> Common {
+    Common {
+        pipeline: p.pipeline.clone(),
+        sets: p.sets.clone(),
+        cache_dir: p.cache.cache_dir.clone(),
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    // Kernel bugs surface as a one-line node failure, never as a backtrace.
+    std::panic::set_hook(Box::new(|info| {
+        tracing::debug!("panic: {info}");
+    }));
+    let level = if cli.quiet {
+        "error"
+    } else {
+        match cli.verbose {
+            0 => "warn",
+            1 => "info",
+            _ => "debug",
+        }
+    };
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("WAVEDB_LOG")
+                .unwrap_or_else(|_| level.into()),
+        )
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .without_time()
+        .init();
+    match dispatch(cli) {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(e.exit_code() as u8)
+        }
+    }
+}
+
+fn dispatch(cli: Cli) -> Result<u8, AppError> {
+    let quiet = cli.quiet;
+    match cli.cmd {
+        Cmd::Run {
+            p,
+            target,
+            node,
+            jobs,
+            json,
+            out,
+        } => {
+            let c = common(&p);
+            let progress = !quiet && std::io::stderr().is_terminal();
+            let go = || app::run(&c, &target, node.as_deref(), out.as_deref(), progress);
+            let report = match jobs {
+                Some(0) => return Err(AppError::Usage("--jobs must be at least 1".into())),
+                Some(n) => rayon::ThreadPoolBuilder::new()
+                    .num_threads(n)
+                    .build()
+                    .map_err(|e| AppError::Usage(format!("cannot start {n} threads: {e}")))?
+                    .install(go)?,
+                None => go()?,
+            };
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report).expect("json"));
+            } else if !quiet {
+                eprintln!(
+                    "{:<48} {:<7} {:>9} {:>11}",
+                    "node", "status", "seconds", "bytes"
+                );
+                for n in &report.nodes {
+                    let st = match n.status {
+                        Status::Hit => "hit",
+                        Status::Ran => "ran",
+                        Status::Failed => "failed",
+                    };
+                    eprintln!("{:<48} {:<7} {:>9.3} {:>11}", n.id, st, n.seconds, n.bytes);
+                }
+                eprintln!("{} files in the output directory", report.outputs.len());
+            }
+            if report.failed() {
+                for n in report.nodes.iter().filter(|n| n.status == Status::Failed) {
+                    eprintln!("failed: {}: {}", n.id, n.error.as_deref().unwrap_or(""));
+                }
+                return Ok(1);
+            }
+            Ok(0)
+        }
+        Cmd::Plan { p, target, json } => {
+            let rows = app::plan(&common(&p), &target)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&rows).expect("json"));
+            } else {
+                println!("{:<48} {:<7} reason", "node", "status");
+                for r in &rows {
+                    println!("{:<48} {:<7} {}", r.id, r.status, r.reason);
+                }
+            }
+            Ok(0)
+        }
+        Cmd::Explain { p, node } => {
+            print!("{}", app::explain(&common(&p), &node)?);
+            Ok(0)
+        }
+        Cmd::Export {
+            p,
+            node,
+            format,
+            out,
+        } => {
+            let files = app::export(&common(&p), &node, &format, &out)?;
+            if !quiet {
+                eprintln!("wrote {} files under {}", files.len(), out.display());
+            }
+            Ok(0)
+        }
+        Cmd::Cache { cmd } => match cmd {
+            CacheCmd::Stats { cache, json } => {
+                let s = wavedb::cache::Store::open_existing(&cache.cache_dir)?.stats();
+                if json {
+                    println!("{}", serde_json::to_string_pretty(&s).expect("json"));
+                } else {
+                    println!(
+                        "entries {}  blobs {}  raw {} B  stored {} B",
+                        s.entries, s.blobs, s.raw_bytes, s.stored_bytes
+                    );
+                    for (k, (n, raw, stored)) in &s.per_kind {
+                        println!(
+                            "  {k:<10} {n:>6} entries  raw {raw:>12} B  stored {stored:>12} B"
+                        );
+                    }
+                }
+                Ok(0)
+            }
+            CacheCmd::Verify { cache } => {
+                let r = wavedb::cache::Store::open_existing(&cache.cache_dir)?.verify();
+                println!(
+                    "checked {} blobs, {} entries",
+                    r.blobs_checked, r.entries_checked
+                );
+                for p in &r.problems {
+                    println!("damaged: {p}");
+                }
+                Ok(if r.problems.is_empty() { 0 } else { 1 })
+            }
+            CacheCmd::Gc {
+                cache,
+                pipeline,
+                sets,
+                max_size,
+            } => {
+                let max = max_size
+                    .as_deref()
+                    .map(app::parse_size)
+                    .transpose()
+                    .map_err(AppError::Usage)?;
+                if pipeline.is_empty() && max.is_none() {
+                    return Err(AppError::Usage(
+                        "cache gc needs --pipeline (what to keep) or --max-size".into(),
+                    ));
+                }
+                let (e, b, bytes) = app::gc(&cache.cache_dir, &pipeline, &sets, max)?;
+                println!("removed {e} entries and {b} blobs ({bytes} bytes)");
+                Ok(0)
+            }
+        },
+    }
+}

@@ -1,0 +1,427 @@
+//! The commands behind the CLI: each loads a pipeline, opens the cache and calls the engine.
+//! Errors are [`AppError`]s whose exit code the binary returns: 2 for bad input, 1 for a run
+//! in which something failed.
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+use crate::cache::{CacheError, Store};
+use crate::engine::Graph;
+use crate::engine::exec::{self, Options, RunReport, Status};
+use crate::pipeline::{ConfigError, Pipeline};
+
+/// A command's failure.
+#[derive(Debug, thiserror::Error)]
+pub enum AppError {
+    /// Bad input: exit code 2, nothing computed or written.
+    #[error("{0}")]
+    Config(#[from] ConfigError),
+    /// The cache cannot be used: exit code 2.
+    #[error("{0}")]
+    Cache(#[from] CacheError),
+    /// Bad command-line usage detected after parsing: exit code 2.
+    #[error("{0}")]
+    Usage(String),
+    /// Something ran and failed: exit code 1.
+    #[error("{0}")]
+    Failed(String),
+}
+
+impl AppError {
+    /// The process exit code.
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            AppError::Failed(_) => 1,
+            _ => 2,
+        }
+    }
+}
+
+/// Options shared by every command that reads a pipeline.
+#[derive(Debug, Clone)]
+pub struct Common {
+    /// The pipeline file.
+    pub pipeline: PathBuf,
+    /// `--set` overrides.
+    pub sets: Vec<String>,
+    /// The cache directory.
+    pub cache_dir: PathBuf,
+}
+
+/// Loads the pipeline and expands its graph.
+pub fn load(c: &Common) -> Result<Graph, AppError> {
+    let p = Pipeline::load(&c.pipeline, &c.sets)?;
+    Ok(Graph::build(p)?)
+}
+
+fn targets(g: &Graph, stages: &[String]) -> Result<Vec<usize>, AppError> {
+    if stages.is_empty() {
+        return Ok(g.sinks());
+    }
+    let mut t = Vec::new();
+    for s in stages {
+        if g.pipeline.stage(s).is_none() {
+            let names: Vec<&str> = g.pipeline.stages.iter().map(|s| s.name.as_str()).collect();
+            return Err(AppError::Usage(format!(
+                "--target {s}: no such stage; stages are: {}",
+                names.join(", ")
+            )));
+        }
+        t.extend(g.stage_nodes(s));
+    }
+    Ok(t)
+}
+
+fn find_node(g: &Graph, id: &str) -> Result<usize, AppError> {
+    g.find(id).ok_or_else(|| {
+        let ids: Vec<&str> = g.nodes.iter().map(|n| n.meta.id.as_str()).collect();
+        let near: Vec<&str> = ids
+            .iter()
+            .copied()
+            .filter(|i| i.split('[').next() == id.split('[').next())
+            .collect();
+        let list = if near.is_empty() { ids } else { near };
+        AppError::Usage(format!(
+            "no node `{id}` in this pipeline; nodes are: {}",
+            list.join(", ")
+        ))
+    })
+}
+
+/// `wavedb run`.
+pub fn run(
+    c: &Common,
+    stages: &[String],
+    node: Option<&str>,
+    out: Option<&Path>,
+    progress: bool,
+) -> Result<RunReport, AppError> {
+    let g = load(c)?;
+    let out_dir = out
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| g.pipeline.output.clone());
+    let (tg, only) = match node {
+        Some(id) => {
+            let i = find_node(&g, id)?;
+            (vec![i], Some(i))
+        }
+        None => (targets(&g, stages)?, None),
+    };
+    let store = Store::open(&c.cache_dir)?;
+    std::fs::create_dir_all(&out_dir).map_err(|e| {
+        AppError::Usage(format!(
+            "cannot create the output directory {}: {e}",
+            out_dir.display()
+        ))
+    })?;
+    let opts = Options {
+        out_dir: out_dir.clone(),
+        progress,
+        only,
+    };
+    let report = exec::run(&g, &store, &tg, &opts);
+    if only.is_none() {
+        let _ = write_html_report(&g, &report, &out_dir);
+    }
+    Ok(report)
+}
+
+/// `wavedb plan`.
+pub fn plan(c: &Common, stages: &[String]) -> Result<Vec<exec::PlanRow>, AppError> {
+    let g = load(c)?;
+    let tg = targets(&g, stages)?;
+    let store = match Store::open_existing(&c.cache_dir) {
+        Ok(s) => s,
+        Err(_) => Store::open(&c.cache_dir)?,
+    };
+    Ok(exec::plan(&g, &store, &tg))
+}
+
+/// `wavedb explain`: a node's parameters, inputs and what differs from the last stored run.
+pub fn explain(c: &Common, id: &str) -> Result<String, AppError> {
+    let g = load(c)?;
+    let i = find_node(&g, id)?;
+    let store = Store::open(&c.cache_dir)?;
+    let rows = exec::plan(&g, &store, &[i]);
+    let node = &g.nodes[i];
+    let mut s = String::new();
+    s.push_str(&format!(
+        "node     {}\nstage    {}\nkind     {} (version {})\n",
+        node.meta.id,
+        node.meta.stage,
+        node.kind.name(),
+        node.kind.version()
+    ));
+    let me = rows.last().expect("the node itself is planned");
+    s.push_str(&format!(
+        "key      {}\nstatus   {}{}\n",
+        me.key.as_deref().unwrap_or("(inputs not cached yet)"),
+        me.status,
+        if me.reason.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", me.reason)
+        }
+    ));
+    s.push_str("params   ");
+    s.push_str(
+        &serde_json::to_string_pretty(&node.params)
+            .expect("json")
+            .replace('\n', "\n         "),
+    );
+    s.push('\n');
+    for (p, ups) in node.inputs.iter().enumerate() {
+        s.push_str(&format!("input    {}:\n", node.kind.ports()[p].name));
+        for &u in ups {
+            let r = rows
+                .iter()
+                .find(|r| r.id == g.nodes[u].meta.id)
+                .expect("inputs are planned");
+            let d = r
+                .key
+                .as_deref()
+                .and_then(|k| store.lookup(k))
+                .map(|e| e.digest)
+                .unwrap_or_else(|| "(not cached)".into());
+            s.push_str(&format!("         {}  digest {}\n", g.nodes[u].meta.id, d));
+        }
+    }
+    let hist = store.entries();
+    let prev = hist
+        .iter()
+        .filter(|e| e.node == node.meta.id || e.stage == node.meta.stage)
+        .max_by_key(|e| e.created);
+    match prev {
+        Some(e) if me.key.as_deref() == Some(e.key.as_str()) => {
+            s.push_str("last run this very node (cached)\n")
+        }
+        Some(e) => {
+            let d = exec::diff_params(&e.params, &node.params, "");
+            s.push_str(&format!(
+                "last run {} (key {}): {}\n",
+                e.node,
+                &e.key[..16],
+                if d.is_empty() {
+                    "same parameters; inputs differ".to_string()
+                } else {
+                    format!("parameters differ in {}", d.join(", "))
+                }
+            ));
+        }
+        None => s.push_str("last run none stored for this stage\n"),
+    }
+    Ok(s)
+}
+
+/// `wavedb export`: computes the node if needed, then writes it in `format` under `out`.
+pub fn export(c: &Common, id: &str, format: &str, out: &Path) -> Result<Vec<PathBuf>, AppError> {
+    let g = load(c)?;
+    let i = find_node(&g, id)?;
+    let node = &g.nodes[i];
+    if !node.kind.export_formats().contains(&format) {
+        return Err(AppError::Usage(format!(
+            "kind `{}` exports {}; not `{format}`",
+            node.kind.name(),
+            if node.kind.export_formats().is_empty() {
+                "nothing".to_string()
+            } else {
+                node.kind.export_formats().join(", ")
+            }
+        )));
+    }
+    let store = Store::open(&c.cache_dir)?;
+    let opts = Options {
+        out_dir: g.pipeline.output.clone(),
+        progress: false,
+        only: None,
+    };
+    let report = exec::run(&g, &store, &[i], &opts);
+    if let Some(f) = report.nodes.iter().find(|n| n.status == Status::Failed) {
+        return Err(AppError::Failed(format!(
+            "{}: {}",
+            f.id,
+            f.error.clone().unwrap_or_default()
+        )));
+    }
+    let digest = report
+        .nodes
+        .last()
+        .and_then(|r| r.digest.clone())
+        .expect("the node succeeded");
+    let raw = if node.kind.ephemeral() {
+        None
+    } else {
+        store.read_blob(&digest)
+    };
+    let output = match raw {
+        Some(raw) => crate::stages::Output::decode(&raw).map_err(AppError::Failed)?,
+        None => {
+            // Ephemeral output: compute it directly from its cached inputs.
+            let mut ins = Vec::new();
+            for ups in &node.inputs {
+                let mut v = Vec::new();
+                for &u in ups {
+                    let r = report
+                        .nodes
+                        .iter()
+                        .find(|r| r.id == g.nodes[u].meta.id)
+                        .expect("planned");
+                    let raw = r
+                        .digest
+                        .as_deref()
+                        .and_then(|d| store.read_blob(d))
+                        .ok_or_else(|| {
+                            AppError::Failed(format!(
+                                "input {} is not readable from the cache",
+                                r.id
+                            ))
+                        })?;
+                    v.push(std::sync::Arc::new(
+                        crate::stages::Output::decode(&raw).map_err(AppError::Failed)?,
+                    ));
+                }
+                ins.push(v);
+            }
+            let ctx = crate::stages::Ctx {
+                node: &node.meta,
+                inputs: node
+                    .inputs
+                    .iter()
+                    .map(|u| u.iter().map(|&x| &g.nodes[x].meta).collect())
+                    .collect(),
+                progress: &|_, _| {},
+            };
+            node.kind
+                .run(&ctx, &node.params, &ins)
+                .map_err(|e| AppError::Failed(e.to_string()))?
+        }
+    };
+    let ctx = crate::stages::Ctx {
+        node: &node.meta,
+        inputs: node
+            .inputs
+            .iter()
+            .map(|u| u.iter().map(|&x| &g.nodes[x].meta).collect())
+            .collect(),
+        progress: &|_, _| {},
+    };
+    let arts = node
+        .kind
+        .export(&ctx, &node.params, &output, format)
+        .map_err(|e| AppError::Failed(e.to_string()))?;
+    // A single-file export to a path with an extension writes that file; otherwise `out` is a
+    // directory.
+    if arts.len() == 1 && out.extension().is_some() {
+        crate::cache::write_atomic(out, &arts[0].bytes)
+            .map_err(|e| AppError::Failed(e.to_string()))?;
+        return Ok(vec![out.to_path_buf()]);
+    }
+    exec::write_artifacts(out, &arts).map_err(AppError::Failed)
+}
+
+/// `wavedb cache gc`: keeps what `pipelines` reach (when given), then trims to `max_bytes`.
+pub fn gc(
+    cache_dir: &Path,
+    pipelines: &[PathBuf],
+    sets: &[String],
+    max_bytes: Option<u64>,
+) -> Result<(usize, usize, u64), AppError> {
+    let store = Store::open_existing(cache_dir)?;
+    let keep = if pipelines.is_empty() {
+        None
+    } else {
+        let mut keep = BTreeSet::new();
+        for p in pipelines {
+            let g = load(&Common {
+                pipeline: p.clone(),
+                sets: sets.to_vec(),
+                cache_dir: cache_dir.to_path_buf(),
+            })?;
+            for r in exec::plan(&g, &store, &(0..g.nodes.len()).collect::<Vec<_>>()) {
+                if let Some(k) = r.key {
+                    keep.insert(k);
+                }
+            }
+        }
+        Some(keep)
+    };
+    Ok(store.gc(keep.as_ref(), max_bytes))
+}
+
+/// Parses sizes like `500M`, `2G`, `1024`.
+pub fn parse_size(s: &str) -> Result<u64, String> {
+    let s = s.trim();
+    let (num, mult) = match s.char_indices().last() {
+        Some((i, c)) if c.is_ascii_alphabetic() => {
+            let m = match c.to_ascii_uppercase() {
+                'K' => 1u64 << 10,
+                'M' => 1 << 20,
+                'G' => 1 << 30,
+                'T' => 1 << 40,
+                _ => {
+                    return Err(format!(
+                        "`{s}`: use a number with an optional K, M, G or T suffix"
+                    ));
+                }
+            };
+            (&s[..i], m)
+        }
+        _ => (s, 1),
+    };
+    num.trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|v| *v >= 0.0 && v.is_finite())
+        .map(|v| (v * mult as f64) as u64)
+        .ok_or_else(|| format!("`{s}`: use a number with an optional K, M, G or T suffix"))
+}
+
+fn write_html_report(g: &Graph, r: &RunReport, out: &Path) -> std::io::Result<()> {
+    let esc = |s: &str| {
+        s.replace('&', "&amp;")
+            .replace('<', "&lt;")
+            .replace('>', "&gt;")
+    };
+    let mut h = String::new();
+    h.push_str(&format!("<!doctype html><meta charset=utf-8><title>wavedb: {0}</title><style>body{{font-family:sans-serif;margin:2em}}td,th{{padding:2px 8px;text-align:left}}img{{max-width:100%}}</style><h1>wavedb run: {0}</h1>", esc(&g.pipeline.name)));
+    let pngs: Vec<String> = r
+        .outputs
+        .iter()
+        .filter_map(|p| p.strip_prefix(out).ok())
+        .map(|p| p.to_string_lossy().into_owned())
+        .collect();
+    for sect in ["summary/", ""] {
+        for p in pngs
+            .iter()
+            .filter(|p| p.ends_with(".png") && (sect.is_empty() != p.starts_with(sect)))
+        {
+            if sect.is_empty() && p.contains("/frame_") {
+                continue;
+            }
+            h.push_str(&format!(
+                "<h3>{0}</h3><a href=\"{0}\"><img src=\"{0}\"></a>",
+                esc(p)
+            ));
+        }
+    }
+    h.push_str("<h2>Tables</h2><ul>");
+    for p in pngs
+        .iter()
+        .filter(|p| p.ends_with(".csv") || p.ends_with(".json") || p.ends_with(".pvd"))
+    {
+        h.push_str(&format!("<li><a href=\"{0}\">{0}</a></li>", esc(p)));
+    }
+    h.push_str("</ul><h2>Nodes</h2><table><tr><th>node</th><th>status</th><th>seconds</th><th>bytes</th></tr>");
+    for n in &r.nodes {
+        h.push_str(&format!(
+            "<tr><td>{}</td><td>{:?}</td><td>{:.3}</td><td>{}</td></tr>",
+            esc(&n.id),
+            n.status,
+            n.seconds,
+            n.bytes
+        ));
+    }
+    h.push_str("</table>");
+    crate::cache::write_atomic(&out.join("report.html"), h.as_bytes())
+        .map_err(std::io::Error::other)
+}

@@ -1,0 +1,638 @@
+//! The content-addressed store under the cache directory.
+//!
+//! Layout (nothing outside this module knows it):
+//! - `blobs/ab/<digest>`: a node output, zstd-compressed; `<digest>` is the blake3 of the
+//!   uncompressed MessagePack bytes, so identical outputs are stored once.
+//! - `actions/ab/<key>.json`: the action entry of a node key: its output digest and metadata
+//!   (node id, parameters, input digests, seconds, sizes, creation time). The file's
+//!   modification time is the entry's last use.
+//! - `locks/<key>.lock`: held while a process computes that key.
+//!
+//! Invariants: a blob is complete before any action entry names it (blob written and renamed
+//! first, then the entry); every file appears by an atomic rename of a fsynced temporary file
+//! in the same directory, followed by a fsync of the directory, so `kill -9` at any moment
+//! leaves no entry pointing at a missing or partial blob. Every read verifies the digest; a
+//! damaged blob is removed and reported, never returned. There is no global lock: writers on
+//! several hosts only ever rename complete files into place.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use serde::{Deserialize, Serialize};
+
+/// Errors of the store itself (I/O); damaged entries are not errors but misses.
+#[derive(Debug, thiserror::Error)]
+pub enum CacheError {
+    /// The cache directory cannot be created or written.
+    #[error(
+        "cache directory {path}: {source}; pass a writable directory with --cache-dir or WAVEDB_CACHE"
+    )]
+    Unusable {
+        /// The directory.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// An I/O error on one file.
+    #[error("cache file {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> CacheError + '_ {
+    move |source| CacheError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// What the store records for one node key.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ActionEntry {
+    /// The node key (hex).
+    pub key: String,
+    /// Digest of the output (hex).
+    pub digest: String,
+    /// False for ephemeral outputs: the digest is recorded, the blob is not kept.
+    pub stored: bool,
+    /// Node id, e.g. `simulate[column_height=0.35]`.
+    pub node: String,
+    /// Stage name.
+    pub stage: String,
+    /// Stage kind and its version.
+    pub kind: String,
+    /// Version of the kind's code.
+    pub kind_version: u32,
+    /// Engine version that wrote the entry.
+    pub engine: String,
+    /// The node's canonical parameters.
+    pub params: serde_json::Value,
+    /// Output digests of the inputs, per port.
+    pub inputs: Vec<Vec<String>>,
+    /// Compute time in seconds.
+    pub seconds: f64,
+    /// Serialized output size.
+    pub raw_bytes: u64,
+    /// Compressed size on disk (0 when not stored).
+    pub stored_bytes: u64,
+    /// Creation time, seconds since the Unix epoch.
+    pub created: u64,
+}
+
+/// The store. Cheap to clone.
+#[derive(Debug, Clone)]
+pub struct Store {
+    root: PathBuf,
+}
+
+/// Whole-store figures for `wavedb cache stats`.
+#[derive(Debug, Default, Clone, Serialize)]
+pub struct Stats {
+    /// Action entries.
+    pub entries: usize,
+    /// Distinct blobs on disk.
+    pub blobs: usize,
+    /// Sum of raw (uncompressed) sizes of the blobs.
+    pub raw_bytes: u64,
+    /// Bytes of the blobs on disk.
+    pub stored_bytes: u64,
+    /// Per stage kind: entries, raw bytes, stored bytes.
+    pub per_kind: BTreeMap<String, (usize, u64, u64)>,
+}
+
+/// Findings of `wavedb cache verify`.
+#[derive(Debug, Default, Clone, Serialize)]
+pub struct VerifyReport {
+    /// Blobs read and checked.
+    pub blobs_checked: usize,
+    /// Entries read and checked.
+    pub entries_checked: usize,
+    /// What is damaged, one line each.
+    pub problems: Vec<String>,
+}
+
+const ZSTD_LEVEL: i32 = 3;
+static TMP_COUNTER: AtomicU64 = AtomicU64::new(0);
+
+impl Store {
+    /// Opens (creating if needed) the store at `root` and checks that it is writable.
+    pub fn open(root: &Path) -> Result<Store, CacheError> {
+        let unusable = |source| CacheError::Unusable {
+            path: root.to_path_buf(),
+            source,
+        };
+        for sub in ["blobs", "actions", "locks"] {
+            fs::create_dir_all(root.join(sub)).map_err(unusable)?;
+        }
+        let probe = root
+            .join("locks")
+            .join(format!(".probe-{}", std::process::id()));
+        fs::write(&probe, b"").map_err(unusable)?;
+        let _ = fs::remove_file(&probe);
+        Ok(Store {
+            root: root.to_path_buf(),
+        })
+    }
+
+    /// Opens an existing store without creating anything (for read-only commands).
+    pub fn open_existing(root: &Path) -> Result<Store, CacheError> {
+        if !root.join("actions").is_dir() {
+            return Err(CacheError::Unusable {
+                path: root.to_path_buf(),
+                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no wavedb cache here"),
+            });
+        }
+        Ok(Store {
+            root: root.to_path_buf(),
+        })
+    }
+
+    /// The cache directory.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    fn blob_path(&self, digest: &str) -> PathBuf {
+        self.root.join("blobs").join(&digest[..2]).join(digest)
+    }
+
+    fn action_path(&self, key: &str) -> PathBuf {
+        self.root
+            .join("actions")
+            .join(&key[..2])
+            .join(format!("{key}.json"))
+    }
+
+    /// The action entry for `key`, if present and readable. An unreadable entry (a foreign or
+    /// damaged file) is reported, removed and treated as absent.
+    pub fn lookup(&self, key: &str) -> Option<ActionEntry> {
+        let path = self.action_path(key);
+        let bytes = fs::read(&path).ok()?;
+        match serde_json::from_slice::<ActionEntry>(&bytes) {
+            Ok(e) if e.key == key => Some(e),
+            _ => {
+                tracing::warn!(
+                    "damaged cache entry {} removed; it will be recomputed",
+                    path.display()
+                );
+                let _ = fs::remove_file(&path);
+                None
+            }
+        }
+    }
+
+    /// Marks an entry as used now (its file's modification time), for least-recently-used gc.
+    pub fn touch(&self, key: &str) {
+        if let Ok(f) = fs::File::options().append(true).open(self.action_path(key)) {
+            let _ = f.set_modified(SystemTime::now());
+        }
+    }
+
+    /// True when the blob file exists (not verified).
+    pub fn has_blob(&self, digest: &str) -> bool {
+        self.blob_path(digest).is_file()
+    }
+
+    /// Reads and verifies a blob. A blob that fails to decompress or whose digest differs is
+    /// reported, removed and returned as `None`, so the caller recomputes it.
+    pub fn read_blob(&self, digest: &str) -> Option<Vec<u8>> {
+        let path = self.blob_path(digest);
+        let compressed = fs::read(&path).ok()?;
+        match zstd::decode_all(&compressed[..]) {
+            Ok(raw) if blake3::hash(&raw).to_hex().as_str() == digest => Some(raw),
+            _ => {
+                tracing::warn!(
+                    "damaged cache blob {} (digest mismatch or truncated) removed; it will be recomputed",
+                    path.display()
+                );
+                let _ = fs::remove_file(&path);
+                None
+            }
+        }
+    }
+
+    /// Stores `raw` (when given) and then the entry. Returns the compressed size written (0
+    /// when the blob was already present or not stored).
+    pub fn put(&self, entry: &mut ActionEntry, raw: Option<&[u8]>) -> Result<(), CacheError> {
+        if let Some(raw) = raw {
+            let path = self.blob_path(&entry.digest);
+            if path.is_file() {
+                entry.stored_bytes = fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+            } else {
+                let compressed = zstd::encode_all(raw, ZSTD_LEVEL).map_err(io_err(&path))?;
+                entry.stored_bytes = compressed.len() as u64;
+                write_atomic(&path, &compressed)?;
+            }
+        }
+        let path = self.action_path(&entry.key);
+        let json = serde_json::to_vec_pretty(entry).expect("action entries serialize");
+        write_atomic(&path, &json)
+    }
+
+    /// Every readable action entry, in key order.
+    pub fn entries(&self) -> Vec<ActionEntry> {
+        let mut out = Vec::new();
+        for path in files_under(&self.root.join("actions")) {
+            if path.extension().is_some_and(|e| e == "json")
+                && let Ok(bytes) = fs::read(&path)
+                && let Ok(e) = serde_json::from_slice::<ActionEntry>(&bytes)
+            {
+                out.push(e);
+            }
+        }
+        out.sort_by(|a, b| a.key.cmp(&b.key));
+        out
+    }
+
+    /// Store figures.
+    pub fn stats(&self) -> Stats {
+        let mut s = Stats::default();
+        let mut seen = BTreeSet::new();
+        for e in self.entries() {
+            s.entries += 1;
+            let k = s.per_kind.entry(e.kind.clone()).or_default();
+            k.0 += 1;
+            if e.stored && seen.insert(e.digest.clone()) && self.has_blob(&e.digest) {
+                k.1 += e.raw_bytes;
+                k.2 += e.stored_bytes;
+                s.raw_bytes += e.raw_bytes;
+            }
+        }
+        for path in files_under(&self.root.join("blobs")) {
+            s.blobs += 1;
+            s.stored_bytes += fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+        }
+        s
+    }
+
+    /// Reads every blob and entry, checks digests and references.
+    pub fn verify(&self) -> VerifyReport {
+        let mut r = VerifyReport::default();
+        let mut good = BTreeSet::new();
+        for path in files_under(&self.root.join("blobs")) {
+            let name = path
+                .file_name()
+                .and_then(|n| n.to_str())
+                .unwrap_or("")
+                .to_string();
+            if name.starts_with('.') {
+                continue; // a temporary file of a writer still at work, or left by a crash
+            }
+            r.blobs_checked += 1;
+            let ok = fs::read(&path)
+                .ok()
+                .and_then(|c| zstd::decode_all(&c[..]).ok())
+                .is_some_and(|raw| blake3::hash(&raw).to_hex().as_str() == name);
+            if ok {
+                good.insert(name);
+            } else {
+                r.problems.push(format!(
+                    "blob {} is damaged (digest mismatch or truncated)",
+                    path.display()
+                ));
+            }
+        }
+        for path in files_under(&self.root.join("actions")) {
+            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            if name.starts_with('.') {
+                continue;
+            }
+            r.entries_checked += 1;
+            match fs::read(&path)
+                .ok()
+                .and_then(|b| serde_json::from_slice::<ActionEntry>(&b).ok())
+            {
+                None => r
+                    .problems
+                    .push(format!("entry {} is unreadable", path.display())),
+                Some(e) if format!("{}.json", e.key) != name => {
+                    r.problems
+                        .push(format!("entry {} names key {}", path.display(), e.key))
+                }
+                Some(e) if e.stored && !good.contains(&e.digest) => r.problems.push(format!(
+                    "entry {} ({}) points at blob {} which is missing or damaged",
+                    path.display(),
+                    e.node,
+                    e.digest
+                )),
+                Some(_) => {}
+            }
+        }
+        r
+    }
+
+    /// Removes entries not in `keep` (when given) and then least recently used entries until
+    /// the blobs fit `max_bytes` (when given); then removes blobs no entry names. Returns
+    /// (entries removed, blobs removed, bytes freed).
+    pub fn gc(
+        &self,
+        keep: Option<&BTreeSet<String>>,
+        max_bytes: Option<u64>,
+    ) -> (usize, usize, u64) {
+        let mut entries: Vec<(SystemTime, ActionEntry)> = self
+            .entries()
+            .into_iter()
+            .map(|e| {
+                let t = fs::metadata(self.action_path(&e.key))
+                    .and_then(|m| m.modified())
+                    .unwrap_or(UNIX_EPOCH);
+                (t, e)
+            })
+            .collect();
+        let mut removed = 0;
+        if let Some(keep) = keep {
+            entries.retain(|(_, e)| {
+                let k = keep.contains(&e.key);
+                if !k && fs::remove_file(self.action_path(&e.key)).is_ok() {
+                    removed += 1;
+                }
+                k
+            });
+        }
+        if let Some(max) = max_bytes {
+            entries.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.key.cmp(&b.1.key))); // newest first
+            let mut total = 0u64;
+            let mut counted = BTreeSet::new();
+            entries.retain(|(_, e)| {
+                if e.stored && counted.insert(e.digest.clone()) {
+                    total += e.stored_bytes;
+                }
+                let k = total <= max;
+                if !k && fs::remove_file(self.action_path(&e.key)).is_ok() {
+                    removed += 1;
+                }
+                k
+            });
+        }
+        let live: BTreeSet<String> = entries.iter().map(|(_, e)| e.digest.clone()).collect();
+        let (mut blobs, mut bytes) = (0, 0);
+        for path in files_under(&self.root.join("blobs")) {
+            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            if !name.starts_with('.') && !live.contains(name) {
+                let len = fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+                if fs::remove_file(&path).is_ok() {
+                    blobs += 1;
+                    bytes += len;
+                }
+            }
+        }
+        (removed, blobs, bytes)
+    }
+
+    /// Tries to take the per-key lock. `Ok(Some(guard))` when taken, `Ok(None)` when another
+    /// live process holds it. A lock whose holder stopped beating for [`STALE_AFTER`] (or whose
+    /// process on this host is gone) is broken. File systems whose `O_EXCL` does not work
+    /// across hosts can at worst let two hosts compute the same key: harmless, since outputs are
+    /// deterministic and stored by atomic rename.
+    pub fn try_lock(&self, key: &str) -> Result<Option<LockGuard>, CacheError> {
+        let path = self.root.join("locks").join(format!("{key}.lock"));
+        let host = hostname();
+        let me = format!("{host} {}\n", std::process::id());
+        match fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&path)
+        {
+            Ok(mut f) => {
+                f.write_all(me.as_bytes()).map_err(io_err(&path))?;
+                Ok(Some(LockGuard::new(path)))
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                if lock_is_stale(&path, &host) {
+                    tracing::warn!("breaking stale lock {}", path.display());
+                    let _ = fs::remove_file(&path);
+                }
+                Ok(None)
+            }
+            Err(e) => Err(CacheError::Io { path, source: e }),
+        }
+    }
+}
+
+/// A lock whose holder has not refreshed it for this long is considered abandoned.
+pub const STALE_AFTER: Duration = Duration::from_secs(30);
+const HEARTBEAT: Duration = Duration::from_secs(3);
+
+fn lock_is_stale(path: &Path, host: &str) -> bool {
+    let Ok(meta) = fs::metadata(path) else {
+        return false;
+    };
+    if let Ok(text) = fs::read_to_string(path) {
+        let mut parts = text.split_whitespace();
+        if let (Some(h), Some(pid)) = (parts.next(), parts.next())
+            && h == host
+            && cfg!(target_os = "linux")
+            && !Path::new("/proc").join(pid).exists()
+        {
+            return true;
+        }
+    }
+    meta.modified()
+        .ok()
+        .and_then(|m| SystemTime::now().duration_since(m).ok())
+        .is_some_and(|age| age > STALE_AFTER)
+}
+
+/// Holds a per-key lock; refreshes it from a heartbeat thread and removes it on drop.
+#[derive(Debug)]
+pub struct LockGuard {
+    path: PathBuf,
+    stop: Arc<AtomicBool>,
+    beat: Option<std::thread::JoinHandle<()>>,
+}
+
+impl LockGuard {
+    fn new(path: PathBuf) -> LockGuard {
+        let stop = Arc::new(AtomicBool::new(false));
+        let (p, s) = (path.clone(), stop.clone());
+        let beat = std::thread::spawn(move || {
+            let mut waited = Duration::ZERO;
+            while !s.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(100));
+                waited += Duration::from_millis(100);
+                if waited >= HEARTBEAT {
+                    waited = Duration::ZERO;
+                    if let Ok(f) = fs::File::options().append(true).open(&p) {
+                        let _ = f.set_modified(SystemTime::now());
+                    }
+                }
+            }
+        });
+        LockGuard {
+            path,
+            stop,
+            beat: Some(beat),
+        }
+    }
+}
+
+impl Drop for LockGuard {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(b) = self.beat.take() {
+            let _ = b.join();
+        }
+        let _ = fs::remove_file(&self.path);
+    }
+}
+
+fn hostname() -> String {
+    fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|s| s.trim().to_string())
+        .or_else(|_| std::env::var("HOSTNAME"))
+        .unwrap_or_else(|_| "localhost".into())
+}
+
+/// Writes `bytes` to `path` atomically: a temporary file in the same directory, fsync, rename,
+/// fsync of the directory. Readers see either nothing or the whole file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CacheError> {
+    let dir = path.parent().expect("cache paths have a parent");
+    fs::create_dir_all(dir).map_err(io_err(dir))?;
+    let n = TMP_COUNTER.fetch_add(1, Ordering::Relaxed);
+    let nanos = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
+    let tmp = dir.join(format!(".{name}.{}.{n}.{nanos}.tmp", std::process::id()));
+    let result = (|| {
+        let mut f = fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        drop(f);
+        fs::rename(&tmp, path)?;
+        if let Ok(d) = fs::File::open(dir) {
+            let _ = d.sync_all();
+        }
+        Ok(())
+    })();
+    if result.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    result.map_err(io_err(path))
+}
+
+fn files_under(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        let Ok(rd) = fs::read_dir(&d) else { continue };
+        for ent in rd.flatten() {
+            let p = ent.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(p);
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// Seconds since the Unix epoch.
+pub fn now_secs() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn entry(key: &str, raw: &[u8]) -> ActionEntry {
+        ActionEntry {
+            key: key.into(),
+            digest: blake3::hash(raw).to_hex().to_string(),
+            stored: true,
+            node: "n".into(),
+            stage: "s".into(),
+            kind: "k".into(),
+            kind_version: 1,
+            engine: "t".into(),
+            params: serde_json::Value::Null,
+            inputs: vec![],
+            seconds: 0.0,
+            raw_bytes: raw.len() as u64,
+            stored_bytes: 0,
+            created: 0,
+        }
+    }
+
+    #[test]
+    fn put_then_read_verifies_and_damage_is_removed() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = Store::open(dir.path()).unwrap();
+        let raw = vec![7u8; 10_000];
+        let mut e = entry(&"ab".repeat(32), &raw);
+        s.put(&mut e, Some(&raw)).unwrap();
+        assert!(e.stored_bytes > 0 && e.stored_bytes < 1000);
+        assert_eq!(s.lookup(&e.key).unwrap(), e);
+        assert_eq!(s.read_blob(&e.digest).unwrap(), raw);
+        assert!(s.verify().problems.is_empty());
+        // Flip a byte: the read refuses it, removes it, verify reports the dangling entry.
+        let p = s.blob_path(&e.digest);
+        let mut bytes = fs::read(&p).unwrap();
+        let last = bytes.len() - 1;
+        bytes[last] ^= 0xff;
+        fs::write(&p, &bytes).unwrap();
+        // The damaged blob and the entry that points at it.
+        assert_eq!(s.verify().problems.len(), 2);
+        assert!(s.read_blob(&e.digest).is_none());
+        assert!(!p.exists());
+        assert_eq!(s.verify().problems.len(), 1, "{:?}", s.verify().problems);
+    }
+
+    #[test]
+    fn locks_exclude_and_release() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = Store::open(dir.path()).unwrap();
+        let key = "cd".repeat(32);
+        let g = s.try_lock(&key).unwrap().expect("first lock");
+        assert!(s.try_lock(&key).unwrap().is_none());
+        drop(g);
+        assert!(s.try_lock(&key).unwrap().is_some());
+    }
+
+    #[test]
+    fn lock_of_a_dead_process_is_broken() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = Store::open(dir.path()).unwrap();
+        let key = "ef".repeat(32);
+        let path = dir.path().join("locks").join(format!("{key}.lock"));
+        // No live process has a pid this large on Linux (pid_max is at most 2^22).
+        fs::write(&path, format!("{} 999999999\n", hostname())).unwrap();
+        assert!(
+            s.try_lock(&key).unwrap().is_none(),
+            "first attempt breaks the stale lock"
+        );
+        assert!(s.try_lock(&key).unwrap().is_some());
+    }
+
+    #[test]
+    fn gc_keeps_what_is_asked_and_drops_orphan_blobs() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = Store::open(dir.path()).unwrap();
+        let (a, b) = (vec![1u8; 100], vec![2u8; 100]);
+        let mut ea = entry(&"aa".repeat(32), &a);
+        let mut eb = entry(&"bb".repeat(32), &b);
+        s.put(&mut ea, Some(&a)).unwrap();
+        s.put(&mut eb, Some(&b)).unwrap();
+        let keep: BTreeSet<String> = [ea.key.clone()].into();
+        let (entries, blobs, _) = s.gc(Some(&keep), None);
+        assert_eq!((entries, blobs), (1, 1));
+        assert!(s.lookup(&ea.key).is_some() && s.lookup(&eb.key).is_none());
+        assert!(s.verify().problems.is_empty());
+    }
+}

@@ -1,0 +1,394 @@
+//! The engine: expands a [`Pipeline`] into a graph of nodes, keys them, and runs what is
+//! missing from the [`Store`], in parallel, demand-driven.
+//!
+//! Node expansion: a stage's own sweeps form a cartesian product of variants. Over an input
+//! port that **maps**, a stage gets one node per compatible upstream node (nodes agree on every
+//! sweep axis they share: a natural join, so diamonds pair the same member); over a port that
+//! **gathers**, one node per group of upstream nodes that differ only on member axes (a database
+//! has members); over a port that takes **all**, every upstream node. A node id lists its axis
+//! values: `simulate[column_height=0.35]`, `select[alpha=0.7,slices=10]`.
+//!
+//! Architecture invariant: the engine never looks inside an output. Outputs reach kinds as
+//! [`Output`] values and the store as bytes; what a kind computes is the kind's business.
+
+pub mod exec;
+pub mod key;
+
+use std::collections::BTreeMap;
+
+use crate::pipeline::{Axis, ConfigError, Pipeline, Role, path_string, set_at};
+use crate::stages::{self, Kind, PortMode};
+
+/// What a node is, for kinds and reports.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeMeta {
+    /// Readable, stable id, e.g. `select[alpha=0.7]`.
+    pub id: String,
+    /// Stage name.
+    pub stage: String,
+    /// Axis label and value text of every sweep the node is indexed by, in axis order.
+    pub coords: Vec<(String, String)>,
+    /// Directory name of the node's variant (its variant axes only), e.g. `alpha-0.7`;
+    /// `default` when it has none. Safe as a file name.
+    pub variant: String,
+    /// Directory name of its member axes, e.g. `column_height-0.35`; empty when none.
+    pub member: String,
+}
+
+/// One node of the graph.
+pub struct Node {
+    /// Identity.
+    pub meta: NodeMeta,
+    /// Its kind.
+    pub kind: &'static dyn Kind,
+    /// Canonical, validated parameters (what the key hashes).
+    pub params: serde_json::Value,
+    /// Upstream node indices per port.
+    pub inputs: Vec<Vec<usize>>,
+    coords: BTreeMap<usize, usize>,
+}
+
+/// The expanded pipeline. Nodes are in dependency order: inputs have smaller indices.
+pub struct Graph {
+    /// The pipeline it came from.
+    pub pipeline: Pipeline,
+    /// All sweep axes, in stage order.
+    pub axes: Vec<Axis>,
+    /// Nodes in dependency order.
+    pub nodes: Vec<Node>,
+}
+
+impl Graph {
+    /// Expands and validates every node of `pipeline`. Every parameter of every variant is
+    /// checked here, before anything runs.
+    pub fn build(pipeline: Pipeline) -> Result<Graph, ConfigError> {
+        let mut axes: Vec<Axis> = Vec::new();
+        let mut nodes: Vec<Node> = Vec::new();
+        let mut by_stage: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+        for stage in &pipeline.stages {
+            let key = format!("stages.{}", stage.name);
+            let Some(kind) = stages::kind(&stage.kind) else {
+                return Err(pipeline.error(
+                    &format!("{key}.kind"),
+                    format!(
+                        "unknown kind `{}`; kinds are: {}",
+                        stage.kind,
+                        stages::kind_names().join(", ")
+                    ),
+                ));
+            };
+            let ports = kind.ports();
+            if stage.inputs.len() != ports.len() {
+                let want: Vec<String> = ports
+                    .iter()
+                    .map(|p| format!("a `{}` stage", p.kinds.join("` or `")))
+                    .collect();
+                return Err(pipeline.error(
+                    &format!("{key}.inputs"),
+                    format!(
+                        "kind `{}` takes {} input(s): [{}]",
+                        stage.kind,
+                        ports.len(),
+                        if want.is_empty() {
+                            "none".to_string()
+                        } else {
+                            want.join(", ")
+                        }
+                    ),
+                ));
+            }
+            for (i, (port, input)) in ports.iter().zip(&stage.inputs).enumerate() {
+                let up = pipeline
+                    .stage(input)
+                    .expect("inputs were checked by the parser");
+                if !port.kinds.contains(&up.kind.as_str()) {
+                    return Err(pipeline.error(
+                        &format!("{key}.inputs[{i}]"),
+                        format!(
+                            "input `{}` ({}) must be a stage of kind `{}`",
+                            port.name,
+                            up.kind,
+                            port.kinds.join("` or `")
+                        ),
+                    ));
+                }
+            }
+            // Combine upstream nodes port by port.
+            let mut combos: Vec<(BTreeMap<usize, usize>, Vec<Vec<usize>>)> =
+                vec![(BTreeMap::new(), vec![])];
+            for (port, input) in ports.iter().zip(&stage.inputs) {
+                let ups = &by_stage[input];
+                let mut next = Vec::new();
+                for (coords, ins) in &combos {
+                    match port.mode {
+                        PortMode::Map => {
+                            for &u in ups {
+                                if compatible(coords, &nodes[u].coords) {
+                                    let mut c = coords.clone();
+                                    c.extend(nodes[u].coords.iter().map(|(a, v)| (*a, *v)));
+                                    let mut i = ins.clone();
+                                    i.push(vec![u]);
+                                    next.push((c, i));
+                                }
+                            }
+                        }
+                        PortMode::Gather => {
+                            let mut groups: Vec<(BTreeMap<usize, usize>, Vec<usize>)> = Vec::new();
+                            for &u in ups {
+                                let proj: BTreeMap<usize, usize> = nodes[u]
+                                    .coords
+                                    .iter()
+                                    .filter(|(a, _)| axes[**a].role == Role::Variant)
+                                    .map(|(a, v)| (*a, *v))
+                                    .collect();
+                                match groups.iter_mut().find(|g| g.0 == proj) {
+                                    Some(g) => g.1.push(u),
+                                    None => groups.push((proj, vec![u])),
+                                }
+                            }
+                            for (proj, members) in groups {
+                                if compatible(coords, &proj) {
+                                    let mut c = coords.clone();
+                                    c.extend(proj);
+                                    let mut i = ins.clone();
+                                    i.push(members);
+                                    next.push((c, i));
+                                }
+                            }
+                        }
+                        PortMode::All => {
+                            let mut i = ins.clone();
+                            i.push(ups.clone());
+                            next.push((coords.clone(), i));
+                        }
+                    }
+                }
+                combos = next;
+            }
+            // The stage's own sweeps.
+            let first_axis = axes.len();
+            axes.extend(stage.axes.iter().cloned());
+            let own: Vec<usize> = (first_axis..axes.len()).collect();
+            let variants = product(
+                &own.iter()
+                    .map(|&a| axes[a].values.len())
+                    .collect::<Vec<_>>(),
+            );
+            let mut checked: Vec<serde_json::Value> = Vec::with_capacity(variants.len());
+            for v in &variants {
+                let mut params = stage.params.clone();
+                for (&a, &vi) in own.iter().zip(v) {
+                    for (path, x) in axes[a].paths.iter().zip(&axes[a].values[vi]) {
+                        set_at(&mut params, path, x.clone());
+                    }
+                }
+                let params = toml::Value::Table(params);
+                reject_non_finite(&pipeline, &key, &params, &mut Vec::new())?;
+                let canon = kind.check(&params).map_err(|inv| {
+                    let path = if inv.path.is_empty() {
+                        key.clone()
+                    } else {
+                        format!("{key}.{}", inv.path)
+                    };
+                    let mut msg = inv.message;
+                    if !own.is_empty() {
+                        let label: Vec<String> = own
+                            .iter()
+                            .zip(v)
+                            .map(|(&a, &vi)| {
+                                format!("{}={}", axes[a].label, values_text(&axes[a].values[vi]))
+                            })
+                            .collect();
+                        msg = format!("{msg} (in the sweep variant {})", label.join(","));
+                    }
+                    pipeline.error(&path, msg)
+                })?;
+                checked.push(canon);
+            }
+            let mut ids = Vec::new();
+            for (coords, ins) in &combos {
+                for (v, canon) in variants.iter().zip(&checked) {
+                    let mut c = coords.clone();
+                    c.extend(own.iter().zip(v).map(|(a, vi)| (*a, *vi)));
+                    let meta = meta_for(&stage.name, &axes, &c);
+                    ids.push(nodes.len());
+                    nodes.push(Node {
+                        meta,
+                        kind,
+                        params: canon.clone(),
+                        inputs: ins.clone(),
+                        coords: c,
+                    });
+                }
+            }
+            by_stage.insert(stage.name.clone(), ids);
+        }
+        Ok(Graph {
+            pipeline,
+            axes,
+            nodes,
+        })
+    }
+
+    /// Index of the node with id `id`.
+    pub fn find(&self, id: &str) -> Option<usize> {
+        self.nodes.iter().position(|n| n.meta.id == id)
+    }
+
+    /// Nodes of stage `stage`.
+    pub fn stage_nodes(&self, stage: &str) -> Vec<usize> {
+        (0..self.nodes.len())
+            .filter(|&i| self.nodes[i].meta.stage == stage)
+            .collect()
+    }
+
+    /// Nodes nothing else consumes.
+    pub fn sinks(&self) -> Vec<usize> {
+        let mut used = vec![false; self.nodes.len()];
+        for n in &self.nodes {
+            for &u in n.inputs.iter().flatten() {
+                used[u] = true;
+            }
+        }
+        (0..self.nodes.len()).filter(|&i| !used[i]).collect()
+    }
+
+    /// The targets plus everything they depend on, in dependency order.
+    pub fn closure(&self, targets: &[usize]) -> Vec<usize> {
+        let mut need = vec![false; self.nodes.len()];
+        let mut stack: Vec<usize> = targets.to_vec();
+        while let Some(i) = stack.pop() {
+            if !need[i] {
+                need[i] = true;
+                stack.extend(self.nodes[i].inputs.iter().flatten().copied());
+            }
+        }
+        (0..self.nodes.len()).filter(|&i| need[i]).collect()
+    }
+}
+
+fn compatible(a: &BTreeMap<usize, usize>, b: &BTreeMap<usize, usize>) -> bool {
+    b.iter().all(|(k, v)| a.get(k).is_none_or(|x| x == v))
+}
+
+fn product(sizes: &[usize]) -> Vec<Vec<usize>> {
+    let mut out = vec![vec![]];
+    for &n in sizes {
+        let mut next = Vec::with_capacity(out.len() * n);
+        for p in &out {
+            for i in 0..n {
+                let mut q = p.clone();
+                q.push(i);
+                next.push(q);
+            }
+        }
+        out = next;
+    }
+    out
+}
+
+/// The text of a sweep value (several joined by `+` for zipped sweeps) in node ids.
+pub fn values_text(v: &[toml::Value]) -> String {
+    v.iter().map(value_text).collect::<Vec<_>>().join("+")
+}
+
+/// The text of one sweep value.
+pub fn value_text(v: &toml::Value) -> String {
+    match v {
+        toml::Value::String(s) => s.clone(),
+        toml::Value::Float(f) => format!("{f}"),
+        other => other.to_string(),
+    }
+}
+
+/// Keeps letters, digits, `.`, `=`, `-` and `_`; anything else becomes `_`. Never yields `..`
+/// or an empty name.
+pub fn sanitize(s: &str) -> String {
+    let mut out: String = s
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || ".=-_".contains(c) {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    while out.contains("..") {
+        out = out.replace("..", "_");
+    }
+    if out.is_empty() || out == "." {
+        out = "_".into();
+    }
+    out
+}
+
+fn meta_for(stage: &str, axes: &[Axis], coords: &BTreeMap<usize, usize>) -> NodeMeta {
+    let c: Vec<(String, String)> = coords
+        .iter()
+        .map(|(&a, &v)| (axes[a].label.clone(), values_text(&axes[a].values[v])))
+        .collect();
+    let id = if c.is_empty() {
+        stage.to_string()
+    } else {
+        let inner: Vec<String> = c.iter().map(|(l, v)| format!("{l}={v}")).collect();
+        format!("{stage}[{}]", inner.join(","))
+    };
+    let dir = |role: Role| -> String {
+        let parts: Vec<String> = coords
+            .iter()
+            .filter(|(a, _)| axes[**a].role == role)
+            .map(|(&a, &v)| format!("{}-{}", axes[a].label, values_text(&axes[a].values[v])))
+            .collect();
+        sanitize(&parts.join("_"))
+    };
+    let variant = if coords.keys().any(|a| axes[*a].role == Role::Variant) {
+        dir(Role::Variant)
+    } else {
+        "default".into()
+    };
+    let member = if coords.keys().any(|a| axes[*a].role == Role::Member) {
+        dir(Role::Member)
+    } else {
+        String::new()
+    };
+    NodeMeta {
+        id,
+        stage: stage.to_string(),
+        coords: c,
+        variant,
+        member,
+    }
+}
+
+fn reject_non_finite(
+    p: &Pipeline,
+    key: &str,
+    v: &toml::Value,
+    path: &mut Vec<crate::pipeline::PathSeg>,
+) -> Result<(), ConfigError> {
+    use crate::pipeline::PathSeg;
+    match v {
+        toml::Value::Float(f) if !f.is_finite() => Err(p.error(
+            &format!("{key}.{}", path_string(path)),
+            format!("{f} is not allowed: parameters must be finite numbers"),
+        )),
+        toml::Value::Table(t) => {
+            for (k, x) in t {
+                path.push(PathSeg::Key(k.clone()));
+                reject_non_finite(p, key, x, path)?;
+                path.pop();
+            }
+            Ok(())
+        }
+        toml::Value::Array(a) => {
+            for (i, x) in a.iter().enumerate() {
+                path.push(PathSeg::Index(i));
+                reject_non_finite(p, key, x, path)?;
+                path.pop();
+            }
+            Ok(())
+        }
+        _ => Ok(()),
+    }
+}

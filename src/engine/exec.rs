@@ -1,0 +1,720 @@
+//! Planning and running nodes: keys from input digests, cache hits, per-key locks, parallel
+//! demand-driven execution on rayon, artifacts written into the output directory.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+use super::{Graph, key::node_key};
+use crate::cache::{ActionEntry, Store, now_secs, write_atomic};
+use crate::stages::{Artifact, Ctx, Output};
+
+/// How a node ended in a run.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Status {
+    /// Read from the cache.
+    Hit,
+    /// Computed and stored.
+    Ran,
+    /// Failed (or an input failed); nothing stored.
+    Failed,
+}
+
+/// One node's record in a run.
+#[derive(Debug, Clone, Serialize)]
+pub struct NodeRecord {
+    /// Node id.
+    pub id: String,
+    /// Stage name.
+    pub stage: String,
+    /// Kind.
+    pub kind: String,
+    /// Node key (absent when an input failed).
+    pub key: Option<String>,
+    /// Output digest.
+    pub digest: Option<String>,
+    /// Outcome.
+    pub status: Status,
+    /// Compute seconds (0 for hits).
+    pub seconds: f64,
+    /// Serialized output size.
+    pub bytes: u64,
+    /// Why it failed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+}
+
+/// The result of a run.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunReport {
+    /// Records of every node the targets needed, in dependency order.
+    pub nodes: Vec<NodeRecord>,
+    /// Files written or confirmed in the output directory.
+    pub outputs: Vec<PathBuf>,
+}
+
+impl RunReport {
+    /// Ids of the nodes that were computed, in dependency order (the executed-node log).
+    pub fn ran(&self) -> Vec<String> {
+        self.nodes
+            .iter()
+            .filter(|n| n.status == Status::Ran)
+            .map(|n| n.id.clone())
+            .collect()
+    }
+
+    /// True when some node failed.
+    pub fn failed(&self) -> bool {
+        self.nodes.iter().any(|n| n.status == Status::Failed)
+    }
+}
+
+/// Run options.
+#[derive(Debug, Clone, Default)]
+pub struct Options {
+    /// Output directory.
+    pub out_dir: PathBuf,
+    /// Draw progress bars (only shown on a terminal).
+    pub progress: bool,
+    /// Compute only this node; everything it needs must be cached.
+    pub only: Option<usize>,
+}
+
+struct State {
+    key: Vec<Option<String>>,
+    digest: Vec<Option<String>>,
+    records: Vec<Option<NodeRecord>>,
+    outputs: HashMap<usize, Arc<Output>>,
+    users_left: Vec<usize>,
+    files: Vec<PathBuf>,
+}
+
+struct Runner<'a> {
+    graph: &'a Graph,
+    store: &'a Store,
+    opts: &'a Options,
+    need: Vec<bool>,
+    dependents: Vec<Vec<usize>>,
+    deps_left: Vec<AtomicUsize>,
+    state: Mutex<State>,
+    load_locks: Vec<Mutex<()>>,
+    bars: Option<indicatif::MultiProgress>,
+}
+
+/// Runs what `targets` need. Independent nodes run in parallel on the current rayon pool.
+pub fn run(graph: &Graph, store: &Store, targets: &[usize], opts: &Options) -> RunReport {
+    let order = graph.closure(targets);
+    let n = graph.nodes.len();
+    let mut need = vec![false; n];
+    for &i in &order {
+        need[i] = true;
+    }
+    let mut dependents = vec![Vec::new(); n];
+    let mut users_left = vec![0; n];
+    let deps_left: Vec<AtomicUsize> = (0..n).map(|_| AtomicUsize::new(0)).collect();
+    for &i in &order {
+        let mut ins: Vec<usize> = graph.nodes[i].inputs.iter().flatten().copied().collect();
+        ins.sort();
+        ins.dedup();
+        deps_left[i].store(ins.len(), Ordering::Relaxed);
+        for u in ins {
+            dependents[u].push(i);
+            users_left[u] += 1;
+        }
+    }
+    let runner = Runner {
+        graph,
+        store,
+        opts,
+        need,
+        dependents,
+        deps_left,
+        state: Mutex::new(State {
+            key: vec![None; n],
+            digest: vec![None; n],
+            records: vec![None; n],
+            outputs: HashMap::new(),
+            users_left,
+            files: Vec::new(),
+        }),
+        load_locks: (0..n).map(|_| Mutex::new(())).collect(),
+        bars: opts.progress.then(indicatif::MultiProgress::new),
+    };
+    rayon::scope(|s| {
+        for &i in &order {
+            if runner.deps_left[i].load(Ordering::Relaxed) == 0 {
+                runner.spawn(s, i);
+            }
+        }
+    });
+    let st = runner.state.into_inner().expect("no poisoned state");
+    let mut files = st.files;
+    files.sort();
+    files.dedup();
+    RunReport {
+        nodes: order
+            .iter()
+            .map(|&i| st.records[i].clone().expect("every needed node ran"))
+            .collect(),
+        outputs: files,
+    }
+}
+
+impl<'a> Runner<'a> {
+    fn spawn<'s>(&'s self, s: &rayon::Scope<'s>, i: usize) {
+        s.spawn(move |s| {
+            self.process(i);
+            for &d in &self.dependents[i] {
+                if self.need[d] && self.deps_left[d].fetch_sub(1, Ordering::AcqRel) == 1 {
+                    self.spawn(s, d);
+                }
+            }
+        });
+    }
+
+    fn record(
+        &self,
+        i: usize,
+        key: Option<String>,
+        digest: Option<String>,
+        status: Status,
+        seconds: f64,
+        bytes: u64,
+        error: Option<String>,
+    ) {
+        let node = &self.graph.nodes[i];
+        let rec = NodeRecord {
+            id: node.meta.id.clone(),
+            stage: node.meta.stage.clone(),
+            kind: node.kind.name().to_string(),
+            key: key.clone(),
+            digest: digest.clone(),
+            status,
+            seconds,
+            bytes,
+            error,
+        };
+        let mut st = self.state.lock().expect("state");
+        st.key[i] = key;
+        st.digest[i] = digest;
+        st.records[i] = Some(rec);
+    }
+
+    fn process(&self, i: usize) {
+        let node = &self.graph.nodes[i];
+        let span = tracing::info_span!("node", id = %node.meta.id, kind = node.kind.name());
+        let _enter = span.enter();
+        // Input digests, or the first failed input.
+        let mut inputs = Vec::new();
+        {
+            let st = self.state.lock().expect("state");
+            for (p, ups) in node.inputs.iter().enumerate() {
+                let mut ds = Vec::new();
+                for &u in ups {
+                    match &st.digest[u] {
+                        Some(d) => ds.push(d.clone()),
+                        None => {
+                            let msg = format!("input {} failed", self.graph.nodes[u].meta.id);
+                            drop(st);
+                            tracing::error!("{msg}");
+                            self.record(i, None, None, Status::Failed, 0.0, 0, Some(msg));
+                            self.release_inputs(i);
+                            return;
+                        }
+                    }
+                }
+                inputs.push((node.kind.ports()[p].mode.tag(), ds));
+            }
+        }
+        let key = node_key(node.kind.name(), node.kind.version(), &node.params, &inputs);
+        let usable = |e: &ActionEntry| !e.stored || self.store.has_blob(&e.digest);
+        let result = match self.store.lookup(&key).filter(usable) {
+            Some(e) => {
+                self.store.touch(&key);
+                tracing::info!(status = "hit", "cached");
+                Ok((e.digest, Status::Hit, 0.0, e.raw_bytes))
+            }
+            None if self.opts.only.is_some_and(|o| o != i) => Err(format!(
+                "{} is not in the cache; `--node` computes one node whose inputs are cached: run its inputs first",
+                node.meta.id
+            )),
+            None => self.compute_locked(i, &key, &inputs),
+        };
+        match result {
+            Ok((digest, status, seconds, bytes)) => {
+                self.record(
+                    i,
+                    Some(key),
+                    Some(digest.clone()),
+                    status,
+                    seconds,
+                    bytes,
+                    None,
+                );
+                if let Err(e) = self.materialize(i, &digest) {
+                    tracing::error!("{e}");
+                    let mut st = self.state.lock().expect("state");
+                    if let Some(r) = st.records[i].as_mut() {
+                        r.status = Status::Failed;
+                        r.error = Some(e);
+                    }
+                }
+            }
+            Err(e) => {
+                tracing::error!("{e}");
+                self.record(i, Some(key), None, Status::Failed, 0.0, 0, Some(e));
+            }
+        }
+        self.release_inputs(i);
+    }
+
+    /// Drops in-memory outputs nobody needs any more.
+    fn release_inputs(&self, i: usize) {
+        let mut ins: Vec<usize> = self.graph.nodes[i]
+            .inputs
+            .iter()
+            .flatten()
+            .copied()
+            .collect();
+        ins.sort();
+        ins.dedup();
+        let mut st = self.state.lock().expect("state");
+        for u in ins {
+            st.users_left[u] -= 1;
+            if st.users_left[u] == 0 {
+                st.outputs.remove(&u);
+            }
+        }
+        if st.users_left[i] == 0 {
+            st.outputs.remove(&i);
+        }
+    }
+
+    /// Computes under the per-key lock; another process already computing the key is waited
+    /// for and its result read instead.
+    fn compute_locked(
+        &self,
+        i: usize,
+        key: &str,
+        inputs: &[(u8, Vec<String>)],
+    ) -> Result<(String, Status, f64, u64), String> {
+        let mut wait = Duration::from_millis(20);
+        loop {
+            match self.store.try_lock(key).map_err(|e| e.to_string())? {
+                Some(_guard) => {
+                    if let Some(e) = self
+                        .store
+                        .lookup(key)
+                        .filter(|e| !e.stored || self.store.has_blob(&e.digest))
+                    {
+                        return Ok((e.digest, Status::Hit, 0.0, e.raw_bytes));
+                    }
+                    let (digest, seconds, bytes) = self.compute(i, key, inputs)?;
+                    return Ok((digest, Status::Ran, seconds, bytes));
+                }
+                None => {
+                    std::thread::sleep(wait);
+                    wait = (wait * 2).min(Duration::from_millis(500));
+                    if let Some(e) = self
+                        .store
+                        .lookup(key)
+                        .filter(|e| !e.stored || self.store.has_blob(&e.digest))
+                    {
+                        tracing::info!("computed by another process");
+                        return Ok((e.digest, Status::Hit, 0.0, e.raw_bytes));
+                    }
+                }
+            }
+        }
+    }
+
+    fn ctx_inputs(&self, i: usize) -> Vec<Vec<&'a super::NodeMeta>> {
+        self.graph.nodes[i]
+            .inputs
+            .iter()
+            .map(|ups| ups.iter().map(|&u| &self.graph.nodes[u].meta).collect())
+            .collect()
+    }
+
+    /// Runs the kind and stores the output. Returns (digest, seconds, raw bytes).
+    fn compute(
+        &self,
+        i: usize,
+        key: &str,
+        inputs: &[(u8, Vec<String>)],
+    ) -> Result<(String, f64, u64), String> {
+        let node = &self.graph.nodes[i];
+        let mut ins = Vec::new();
+        for ups in &node.inputs {
+            let mut v = Vec::new();
+            for &u in ups {
+                v.push(self.output(u)?);
+            }
+            ins.push(v);
+        }
+        let bar: OnceLock<indicatif::ProgressBar> = OnceLock::new();
+        let progress = |done: u64, total: u64| {
+            if let Some(mp) = &self.bars {
+                let b = bar.get_or_init(|| {
+                    let b = mp.add(indicatif::ProgressBar::new(total));
+                    b.set_style(
+                        indicatif::ProgressStyle::with_template(
+                            "{msg:40} {bar:30} {pos}/{len} {elapsed}",
+                        )
+                        .expect("template"),
+                    );
+                    b.set_message(node.meta.id.clone());
+                    b
+                });
+                b.set_position(done);
+            }
+        };
+        let ctx = Ctx {
+            node: &node.meta,
+            inputs: self.ctx_inputs(i),
+            progress: &progress,
+        };
+        let t0 = Instant::now();
+        let out = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            node.kind.run(&ctx, &node.params, &ins)
+        }))
+        .map_err(|p| format!("{}: internal error: {}", node.meta.id, panic_text(&p)))?
+        .map_err(|e| format!("{}: {e}", node.meta.id))?;
+        let seconds = t0.elapsed().as_secs_f64();
+        if let Some(b) = bar.get() {
+            b.finish_and_clear();
+        }
+        let bytes = out.encode();
+        let digest = blake3::hash(&bytes).to_hex().to_string();
+        let mut entry = ActionEntry {
+            key: key.to_string(),
+            digest: digest.clone(),
+            stored: !node.kind.ephemeral(),
+            node: node.meta.id.clone(),
+            stage: node.meta.stage.clone(),
+            kind: node.kind.name().to_string(),
+            kind_version: node.kind.version(),
+            engine: env!("CARGO_PKG_VERSION").to_string(),
+            params: node.params.clone(),
+            inputs: inputs.iter().map(|(_, d)| d.clone()).collect(),
+            seconds,
+            raw_bytes: bytes.len() as u64,
+            stored_bytes: 0,
+            created: now_secs(),
+        };
+        self.store
+            .put(&mut entry, (!node.kind.ephemeral()).then_some(&bytes[..]))
+            .map_err(|e| format!("{}: {e}", node.meta.id))?;
+        tracing::info!(status = "ran", seconds, bytes = bytes.len(), "computed");
+        let mut st = self.state.lock().expect("state");
+        if st.users_left[i] > 0 {
+            st.outputs.insert(i, Arc::new(out));
+        }
+        Ok((digest, seconds, bytes.len() as u64))
+    }
+
+    /// The output of a finished node: from memory, from the store, or recomputed (ephemeral
+    /// outputs, damaged blobs).
+    fn output(&self, u: usize) -> Result<Arc<Output>, String> {
+        let _one_loader = self.load_locks[u].lock().expect("load lock");
+        let (digest, key) = {
+            let st = self.state.lock().expect("state");
+            if let Some(o) = st.outputs.get(&u) {
+                return Ok(o.clone());
+            }
+            (st.digest[u].clone(), st.key[u].clone())
+        };
+        let node = &self.graph.nodes[u];
+        let (Some(digest), Some(key)) = (digest, key) else {
+            return Err(format!("internal: {} has no output", node.meta.id));
+        };
+        let decoded = if node.kind.ephemeral() {
+            None
+        } else {
+            self.store
+                .read_blob(&digest)
+                .and_then(|raw| Output::decode(&raw).ok())
+        };
+        let out = match decoded {
+            Some(o) => Arc::new(o),
+            None => {
+                tracing::info!(node = %node.meta.id, "recomputing an output that is not stored");
+                let mut inputs = Vec::new();
+                {
+                    let st = self.state.lock().expect("state");
+                    for (p, ups) in node.inputs.iter().enumerate() {
+                        let ds: Option<Vec<String>> =
+                            ups.iter().map(|&x| st.digest[x].clone()).collect();
+                        inputs.push((
+                            node.kind.ports()[p].mode.tag(),
+                            ds.ok_or("internal: input digest missing")?,
+                        ));
+                    }
+                }
+                let users = self.state.lock().expect("state").users_left[u];
+                let (d, _, _) = self.compute(u, &key, &inputs)?;
+                if d != digest {
+                    tracing::warn!(node = %node.meta.id, "recomputed output differs from the recorded one (non-deterministic kind?)");
+                }
+                let st = self.state.lock().expect("state");
+                match st.outputs.get(&u) {
+                    Some(o) => o.clone(),
+                    None => {
+                        drop(st);
+                        // compute() kept nothing because no user was left; decode what it stored.
+                        let _ = users;
+                        return self
+                            .store
+                            .read_blob(&d)
+                            .and_then(|raw| Output::decode(&raw).ok())
+                            .map(Arc::new)
+                            .ok_or_else(|| {
+                                format!("{}: output vanished from the cache", node.meta.id)
+                            });
+                    }
+                }
+            }
+        };
+        let mut st = self.state.lock().expect("state");
+        if st.users_left[u] > 0 {
+            st.outputs.insert(u, out.clone());
+        }
+        Ok(out)
+    }
+
+    /// Writes the node's artifacts unless the output directory already holds them for this
+    /// digest.
+    fn materialize(&self, i: usize, digest: &str) -> Result<(), String> {
+        let node = &self.graph.nodes[i];
+        let manifest = self
+            .opts
+            .out_dir
+            .join(".wavedb")
+            .join(format!("{}.json", super::sanitize(&node.meta.id)));
+        if let Ok(text) = std::fs::read_to_string(&manifest)
+            && let Ok(m) = serde_json::from_str::<Manifest>(&text)
+            && m.digest == digest
+            && m.files.iter().all(|f| self.opts.out_dir.join(f).is_file())
+        {
+            self.state
+                .lock()
+                .expect("state")
+                .files
+                .extend(m.files.iter().map(|f| self.opts.out_dir.join(f)));
+            return Ok(());
+        }
+        // Kinds without artifacts are cheap to ask: they need no output.
+        let out = self.output(i)?;
+        let ctx = Ctx {
+            node: &node.meta,
+            inputs: self.ctx_inputs(i),
+            progress: &|_, _| {},
+        };
+        let arts: Vec<Artifact> = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            node.kind.artifacts(&ctx, &node.params, &out)
+        }))
+        .map_err(|p| {
+            format!(
+                "{}: internal error writing outputs: {}",
+                node.meta.id,
+                panic_text(&p)
+            )
+        })?
+        .map_err(|e| format!("{}: {e}", node.meta.id))?;
+        let files = write_artifacts(&self.opts.out_dir, &arts)
+            .map_err(|e| format!("{}: {e}", node.meta.id))?;
+        let rel: Vec<String> = arts
+            .iter()
+            .map(|a| a.path.to_string_lossy().into_owned())
+            .collect();
+        let m = Manifest {
+            digest: digest.to_string(),
+            files: rel,
+        };
+        write_atomic(&manifest, &serde_json::to_vec(&m).expect("json"))
+            .map_err(|e| e.to_string())?;
+        self.state.lock().expect("state").files.extend(files);
+        Ok(())
+    }
+}
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Manifest {
+    digest: String,
+    files: Vec<String>,
+}
+
+/// Writes artifacts under `dir`, each atomically. Paths must be relative and free of `..`.
+pub fn write_artifacts(dir: &Path, arts: &[Artifact]) -> Result<Vec<PathBuf>, String> {
+    let mut out = Vec::new();
+    for a in arts {
+        let s = a.path.to_string_lossy();
+        crate::pipeline::safe_relative_path(&s)
+            .map_err(|e| format!("refusing to write output {s}: {e}"))?;
+        let p = dir.join(&a.path);
+        write_atomic(&p, &a.bytes).map_err(|e| e.to_string())?;
+        out.push(p);
+    }
+    Ok(out)
+}
+
+fn panic_text(p: &Box<dyn std::any::Any + Send>) -> String {
+    p.downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "panic".into())
+}
+
+/// One row of `wavedb plan`.
+#[derive(Debug, Clone, Serialize)]
+pub struct PlanRow {
+    /// Node id.
+    pub id: String,
+    /// Stage.
+    pub stage: String,
+    /// Kind.
+    pub kind: String,
+    /// Key, when every input is cached.
+    pub key: Option<String>,
+    /// `cached` or `run`.
+    pub status: String,
+    /// Why it must run.
+    pub reason: String,
+}
+
+/// A dry run: which needed nodes are cached and why the others must run.
+pub fn plan(graph: &Graph, store: &Store, targets: &[usize]) -> Vec<PlanRow> {
+    let order = graph.closure(targets);
+    let mut digest: Vec<Option<String>> = vec![None; graph.nodes.len()];
+    let mut history: Option<Vec<ActionEntry>> = None;
+    let mut rows = Vec::new();
+    for &i in &order {
+        let node = &graph.nodes[i];
+        let mut inputs = Vec::new();
+        let mut missing = None;
+        for (p, ups) in node.inputs.iter().enumerate() {
+            let mut ds = Vec::new();
+            for &u in ups {
+                match &digest[u] {
+                    Some(d) => ds.push(d.clone()),
+                    None => missing = missing.or(Some(u)),
+                }
+            }
+            inputs.push((node.kind.ports()[p].mode.tag(), ds));
+        }
+        let row = |key: Option<String>, status: &str, reason: String| PlanRow {
+            id: node.meta.id.clone(),
+            stage: node.meta.stage.clone(),
+            kind: node.kind.name().into(),
+            key,
+            status: status.into(),
+            reason,
+        };
+        if let Some(u) = missing {
+            rows.push(row(
+                None,
+                "run",
+                format!("input {} will be computed", graph.nodes[u].meta.id),
+            ));
+            continue;
+        }
+        let key = node_key(node.kind.name(), node.kind.version(), &node.params, &inputs);
+        match store.lookup(&key) {
+            Some(e) if !e.stored || store.has_blob(&e.digest) => {
+                digest[i] = Some(e.digest);
+                rows.push(row(Some(key), "cached", String::new()));
+            }
+            Some(_) => rows.push(row(
+                Some(key),
+                "run",
+                "corrupt entry: its output blob is missing".into(),
+            )),
+            None => {
+                let hist = history.get_or_insert_with(|| store.entries());
+                let reason = why_changed(hist, node, &inputs);
+                rows.push(row(Some(key), "run", reason));
+            }
+        }
+    }
+    rows
+}
+
+/// Explains a cache miss against the newest stored entry of the same node id (or stage).
+pub fn why_changed(
+    hist: &[ActionEntry],
+    node: &super::Node,
+    inputs: &[(u8, Vec<String>)],
+) -> String {
+    let prev = hist
+        .iter()
+        .filter(|e| e.node == node.meta.id)
+        .max_by_key(|e| e.created)
+        .or_else(|| {
+            hist.iter()
+                .filter(|e| e.stage == node.meta.stage)
+                .max_by_key(|e| e.created)
+        });
+    let Some(prev) = prev else {
+        return "not in cache".into();
+    };
+    if prev.kind_version != node.kind.version() {
+        return format!(
+            "kind version changed ({} -> {})",
+            prev.kind_version,
+            node.kind.version()
+        );
+    }
+    let changed = diff_params(&prev.params, &node.params, "");
+    if !changed.is_empty() {
+        return format!("parameter {} changed", changed.join(", "));
+    }
+    let now: Vec<Vec<String>> = inputs.iter().map(|(_, d)| d.clone()).collect();
+    if prev.inputs != now {
+        let ports: Vec<&str> = node
+            .kind
+            .ports()
+            .iter()
+            .zip(prev.inputs.iter().zip(&now))
+            .filter(|(_, (a, b))| a != b)
+            .map(|(p, _)| p.name)
+            .collect();
+        return format!("input {} changed", ports.join(", "));
+    }
+    "not in cache".into()
+}
+
+/// Dotted paths whose values differ between two canonical parameter objects.
+pub fn diff_params(a: &serde_json::Value, b: &serde_json::Value, prefix: &str) -> Vec<String> {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
+            keys.sort();
+            keys.dedup();
+            let mut out = Vec::new();
+            for k in keys {
+                let p = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                match (x.get(k), y.get(k)) {
+                    (Some(u), Some(v)) => out.extend(diff_params(u, v, &p)),
+                    _ => out.push(p),
+                }
+            }
+            out
+        }
+        _ if a == b => vec![],
+        _ => vec![if prefix.is_empty() {
+            "(all)".into()
+        } else {
+            prefix.to_string()
+        }],
+    }
+}

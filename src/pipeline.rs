@@ -1,0 +1,842 @@
+//! Pipeline files: parsing, `--set` overrides, sweeps, and located diagnostics.
+//!
+//! A pipeline is a TOML file with a `[pipeline]` header and one `[stages.<name>]` table per
+//! stage (see README, "Pipeline files"). This module turns the text into a [`Pipeline`]: stage
+//! definitions in dependency order, each with its parameter table and the sweep [`Axis`]es found
+//! in it. It knows nothing of stage kinds beyond their names; parameter checking against a kind's
+//! schema happens in [`crate::engine`], which reports through [`ConfigError`] with the spans kept
+//! here.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Component, Path, PathBuf};
+
+use toml::Value;
+
+/// Keys of a stage table that belong to the engine, not to the kind's parameters.
+pub const ENGINE_KEYS: &[&str] = &["kind", "inputs"];
+
+/// A bad-input diagnostic: where (file, line, column or `--set` argument), which key, and what
+/// would be valid. The CLI prints it and exits with code 2.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{location}: {key}{sep}{message}", sep = if self.key.is_empty() { "" } else { ": " })]
+pub struct ConfigError {
+    /// `file:line:column`, `file`, or `--set ARG`.
+    pub location: String,
+    /// Dotted key path, e.g. `stages.select.alpha`; empty when the error concerns the whole file.
+    pub key: String,
+    /// Lower-case message that says what would be valid.
+    pub message: String,
+}
+
+/// One swept parameter: the values a stage's parameter takes across its variants.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Axis {
+    /// Readable label used in node ids, e.g. `column_height` or `alpha`.
+    pub label: String,
+    /// The stage that sweeps it.
+    pub stage: String,
+    /// Key paths inside the stage's parameter table: one, or several for sweeps zipped
+    /// together with the same `zip = "label"`.
+    pub paths: Vec<Vec<PathSeg>>,
+    /// The values, in sweep order: one per path.
+    pub values: Vec<Vec<Value>>,
+    /// Members form a database (gathered); variants stay apart.
+    pub role: Role,
+}
+
+/// Whether a gathering stage collapses an axis (members) or keeps it (variants).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// Values are members of one database: gathering stages collect them.
+    Member,
+    /// Values are alternative variants: every downstream stage keeps them apart.
+    Variant,
+}
+
+/// One segment of a key path.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
+pub enum PathSeg {
+    /// A table key.
+    Key(String),
+    /// An array index.
+    Index(usize),
+}
+
+/// Formats a key path the way diagnostics print it: `a.b[0].c`.
+pub fn path_string(path: &[PathSeg]) -> String {
+    let mut s = String::new();
+    for seg in path {
+        match seg {
+            PathSeg::Key(k) => {
+                if !s.is_empty() {
+                    s.push('.');
+                }
+                s.push_str(k);
+            }
+            PathSeg::Index(i) => s.push_str(&format!("[{i}]")),
+        }
+    }
+    s
+}
+
+/// One `[stages.<name>]` table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StageDef {
+    /// The stage's name (the table key).
+    pub name: String,
+    /// Its kind, e.g. `simulate`.
+    pub kind: String,
+    /// Upstream stage names, in port order.
+    pub inputs: Vec<String>,
+    /// The kind's parameters, sweeps still in place.
+    pub params: toml::Table,
+    /// The sweeps found in `params`, in key-path order.
+    pub axes: Vec<Axis>,
+}
+
+/// A parsed pipeline: stages in dependency order (inputs before the stages that use them).
+#[derive(Debug, Clone)]
+pub struct Pipeline {
+    /// The file it was read from.
+    pub file: PathBuf,
+    /// `[pipeline] name`.
+    pub name: String,
+    /// Output directory, relative to the working directory (never absolute, never `..`).
+    pub output: PathBuf,
+    /// Stages in dependency order.
+    pub stages: Vec<StageDef>,
+    spans: Spans,
+    overridden: BTreeSet<String>,
+}
+
+/// Byte spans of every key in the file, by dotted path, and the text to turn them into lines.
+#[derive(Debug, Clone, Default)]
+struct Spans {
+    source: String,
+    keys: BTreeMap<String, std::ops::Range<usize>>,
+}
+
+impl Pipeline {
+    /// Reads and parses `file`, applying `overrides` (`stages.select.alpha=0.4`, TOML value
+    /// syntax; a bare word is taken as a string).
+    pub fn load(file: &Path, overrides: &[String]) -> Result<Pipeline, ConfigError> {
+        let source = std::fs::read_to_string(file).map_err(|e| ConfigError {
+            location: file.display().to_string(),
+            key: String::new(),
+            message: format!("cannot read the pipeline file: {e}"),
+        })?;
+        Self::parse(file, &source, overrides)
+    }
+
+    /// Parses pipeline text as if read from `file`.
+    pub fn parse(file: &Path, source: &str, overrides: &[String]) -> Result<Pipeline, ConfigError> {
+        let fname = file.display().to_string();
+        let mut doc: toml::Table = toml::from_str(source).map_err(|e| {
+            let location = match e.span() {
+                Some(span) => format!("{fname}:{}", line_col(source, span.start)),
+                None => fname.clone(),
+            };
+            ConfigError {
+                location,
+                key: String::new(),
+                message: format!("not valid TOML: {}", e.message().trim()),
+            }
+        })?;
+        let mut spans = Spans {
+            source: source.to_string(),
+            keys: BTreeMap::new(),
+        };
+        if let Ok(table) = toml::de::DeTable::parse(source) {
+            collect_spans(table.get_ref(), "", &mut spans.keys);
+        }
+        let mut overridden = BTreeSet::new();
+        for arg in overrides {
+            let key = apply_override(&mut doc, arg)?;
+            overridden.insert(key);
+        }
+        let mut p = Pipeline {
+            file: file.to_path_buf(),
+            name: String::new(),
+            output: PathBuf::new(),
+            stages: Vec::new(),
+            spans,
+            overridden,
+        };
+        p.read_doc(doc)?;
+        Ok(p)
+    }
+
+    /// A diagnostic for `key` (full dotted path such as `stages.select.alpha`), located at the
+    /// key's line and column when it comes from the file, or at the `--set` that gave it.
+    pub fn error(&self, key: &str, message: impl Into<String>) -> ConfigError {
+        let fname = self.file.display().to_string();
+        let location = if let Some(o) = self.overridden.iter().find(|o| key.starts_with(o.as_str()))
+        {
+            format!("--set {o}")
+        } else {
+            // Walk up the path until a key with a known span is found.
+            let mut k = key.to_string();
+            loop {
+                if let Some(span) = self.spans.keys.get(&k) {
+                    break format!("{fname}:{}", line_col(&self.spans.source, span.start));
+                }
+                match k.rfind(['.', '[']) {
+                    Some(pos) => k.truncate(pos),
+                    None => break fname.clone(),
+                }
+            }
+        };
+        ConfigError {
+            location,
+            key: key.to_string(),
+            message: message.into(),
+        }
+    }
+
+    /// The stage named `name`.
+    pub fn stage(&self, name: &str) -> Option<&StageDef> {
+        self.stages.iter().find(|s| s.name == name)
+    }
+
+    fn read_doc(&mut self, mut doc: toml::Table) -> Result<(), ConfigError> {
+        for key in doc.keys() {
+            if key != "pipeline" && key != "stages" {
+                return Err(self.error(
+                    key,
+                    "unknown top-level table: expected `pipeline` or `stages`",
+                ));
+            }
+        }
+        let header = match doc.remove("pipeline") {
+            Some(Value::Table(t)) => t,
+            Some(_) => return Err(self.error("pipeline", "must be a table")),
+            None => {
+                return Err(self.error(
+                    "",
+                    "missing the `[pipeline]` table with `name` and `output`",
+                ));
+            }
+        };
+        for (k, v) in &header {
+            match (k.as_str(), v) {
+                ("name", Value::String(s)) => self.name = s.clone(),
+                ("output", Value::String(s)) => {
+                    self.output =
+                        safe_relative_path(s).map_err(|m| self.error("pipeline.output", m))?
+                }
+                ("name" | "output", _) => {
+                    return Err(self.error(&format!("pipeline.{k}"), "must be a string"));
+                }
+                _ => {
+                    return Err(self.error(
+                        &format!("pipeline.{k}"),
+                        "unknown key: `[pipeline]` takes `name` and `output`",
+                    ));
+                }
+            }
+        }
+        if self.name.is_empty()
+            || !self
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+        {
+            return Err(self.error(
+                "pipeline.name",
+                "must be a non-empty name of letters, digits, `-`, `_` or `.`",
+            ));
+        }
+        if self.output.as_os_str().is_empty() {
+            self.output = PathBuf::from("out").join(&self.name);
+        }
+        let stages = match doc.remove("stages") {
+            Some(Value::Table(t)) => t,
+            Some(_) => {
+                return Err(self.error("stages", "must be a table of `[stages.<name>]` tables"));
+            }
+            None => return Err(self.error("", "no stages: add `[stages.<name>]` tables")),
+        };
+        if stages.is_empty() {
+            return Err(self.error("stages", "no stages: add `[stages.<name>]` tables"));
+        }
+        let mut defs = Vec::new();
+        for (name, v) in stages {
+            let key = format!("stages.{name}");
+            if !valid_name(&name) {
+                return Err(self.error(&key, "stage names use letters, digits, `-` and `_` only"));
+            }
+            let Value::Table(mut t) = v else {
+                return Err(self.error(&key, "must be a table"));
+            };
+            let kind = match t.remove("kind") {
+                Some(Value::String(s)) => s,
+                Some(_) => return Err(self.error(&format!("{key}.kind"), "must be a string")),
+                None => return Err(self.error(&key, "missing `kind`")),
+            };
+            let inputs = match t.remove("inputs") {
+                None => Vec::new(),
+                Some(Value::Array(a)) => {
+                    let mut v = Vec::new();
+                    for (i, x) in a.into_iter().enumerate() {
+                        match x {
+                            Value::String(s) => v.push(s),
+                            _ => {
+                                return Err(self.error(
+                                    &format!("{key}.inputs[{i}]"),
+                                    "must be a stage name (a string)",
+                                ));
+                            }
+                        }
+                    }
+                    v
+                }
+                Some(_) => {
+                    return Err(
+                        self.error(&format!("{key}.inputs"), "must be a list of stage names")
+                    );
+                }
+            };
+            let mut axes = Vec::new();
+            let default_role = if kind == "simulate" {
+                Role::Member
+            } else {
+                Role::Variant
+            };
+            let mut params = Value::Table(t);
+            find_sweeps(
+                self,
+                &name,
+                &mut params,
+                &mut Vec::new(),
+                default_role,
+                &mut axes,
+            )?;
+            let Value::Table(params) = params else {
+                unreachable!("stage params stay a table")
+            };
+            defs.push(StageDef {
+                name,
+                kind,
+                inputs,
+                params,
+                axes,
+            });
+        }
+        self.stages = self.order_stages(defs)?;
+        let mut labels = BTreeMap::new();
+        for s in &self.stages {
+            for a in &s.axes {
+                if let Some(other) = labels.insert(a.label.clone(), s.name.clone()) {
+                    return Err(self.error(
+                        &format!("stages.{}.{}", s.name, path_string(&a.paths[0])),
+                        format!(
+                            "the sweep label `{}` is used by stage `{other}` too: give one of them `name = \"...\"`",
+                            a.label
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Topological order (Kahn's algorithm, ties by name so the order is reproducible).
+    fn order_stages(&self, defs: Vec<StageDef>) -> Result<Vec<StageDef>, ConfigError> {
+        let names: BTreeSet<&str> = defs.iter().map(|d| d.name.as_str()).collect();
+        for d in &defs {
+            for (i, inp) in d.inputs.iter().enumerate() {
+                if !names.contains(inp.as_str()) {
+                    let valid: Vec<&str> = names.iter().copied().filter(|n| *n != d.name).collect();
+                    return Err(self.error(
+                        &format!("stages.{}.inputs[{i}]", d.name),
+                        format!("no stage named `{inp}`; stages are: {}", valid.join(", ")),
+                    ));
+                }
+            }
+        }
+        let mut done: BTreeSet<String> = BTreeSet::new();
+        let mut order = Vec::new();
+        let mut rest = defs;
+        while !rest.is_empty() {
+            let pos = rest
+                .iter()
+                .position(|d| d.inputs.iter().all(|i| done.contains(i)));
+            match pos {
+                Some(p) => {
+                    let d = rest.remove(p);
+                    done.insert(d.name.clone());
+                    order.push(d);
+                }
+                None => {
+                    let cyc: Vec<&str> = rest.iter().map(|d| d.name.as_str()).collect();
+                    return Err(self.error(
+                        &format!("stages.{}.inputs", rest[0].name),
+                        format!("the inputs form a cycle among stages {}: a stage cannot depend on itself", cyc.join(", ")),
+                    ));
+                }
+            }
+        }
+        Ok(order)
+    }
+}
+
+fn valid_name(s: &str) -> bool {
+    !s.is_empty()
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+}
+
+/// A relative path without `..`, root or prefix components.
+pub fn safe_relative_path(s: &str) -> Result<PathBuf, String> {
+    let p = PathBuf::from(s);
+    if s.is_empty() {
+        return Err("must not be empty".into());
+    }
+    for c in p.components() {
+        match c {
+            Component::Normal(_) | Component::CurDir => {}
+            _ => {
+                return Err(format!(
+                    "`{s}` must be a relative path without `..` (it is resolved against the working directory; use --out for another place)"
+                ));
+            }
+        }
+    }
+    Ok(p)
+}
+
+/// 1-based `line:column` of a byte offset.
+fn line_col(source: &str, offset: usize) -> String {
+    let before = &source[..offset.min(source.len())];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    format!("{line}:{col}")
+}
+
+fn collect_spans(
+    table: &toml::de::DeTable<'_>,
+    prefix: &str,
+    out: &mut BTreeMap<String, std::ops::Range<usize>>,
+) {
+    for (k, v) in table.iter() {
+        let key = if prefix.is_empty() {
+            k.get_ref().to_string()
+        } else {
+            format!("{prefix}.{}", k.get_ref())
+        };
+        out.insert(key.clone(), k.span());
+        collect_value_spans(v.get_ref(), &key, out);
+    }
+}
+
+fn collect_value_spans(
+    v: &toml::de::DeValue<'_>,
+    key: &str,
+    out: &mut BTreeMap<String, std::ops::Range<usize>>,
+) {
+    match v {
+        toml::de::DeValue::Table(t) => collect_spans(t, key, out),
+        toml::de::DeValue::Array(a) => {
+            for (i, x) in a.iter().enumerate() {
+                let k = format!("{key}[{i}]");
+                out.insert(k.clone(), x.span());
+                collect_value_spans(x.get_ref(), &k, out);
+            }
+        }
+        _ => {}
+    }
+}
+
+/// Applies one `--set path=value`; returns the dotted path it set.
+fn apply_override(doc: &mut toml::Table, arg: &str) -> Result<String, ConfigError> {
+    let err = |m: String| ConfigError {
+        location: format!("--set {arg}"),
+        key: String::new(),
+        message: m,
+    };
+    let Some((path, raw)) = arg.split_once('=') else {
+        return Err(err(
+            "expected `stages.<stage>.<key>=<value>`, e.g. `stages.select.alpha=0.4`".into(),
+        ));
+    };
+    let path = path.trim();
+    let segs: Vec<&str> = path.split('.').collect();
+    if segs.len() < 2
+        || segs.iter().any(|s| s.is_empty())
+        || !(segs[0] == "stages" || segs[0] == "pipeline")
+    {
+        return Err(err(format!(
+            "`{path}` must start with `stages.<stage>.` or `pipeline.`"
+        )));
+    }
+    if segs[0] == "stages" && segs.len() < 3 {
+        return Err(err(format!(
+            "`{path}` names a stage, not a key: use `stages.<stage>.<key>=<value>`"
+        )));
+    }
+    let value = match toml::from_str::<toml::Table>(&format!("v = {raw}")) {
+        Ok(mut t) => t.remove("v").expect("parsed key v"),
+        Err(_) => Value::String(raw.to_string()),
+    };
+    if segs[0] == "stages" {
+        let stage_exists = doc.get("stages").and_then(|s| s.get(segs[1])).is_some();
+        if !stage_exists {
+            let names: Vec<String> = doc
+                .get("stages")
+                .and_then(|s| s.as_table())
+                .map(|t| t.keys().cloned().collect())
+                .unwrap_or_default();
+            return Err(err(format!(
+                "no stage named `{}`; stages are: {}",
+                segs[1],
+                names.join(", ")
+            )));
+        }
+    }
+    let mut cur = doc;
+    for (i, seg) in segs.iter().enumerate() {
+        if i + 1 == segs.len() {
+            cur.insert(seg.to_string(), value);
+            break;
+        }
+        let next = cur
+            .entry(seg.to_string())
+            .or_insert_with(|| Value::Table(toml::Table::new()));
+        match next {
+            Value::Table(t) => cur = t,
+            _ => return Err(err(format!("`{}` is not a table", segs[..=i].join(".")))),
+        }
+    }
+    Ok(path.to_string())
+}
+
+/// Finds sweep tables (`{ sweep = [...] }` or `{ from, to, count }`) anywhere in a stage's
+/// parameters, records them as axes and leaves the first value in their place.
+fn find_sweeps(
+    p: &Pipeline,
+    stage: &str,
+    v: &mut Value,
+    path: &mut Vec<PathSeg>,
+    default_role: Role,
+    axes: &mut Vec<Axis>,
+) -> Result<(), ConfigError> {
+    let key = |path: &[PathSeg]| format!("stages.{stage}.{}", path_string(path));
+    match v {
+        Value::Table(t)
+            if t.contains_key("sweep") || t.contains_key("from") || t.contains_key("count") =>
+        {
+            let k = key(path);
+            let mut role = default_role;
+            let mut zip = None;
+            let mut label = path
+                .iter()
+                .filter_map(|s| match s {
+                    PathSeg::Key(k) => Some(k.as_str()),
+                    PathSeg::Index(_) => None,
+                })
+                .collect::<Vec<_>>()
+                .join("_");
+            for (name, x) in t.iter() {
+                match (name.as_str(), x) {
+                    ("sweep" | "from" | "to" | "count", _) => {}
+                    ("role", Value::String(r)) if r == "member" => role = Role::Member,
+                    ("role", Value::String(r)) if r == "variant" => role = Role::Variant,
+                    ("role", _) => {
+                        return Err(
+                            p.error(&format!("{k}.role"), "must be \"member\" or \"variant\"")
+                        );
+                    }
+                    ("name", Value::String(n)) if valid_name(n) => label = n.clone(),
+                    ("zip", Value::String(n)) if valid_name(n) => zip = Some(n.clone()),
+                    ("zip", _) => {
+                        return Err(p.error(
+                            &format!("{k}.zip"),
+                            "must be a label of letters, digits, `-` and `_`",
+                        ));
+                    }
+                    ("name", _) => {
+                        return Err(p.error(
+                            &format!("{k}.name"),
+                            "must be a label of letters, digits, `-` and `_`",
+                        ));
+                    }
+                    _ => {
+                        return Err(p.error(
+                            &format!("{k}.{name}"),
+                            "unknown key in a sweep: a sweep is `{ sweep = [..] }` or `{ from = .., to = .., count = .. }`, optionally with `name`, `role` and `zip`",
+                        ));
+                    }
+                }
+            }
+            let values = if let Some(s) = t.get("sweep") {
+                if t.contains_key("from") || t.contains_key("to") || t.contains_key("count") {
+                    return Err(p.error(
+                        &k,
+                        "a sweep has either `sweep = [..]` or `from`/`to`/`count`, not both",
+                    ));
+                }
+                match s {
+                    Value::Array(a) if !a.is_empty() => a.clone(),
+                    Value::Array(_) => {
+                        return Err(p.error(
+                            &format!("{k}.sweep"),
+                            "an empty sweep: give at least one value",
+                        ));
+                    }
+                    _ => return Err(p.error(&format!("{k}.sweep"), "must be a list of values")),
+                }
+            } else {
+                range_values(p, &k, t)?
+            };
+            for (i, x) in values.iter().enumerate() {
+                if matches!(x, Value::Table(_)) && x.get("sweep").is_some() {
+                    return Err(p.error(&format!("{k}.sweep[{i}]"), "sweeps do not nest"));
+                }
+            }
+            let mut seen = Vec::new();
+            for (i, x) in values.iter().enumerate() {
+                if seen.contains(x) {
+                    return Err(p.error(
+                        &format!("{k}.sweep[{i}]"),
+                        format!("the value {x} appears twice in the sweep"),
+                    ));
+                }
+                seen.push(x.clone());
+            }
+            *v = values[0].clone();
+            let values: Vec<Vec<Value>> = values.into_iter().map(|x| vec![x]).collect();
+            if let Some(z) = zip {
+                if let Some(a) = axes.iter_mut().find(|a| a.label == z) {
+                    if a.values.len() != values.len() {
+                        return Err(p.error(
+                            &k,
+                            format!(
+                                "sweeps zipped as `{z}` must have the same length ({} and {})",
+                                a.values.len(),
+                                values.len()
+                            ),
+                        ));
+                    }
+                    a.paths.push(path.clone());
+                    for (row, x) in a.values.iter_mut().zip(values) {
+                        row.extend(x);
+                    }
+                    return Ok(());
+                }
+                label = z;
+            }
+            axes.push(Axis {
+                label,
+                stage: stage.to_string(),
+                paths: vec![path.clone()],
+                values,
+                role,
+            });
+        }
+        Value::Table(t) => {
+            for (name, x) in t.iter_mut() {
+                path.push(PathSeg::Key(name.clone()));
+                find_sweeps(p, stage, x, path, default_role, axes)?;
+                path.pop();
+            }
+        }
+        Value::Array(a) => {
+            for (i, x) in a.iter_mut().enumerate() {
+                path.push(PathSeg::Index(i));
+                find_sweeps(p, stage, x, path, default_role, axes)?;
+                path.pop();
+            }
+        }
+        _ => {}
+    }
+    Ok(())
+}
+
+fn range_values(p: &Pipeline, k: &str, t: &toml::Table) -> Result<Vec<Value>, ConfigError> {
+    let num = |name: &str| -> Result<f64, ConfigError> {
+        match t.get(name) {
+            Some(Value::Float(f)) if f.is_finite() => Ok(*f),
+            Some(Value::Integer(i)) => Ok(*i as f64),
+            Some(_) => Err(p.error(&format!("{k}.{name}"), "must be a finite number")),
+            None => Err(p.error(
+                k,
+                format!("a range sweep needs `from`, `to` and `count`; `{name}` is missing"),
+            )),
+        }
+    };
+    let from = num("from")?;
+    let to = num("to")?;
+    let count = match t.get("count") {
+        Some(Value::Integer(c)) if *c >= 1 && *c <= 100_000 => *c as usize,
+        Some(Value::Integer(_)) => {
+            return Err(p.error(&format!("{k}.count"), "must be between 1 and 100000"));
+        }
+        Some(_) => return Err(p.error(&format!("{k}.count"), "must be a whole number")),
+        None => {
+            return Err(p.error(
+                k,
+                "a range sweep needs `from`, `to` and `count`; `count` is missing",
+            ));
+        }
+    };
+    let ints = matches!(t.get("from"), Some(Value::Integer(_)))
+        && matches!(t.get("to"), Some(Value::Integer(_)));
+    let mut out = Vec::with_capacity(count);
+    for i in 0..count {
+        let x = if count == 1 {
+            from
+        } else {
+            from + (to - from) * i as f64 / (count - 1) as f64
+        };
+        if ints && x.fract() == 0.0 {
+            out.push(Value::Integer(x as i64));
+        } else {
+            out.push(Value::Float(x));
+        }
+    }
+    Ok(out)
+}
+
+/// Sets the value at `path` inside `table` (the path exists: it was found there).
+pub fn set_at(table: &mut toml::Table, path: &[PathSeg], value: Value) {
+    let mut cur: &mut Value = match &path[0] {
+        PathSeg::Key(k) => table.get_mut(k).expect("sweep path exists"),
+        PathSeg::Index(_) => unreachable!("stage parameters are a table"),
+    };
+    for seg in &path[1..] {
+        cur = match seg {
+            PathSeg::Key(k) => cur.get_mut(k.as_str()).expect("sweep path exists"),
+            PathSeg::Index(i) => cur.get_mut(*i).expect("sweep path exists"),
+        };
+    }
+    *cur = value;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(src: &str, sets: &[&str]) -> Result<Pipeline, ConfigError> {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        Pipeline::parse(Path::new("p.toml"), src, &sets)
+    }
+
+    const SRC: &str = r#"
+[pipeline]
+name = "t"
+output = "out/t"
+
+[stages.select]
+kind = "select"
+inputs = ["simulate"]
+alpha = { sweep = [1.0, 0.7] }
+
+[stages.simulate]
+kind = "simulate"
+column = { height = { from = 0.2, to = 0.4, count = 3 } }
+"#;
+
+    #[test]
+    fn stages_come_in_dependency_order_with_axes() {
+        let p = parse(SRC, &[]).unwrap();
+        let names: Vec<&str> = p.stages.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(names, ["simulate", "select"]);
+        let ax = &p.stages[0].axes[0];
+        assert_eq!(ax.label, "column_height");
+        assert_eq!(ax.role, Role::Member);
+        assert_eq!(
+            ax.values,
+            vec![
+                vec![Value::Float(0.2)],
+                vec![Value::Float(0.30000000000000004)],
+                vec![Value::Float(0.4)]
+            ]
+        );
+        assert_eq!(p.stages[1].axes[0].role, Role::Variant);
+    }
+
+    #[test]
+    fn overrides_replace_values_and_may_sweep() {
+        let p = parse(SRC, &["stages.select.alpha=0.4"]).unwrap();
+        assert!(p.stages[1].axes.is_empty());
+        assert_eq!(p.stages[1].params["alpha"], Value::Float(0.4));
+        let p = parse(SRC, &["stages.select.alpha={ sweep = [0.1, 0.2, 0.3] }"]).unwrap();
+        assert_eq!(p.stages[1].axes[0].values.len(), 3);
+        let p = parse(SRC, &["stages.select.method=optimal"]).unwrap();
+        assert_eq!(
+            p.stages[1].params["method"],
+            Value::String("optimal".into())
+        );
+    }
+
+    #[test]
+    fn errors_name_file_line_and_key() {
+        let e = parse(&SRC.replace("[1.0, 0.7]", "[]"), &[]).unwrap_err();
+        assert_eq!(e.location, "p.toml:9:11");
+        assert_eq!(e.key, "stages.select.alpha.sweep");
+        assert!(e.message.contains("empty sweep"));
+        let e = parse(
+            &SRC.replace("inputs = [\"simulate\"]", "inputs = [\"simulat\"]"),
+            &[],
+        )
+        .unwrap_err();
+        assert_eq!(e.key, "stages.select.inputs[0]");
+        assert!(e.message.contains("simulate"), "{}", e.message);
+        let e = parse(SRC, &["stages.nope.alpha=1"]).unwrap_err();
+        assert_eq!(e.location, "--set stages.nope.alpha=1");
+        let e = parse(
+            "[pipeline]\nname = \"x\"\n[stages.a]\nkind = \"grid\"\ninputs = [\"a\"]\n",
+            &[],
+        )
+        .unwrap_err();
+        assert!(e.message.contains("cycle"), "{}", e.message);
+        let e = parse("[pipeline\n", &[]).unwrap_err();
+        assert!(e.location.starts_with("p.toml:1:"), "{e}");
+    }
+
+    #[test]
+    fn zipped_sweeps_advance_together() {
+        let p = parse(
+            SRC,
+            &[
+                "stages.select.method={ sweep = [\"greedy\", \"optimal\"], zip = \"strategy\" }",
+                "stages.select.align={ sweep = [\"none\", \"arrival\"], zip = \"strategy\" }",
+            ],
+        )
+        .unwrap();
+        let ax: Vec<&Axis> = p.stages[1]
+            .axes
+            .iter()
+            .filter(|a| a.label == "strategy")
+            .collect();
+        assert_eq!(ax.len(), 1);
+        assert_eq!(ax[0].paths.len(), 2);
+        // Paths come in key order (align before method); values follow their paths.
+        assert_eq!(ax[0].paths[0], vec![PathSeg::Key("align".into())]);
+        assert_eq!(
+            ax[0].values[1],
+            vec![
+                Value::String("arrival".into()),
+                Value::String("optimal".into())
+            ]
+        );
+        let e = parse(
+            SRC,
+            &[
+                "stages.select.method={ sweep = [\"greedy\", \"optimal\"], zip = \"s\" }",
+                "stages.select.align={ sweep = [\"none\"], zip = \"s\" }",
+            ],
+        )
+        .unwrap_err();
+        assert!(e.message.contains("same length"), "{e}");
+    }
+
+    #[test]
+    fn outputs_must_stay_relative() {
+        for bad in ["/tmp/x", "../x", "out/../../x"] {
+            let src = SRC.replace("out/t", bad);
+            let e = parse(&src, &[]).unwrap_err();
+            assert_eq!(e.key, "pipeline.output", "{bad}");
+        }
+    }
+}

@@ -1,0 +1,235 @@
+//! Stage kinds: thin adapters between the engine and the pure kernels.
+//!
+//! A kind declares its input ports, checks its parameters into a typed struct (and from there
+//! into the canonical JSON the node key hashes), runs its kernel on decoded inputs, and lists the
+//! files ([`Artifact`]s) its output shows as. Kinds never touch the file system or the cache:
+//! the engine decodes inputs, stores outputs and writes artifacts.
+//!
+//! | kind | inputs | output | stored |
+//! |---|---|---|---|
+//! | `simulate` | none | particle frames of one member | yes |
+//! | `grid` | simulate (map) | density frames, eq. 3 | ephemeral: cheap to recompute, large |
+//! | `features` | grid (gather) | heights, H (eq. 4), D (eq. 5) | yes |
+//! | `sdf` | grid (map) | signed distance frames | yes |
+//! | `select` | features (map) | slice assignment (eqs. 6–8) | yes |
+//! | `mesh` | select (map), sdf (gather) | triangle meshes per frame | yes |
+//! | `render` | mesh (map), select (map) | preview pictures | yes |
+//! | `report` | render (all) | composite picture, metric tables | yes |
+
+mod database;
+mod mesh;
+mod render;
+mod select;
+mod simulate;
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize, de::DeserializeOwned};
+
+use crate::engine::NodeMeta;
+use crate::params::Invalid;
+
+pub use database::Density;
+pub use mesh::MeshSequence;
+pub use render::{ImageSet, VariantSummary};
+
+/// How a port combines upstream nodes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PortMode {
+    /// One node per compatible upstream node.
+    Map,
+    /// One node per group of upstream nodes differing only in member axes.
+    Gather,
+    /// Every upstream node.
+    All,
+}
+
+impl PortMode {
+    /// The byte the node key hashes for this mode.
+    pub fn tag(self) -> u8 {
+        match self {
+            PortMode::Map => 0,
+            PortMode::Gather => 1,
+            PortMode::All => 2,
+        }
+    }
+}
+
+/// An input port.
+#[derive(Debug)]
+pub struct Port {
+    /// Name used in messages.
+    pub name: &'static str,
+    /// Kinds accepted upstream.
+    pub kinds: &'static [&'static str],
+    /// How upstream nodes combine.
+    pub mode: PortMode,
+}
+
+/// A node's output, as stored (MessagePack of this enum).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub enum Output {
+    /// `simulate`.
+    Simulation(Box<crate::mps::Simulation>),
+    /// `grid`.
+    Density(Box<Density>),
+    /// `features`.
+    Database(Box<crate::features::Database>),
+    /// `sdf`.
+    Sdf(Box<crate::field::Fields>),
+    /// `select`.
+    Selection(Box<crate::selection::Selection>),
+    /// `mesh`.
+    Meshes(Box<MeshSequence>),
+    /// `render` and `report`.
+    Images(Box<ImageSet>),
+}
+
+impl Output {
+    /// Serialized bytes (what the digest is taken over).
+    pub fn encode(&self) -> Vec<u8> {
+        rmp_serde::to_vec(self).expect("outputs serialize")
+    }
+
+    /// Decodes bytes written by [`Output::encode`].
+    pub fn decode(bytes: &[u8]) -> Result<Output, String> {
+        rmp_serde::from_slice(bytes).map_err(|e| e.to_string())
+    }
+}
+
+/// A failed node.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct StageError(pub String);
+
+/// A file an output shows as, relative to the pipeline's output directory.
+#[derive(Debug, Clone)]
+pub struct Artifact {
+    /// Relative path (made of sanitized node names only).
+    pub path: PathBuf,
+    /// Contents.
+    pub bytes: Vec<u8>,
+}
+
+impl Artifact {
+    /// An artifact at `path`.
+    pub fn new(path: impl Into<PathBuf>, bytes: impl Into<Vec<u8>>) -> Artifact {
+        Artifact {
+            path: path.into(),
+            bytes: bytes.into(),
+        }
+    }
+}
+
+/// What a kind sees of the node it runs for.
+pub struct Ctx<'a> {
+    /// The node.
+    pub node: &'a NodeMeta,
+    /// The upstream nodes per port.
+    pub inputs: Vec<Vec<&'a NodeMeta>>,
+    /// Reports progress (done, total) of a long node.
+    pub progress: &'a (dyn Fn(u64, u64) + Sync),
+}
+
+/// A stage kind.
+pub trait Kind: Sync {
+    /// The kind's name in pipeline files.
+    fn name(&self) -> &'static str;
+    /// Bumped whenever the kind's code changes its results; part of every node key.
+    fn version(&self) -> u32;
+    /// Input ports, in the order of the stage's `inputs`.
+    fn ports(&self) -> &'static [Port];
+    /// True when outputs are not worth storing: the digest is recorded, the blob is not.
+    fn ephemeral(&self) -> bool {
+        false
+    }
+    /// Parses and validates parameters; returns the canonical form the key hashes.
+    fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid>;
+    /// Computes the output.
+    fn run(
+        &self,
+        ctx: &Ctx,
+        params: &serde_json::Value,
+        inputs: &[Vec<Arc<Output>>],
+    ) -> Result<Output, StageError>;
+    /// Files written into the output directory for this output.
+    fn artifacts(
+        &self,
+        _ctx: &Ctx,
+        _params: &serde_json::Value,
+        _output: &Output,
+    ) -> Result<Vec<Artifact>, StageError> {
+        Ok(Vec::new())
+    }
+    /// Formats `wavedb export` can write for this kind.
+    fn export_formats(&self) -> &'static [&'static str] {
+        &[]
+    }
+    /// Writes the output in an open format; paths relative to the `--out` directory.
+    fn export(
+        &self,
+        _ctx: &Ctx,
+        _params: &serde_json::Value,
+        _output: &Output,
+        format: &str,
+    ) -> Result<Vec<Artifact>, StageError> {
+        Err(StageError(format!(
+            "kind `{}` has no export format `{format}`",
+            self.name()
+        )))
+    }
+}
+
+static KINDS: &[&dyn Kind] = &[
+    &simulate::Simulate,
+    &database::Grid,
+    &database::Features,
+    &database::Sdf,
+    &select::Select,
+    &mesh::MeshKind,
+    &render::Render,
+    &render::Report,
+];
+
+/// The kind named `name`.
+pub fn kind(name: &str) -> Option<&'static dyn Kind> {
+    KINDS.iter().copied().find(|k| k.name() == name)
+}
+
+/// Names of all kinds.
+pub fn kind_names() -> Vec<&'static str> {
+    KINDS.iter().map(|k| k.name()).collect()
+}
+
+/// Deserializes `params` into `T` (unknown keys and wrong types are reported with their key
+/// path), validates it, and returns its canonical JSON.
+pub fn typed<T: DeserializeOwned + Serialize>(
+    params: &toml::Value,
+    validate: impl Fn(&T) -> Result<(), Invalid>,
+) -> Result<serde_json::Value, Invalid> {
+    let t: T = serde_path_to_error::deserialize(params.clone()).map_err(|e| {
+        let path = e.path().to_string();
+        let path = if path == "." { String::new() } else { path };
+        Invalid::new(path, e.into_inner().to_string())
+    })?;
+    validate(&t)?;
+    Ok(serde_json::to_value(&t).expect("parameters serialize"))
+}
+
+/// Decodes canonical parameters back into `T`.
+pub fn params_of<T: DeserializeOwned>(params: &serde_json::Value) -> Result<T, StageError> {
+    serde_json::from_value(params.clone())
+        .map_err(|e| StageError(format!("internal: parameters do not decode: {e}")))
+}
+
+/// A kind with no parameters accepts only an empty table.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+pub struct NoParams {}
+
+fn wrong_input(kind: &str) -> StageError {
+    StageError(format!(
+        "internal: an input of the wrong kind reached `{kind}`"
+    ))
+}

@@ -1,0 +1,267 @@
+//! `grid`, `features` and `sdf`: the database stages (METHOD.md §2, §3, §5), via
+//! [`crate::field`] and [`crate::features`].
+
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+
+use super::{
+    Artifact, Ctx, Kind, NoParams, Output, Port, PortMode, StageError, params_of, typed,
+    wrong_input,
+};
+use crate::features;
+use crate::field::{self, Fields, grid::GridParams, sdf::SdfParams};
+use crate::params::Invalid;
+
+/// Output of `grid`: normalised density frames (eq. 3) and the iso level that separates water
+/// from air, which `features` and `sdf` use.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Density {
+    /// Iso level of the normalised density.
+    pub iso: f64,
+    /// Density per frame.
+    pub fields: Fields,
+}
+
+/// The `grid` kind.
+pub struct Grid;
+
+impl Kind for Grid {
+    fn name(&self) -> &'static str {
+        "grid"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn ports(&self) -> &'static [Port] {
+        &[Port {
+            name: "simulation",
+            kinds: &["simulate"],
+            mode: PortMode::Map,
+        }]
+    }
+    fn ephemeral(&self) -> bool {
+        true
+    }
+    fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid> {
+        typed::<GridParams>(params, |p| p.validate())
+    }
+    fn run(
+        &self,
+        _ctx: &Ctx,
+        params: &serde_json::Value,
+        inputs: &[Vec<Arc<Output>>],
+    ) -> Result<Output, StageError> {
+        let p: GridParams = params_of(params)?;
+        let Output::Simulation(sim) = &*inputs[0][0] else {
+            return Err(wrong_input("grid"));
+        };
+        let grid = field::grid::tank_grid(sim.tank, sim.l0, &p);
+        let frames: Vec<(f64, &[f32], &[f32])> = sim
+            .frames
+            .iter()
+            .map(|f| (f.time, f.x.as_slice(), f.y.as_slice()))
+            .collect();
+        let fields = field::grid::density_frames(&grid, &frames, sim.l0, &p);
+        Ok(Output::Density(Box::new(Density { iso: p.iso, fields })))
+    }
+    fn export_formats(&self) -> &'static [&'static str] {
+        &["vtk"]
+    }
+    fn export(
+        &self,
+        _ctx: &Ctx,
+        _p: &serde_json::Value,
+        output: &Output,
+        format: &str,
+    ) -> Result<Vec<Artifact>, StageError> {
+        let Output::Density(d) = output else {
+            return Err(wrong_input("grid"));
+        };
+        fields_vtk(&d.fields, "density", format, "grid")
+    }
+}
+
+fn fields_vtk(
+    f: &Fields,
+    name: &str,
+    format: &str,
+    kind: &str,
+) -> Result<Vec<Artifact>, StageError> {
+    if format != "vtk" {
+        return Err(StageError(format!(
+            "kind `{kind}` exports `vtk`, not `{format}`"
+        )));
+    }
+    let mut out = Vec::new();
+    let mut entries = Vec::new();
+    for t in 0..f.frames() {
+        let file = format!("frame_{t:04}.vti");
+        out.push(Artifact::new(
+            file.clone(),
+            field::vtk::image_data(&f.grid, f.frame(t), name),
+        ));
+        entries.push((f.times[t], file));
+    }
+    out.push(Artifact::new(
+        format!("{name}.pvd"),
+        crate::mps::export::pvd(&entries),
+    ));
+    Ok(out)
+}
+
+/// The `features` kind: gathers all members into one database.
+pub struct Features;
+
+impl Kind for Features {
+    fn name(&self) -> &'static str {
+        "features"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn ports(&self) -> &'static [Port] {
+        &[Port {
+            name: "grids",
+            kinds: &["grid"],
+            mode: PortMode::Gather,
+        }]
+    }
+    fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid> {
+        typed::<NoParams>(params, |_| Ok(()))
+    }
+    fn run(
+        &self,
+        ctx: &Ctx,
+        _params: &serde_json::Value,
+        inputs: &[Vec<Arc<Output>>],
+    ) -> Result<Output, StageError> {
+        let mut members = Vec::new();
+        let mut iso = None;
+        for (meta, out) in ctx.inputs[0].iter().zip(&inputs[0]) {
+            let Output::Density(d) = &**out else {
+                return Err(wrong_input("features"));
+            };
+            if iso.is_some_and(|i| i != d.iso) {
+                return Err(StageError(
+                    "all members must be gridded with the same iso level".into(),
+                ));
+            }
+            iso = Some(d.iso);
+            members.push((meta.id.clone(), &d.fields));
+        }
+        let db = features::build_database(&members, iso.unwrap_or(0.5))
+            .map_err(|e| StageError(e.to_string()))?;
+        Ok(Output::Database(Box::new(db)))
+    }
+    fn artifacts(
+        &self,
+        ctx: &Ctx,
+        _p: &serde_json::Value,
+        output: &Output,
+    ) -> Result<Vec<Artifact>, StageError> {
+        let Output::Database(db) = output else {
+            return Err(wrong_input("features"));
+        };
+        let dir = std::path::PathBuf::from("database").join(&ctx.node.variant);
+        let (h, d) = super::render::database_plots(db);
+        Ok(vec![
+            Artifact::new(dir.join("max_heights.png"), h),
+            Artifact::new(dir.join("dissimilarity.png"), d),
+            Artifact::new(dir.join("max_heights.csv"), features::heights_csv(db)),
+        ])
+    }
+    fn export_formats(&self) -> &'static [&'static str] {
+        &["json", "csv"]
+    }
+    fn export(
+        &self,
+        _ctx: &Ctx,
+        _p: &serde_json::Value,
+        output: &Output,
+        format: &str,
+    ) -> Result<Vec<Artifact>, StageError> {
+        let Output::Database(db) = output else {
+            return Err(wrong_input("features"));
+        };
+        match format {
+            "json" => Ok(vec![Artifact::new(
+                "features.json",
+                serde_json::to_vec_pretty(&features::to_json(db)).expect("json"),
+            )]),
+            "csv" => Ok(vec![Artifact::new(
+                "max_heights.csv",
+                features::heights_csv(db),
+            )]),
+            _ => Err(StageError(format!(
+                "kind `features` exports `json` or `csv`, not `{format}`"
+            ))),
+        }
+    }
+}
+
+/// The `sdf` kind: signed distance frames of one member.
+pub struct Sdf;
+
+impl Kind for Sdf {
+    fn name(&self) -> &'static str {
+        "sdf"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn ports(&self) -> &'static [Port] {
+        &[Port {
+            name: "grid",
+            kinds: &["grid"],
+            mode: PortMode::Map,
+        }]
+    }
+    fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid> {
+        typed::<SdfParams>(params, |p| p.validate())
+    }
+    fn run(
+        &self,
+        _ctx: &Ctx,
+        params: &serde_json::Value,
+        inputs: &[Vec<Arc<Output>>],
+    ) -> Result<Output, StageError> {
+        let p: SdfParams = params_of(params)?;
+        let Output::Density(d) = &*inputs[0][0] else {
+            return Err(wrong_input("sdf"));
+        };
+        Ok(Output::Sdf(Box::new(field::sdf::sdf_frames(
+            &d.fields, d.iso, &p,
+        ))))
+    }
+    fn artifacts(
+        &self,
+        ctx: &Ctx,
+        _p: &serde_json::Value,
+        output: &Output,
+    ) -> Result<Vec<Artifact>, StageError> {
+        let Output::Sdf(f) = output else {
+            return Err(wrong_input("sdf"));
+        };
+        let png = super::render::sdf_preview(f, &ctx.node.id);
+        Ok(vec![Artifact::new(
+            super::simulate::member_dir(ctx).join("sdf.png"),
+            png,
+        )])
+    }
+    fn export_formats(&self) -> &'static [&'static str] {
+        &["vtk"]
+    }
+    fn export(
+        &self,
+        _ctx: &Ctx,
+        _p: &serde_json::Value,
+        output: &Output,
+        format: &str,
+    ) -> Result<Vec<Artifact>, StageError> {
+        let Output::Sdf(f) = output else {
+            return Err(wrong_input("sdf"));
+        };
+        fields_vtk(f, "sdf", format, "sdf")
+    }
+}

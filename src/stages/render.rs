@@ -1,0 +1,546 @@
+//! `render` and `report`: preview pictures of each variant and the run's summary (the paper's
+//! Fig. 7 composite, metric tables and plots), via [`crate::render`]; plus the preview pictures
+//! other kinds show as.
+
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+
+use super::{
+    Artifact, Ctx, Kind, Output, Port, PortMode, StageError, params_of, typed, wrong_input,
+};
+use crate::features::Database;
+use crate::field::Fields;
+use crate::params::{Invalid, check_range};
+use crate::render::{self, Camera, Chart, Image, Series, Style};
+use crate::selection::Selection;
+
+const RED: [u8; 3] = [220, 40, 40];
+const BLUE: [u8; 3] = [40, 80, 220];
+
+/// A picture kept raw so that `report` can compose it.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Picture {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// RGB bytes.
+    #[serde(with = "serde_bytes")]
+    pub rgb: Vec<u8>,
+}
+
+impl From<&Image> for Picture {
+    fn from(i: &Image) -> Self {
+        Picture {
+            width: i.width,
+            height: i.height,
+            rgb: i.rgb.clone(),
+        }
+    }
+}
+
+impl Picture {
+    fn image(&self) -> Image {
+        Image {
+            width: self.width,
+            height: self.height,
+            rgb: self.rgb.clone(),
+        }
+    }
+}
+
+/// What one variant's edit achieved, for the run's summary.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct VariantSummary {
+    /// Sweep coordinates of the variant (label, value).
+    pub coords: Vec<(String, String)>,
+    /// α.
+    pub alpha: f64,
+    /// Number of slices.
+    pub slices: usize,
+    /// `greedy` or `optimal`.
+    pub method: String,
+    /// `none` or `arrival`.
+    pub align: String,
+    /// Objective S of eq. 7.
+    pub objective: f64,
+    /// RMS shape error at the peak (m).
+    pub peak_error: f64,
+    /// RMS shape error at the best single instant (m).
+    pub simultaneous_error: f64,
+    /// Seam measure (m).
+    pub seam: f64,
+}
+
+/// Output of `render` and `report`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct ImageSet {
+    /// Encoded files: name and bytes.
+    pub files: Vec<(String, serde_bytes::ByteBuf)>,
+    /// Frame thumbnails (for the composite) and their labels.
+    pub thumbs: Vec<(String, Picture)>,
+    /// The variant's metrics (`render` only).
+    pub summary: Option<VariantSummary>,
+}
+
+/// Parameters of `render`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct RenderParams {
+    /// How many frames to preview, evenly spaced over the meshed frames (default 4).
+    pub frames: usize,
+    /// Picture width in pixels (default 480); height is 3/4 of it.
+    pub width: u32,
+    /// Camera; default: a 3/4 view from the front-right-above framing the tank.
+    pub camera: Option<Camera>,
+}
+
+impl Default for RenderParams {
+    fn default() -> Self {
+        RenderParams {
+            frames: 4,
+            width: 480,
+            camera: None,
+        }
+    }
+}
+
+/// The `render` kind.
+pub struct Render;
+
+impl Kind for Render {
+    fn name(&self) -> &'static str {
+        "render"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn ports(&self) -> &'static [Port] {
+        &[
+            Port {
+                name: "meshes",
+                kinds: &["mesh"],
+                mode: PortMode::Map,
+            },
+            Port {
+                name: "selection",
+                kinds: &["select"],
+                mode: PortMode::Map,
+            },
+        ]
+    }
+    fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid> {
+        typed::<RenderParams>(params, |p| {
+            check_range("frames", p.frames as f64, 1.0, 64.0)?;
+            check_range("width", p.width as f64, 64.0, 4096.0)
+        })
+    }
+    fn run(
+        &self,
+        ctx: &Ctx,
+        params: &serde_json::Value,
+        inputs: &[Vec<Arc<Output>>],
+    ) -> Result<Output, StageError> {
+        let p: RenderParams = params_of(params)?;
+        let Output::Meshes(seq) = &*inputs[0][0] else {
+            return Err(wrong_input("render"));
+        };
+        let Output::Selection(sel) = &*inputs[1][0] else {
+            return Err(wrong_input("render"));
+        };
+        let n = seq.meshes.len();
+        let picks: Vec<usize> = if n == 0 {
+            vec![]
+        } else {
+            let k = p.frames.min(n);
+            (0..k)
+                .map(|i| if k == 1 { n / 2 } else { i * (n - 1) / (k - 1) })
+                .collect()
+        };
+        let (w, h) = (p.width, p.width * 3 / 4);
+        let camera = p
+            .camera
+            .clone()
+            .unwrap_or_else(|| Camera::looking_at_box(seq.bounds.0, seq.bounds.1, w, h));
+        let mut files = Vec::new();
+        let mut thumbs = Vec::new();
+        let mut cells = Vec::new();
+        for &i in &picks {
+            let title = format!("t = {:.3} s", seq.times[i]);
+            let img = render::shade_mesh(&seq.meshes[i], &camera, Some(seq.bounds), &title);
+            files.push((
+                format!("frame_{:04}.png", seq.frames[i]),
+                serde_bytes::ByteBuf::from(img.to_png()),
+            ));
+            thumbs.push((title, Picture::from(&img)));
+            cells.push(img);
+        }
+        let labels: Vec<String> = thumbs.iter().map(|t| t.0.clone()).collect();
+        let sheet = render::compose_grid(&cells, cells.len().max(1), &[], &labels, &ctx.node.id);
+        files.push((
+            "contact_sheet.png".into(),
+            serde_bytes::ByteBuf::from(sheet.to_png()),
+        ));
+        let summary = VariantSummary {
+            coords: ctx.node.coords.clone(),
+            alpha: sel.alpha,
+            slices: sel.slices.len(),
+            method: format!("{:?}", sel.method).to_lowercase(),
+            align: format!("{:?}", sel.align).to_lowercase(),
+            objective: sel.objective,
+            peak_error: sel.metrics.peak_error,
+            simultaneous_error: sel.metrics.simultaneous_error,
+            seam: sel.metrics.seam,
+        };
+        Ok(Output::Images(Box::new(ImageSet {
+            files,
+            thumbs,
+            summary: Some(summary),
+        })))
+    }
+    fn artifacts(
+        &self,
+        ctx: &Ctx,
+        _p: &serde_json::Value,
+        output: &Output,
+    ) -> Result<Vec<Artifact>, StageError> {
+        let Output::Images(set) = output else {
+            return Err(wrong_input("render"));
+        };
+        let dir = std::path::PathBuf::from(&ctx.node.variant).join("preview");
+        Ok(set
+            .files
+            .iter()
+            .map(|(n, b)| Artifact::new(dir.join(n), b.to_vec()))
+            .collect())
+    }
+}
+
+/// The `report` kind: gathers every rendered variant.
+pub struct Report;
+
+impl Kind for Report {
+    fn name(&self) -> &'static str {
+        "report"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn ports(&self) -> &'static [Port] {
+        &[Port {
+            name: "renders",
+            kinds: &["render"],
+            mode: PortMode::All,
+        }]
+    }
+    fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid> {
+        typed::<super::NoParams>(params, |_| Ok(()))
+    }
+    fn run(
+        &self,
+        ctx: &Ctx,
+        _params: &serde_json::Value,
+        inputs: &[Vec<Arc<Output>>],
+    ) -> Result<Output, StageError> {
+        let mut rows = Vec::new();
+        let mut cells = Vec::new();
+        let mut row_labels = Vec::new();
+        let mut col_labels = Vec::new();
+        let mut columns = 0;
+        for (meta, out) in ctx.inputs[0].iter().zip(&inputs[0]) {
+            let Output::Images(set) = &**out else {
+                return Err(wrong_input("report"));
+            };
+            if let Some(s) = &set.summary {
+                rows.push(s.clone());
+            }
+            if columns == 0 {
+                columns = set.thumbs.len();
+                col_labels = set.thumbs.iter().map(|t| t.0.clone()).collect();
+            }
+            if set.thumbs.len() == columns && columns > 0 {
+                row_labels.push(
+                    meta.coords
+                        .iter()
+                        .map(|(l, v)| format!("{l}={v}"))
+                        .collect::<Vec<_>>()
+                        .join(" "),
+                );
+                cells.extend(set.thumbs.iter().map(|t| t.1.image()));
+            }
+        }
+        let mut files = Vec::new();
+        if columns > 0 {
+            let comp = render::compose_grid(
+                &cells,
+                columns,
+                &row_labels,
+                &col_labels,
+                "variants (rows) over time (columns)",
+            );
+            files.push((
+                "composite.png".into(),
+                serde_bytes::ByteBuf::from(comp.to_png()),
+            ));
+        }
+        files.push((
+            "metrics.csv".into(),
+            serde_bytes::ByteBuf::from(metrics_csv(&rows).into_bytes()),
+        ));
+        files.push((
+            "metrics.png".into(),
+            serde_bytes::ByteBuf::from(metrics_plot(&rows).to_png()),
+        ));
+        Ok(Output::Images(Box::new(ImageSet {
+            files,
+            thumbs: vec![],
+            summary: None,
+        })))
+    }
+    fn artifacts(
+        &self,
+        _ctx: &Ctx,
+        _p: &serde_json::Value,
+        output: &Output,
+    ) -> Result<Vec<Artifact>, StageError> {
+        let Output::Images(set) = output else {
+            return Err(wrong_input("report"));
+        };
+        Ok(set
+            .files
+            .iter()
+            .map(|(n, b)| Artifact::new(std::path::Path::new("summary").join(n), b.to_vec()))
+            .collect())
+    }
+}
+
+fn metrics_csv(rows: &[VariantSummary]) -> String {
+    let mut s = String::from(
+        "variant,alpha,slices,method,align,objective,peak_error,simultaneous_error,seam\n",
+    );
+    for r in rows {
+        let v: Vec<String> = r.coords.iter().map(|(l, v)| format!("{l}={v}")).collect();
+        s.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{}\n",
+            v.join(" "),
+            r.alpha,
+            r.slices,
+            r.method,
+            r.align,
+            r.objective,
+            r.peak_error,
+            r.simultaneous_error,
+            r.seam
+        ));
+    }
+    s
+}
+
+/// Shape error, simultaneous error and seam against α, one line per (slices, method, align).
+fn metrics_plot(rows: &[VariantSummary]) -> Image {
+    let palette = [
+        [220, 40, 40],
+        [40, 80, 220],
+        [40, 160, 60],
+        [200, 120, 20],
+        [140, 40, 180],
+        [20, 150, 160],
+    ];
+    let mut groups: Vec<(String, Vec<&VariantSummary>)> = Vec::new();
+    for r in rows {
+        let g = format!("L={} {} {}", r.slices, r.method, r.align);
+        match groups.iter_mut().find(|x| x.0 == g) {
+            Some(x) => x.1.push(r),
+            None => groups.push((g, vec![r])),
+        }
+    }
+    let panel = |title: &str, f: &dyn Fn(&VariantSummary) -> f64| {
+        let series = groups
+            .iter()
+            .enumerate()
+            .map(|(i, (name, rs))| {
+                let mut pts: Vec<(f64, f64)> = rs.iter().map(|r| (r.alpha, f(r))).collect();
+                pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+                Series {
+                    name: name.clone(),
+                    color: palette[i % palette.len()],
+                    points: pts,
+                    style: Style::LineMarkers,
+                }
+            })
+            .collect();
+        render::line_chart(&Chart {
+            title: title.into(),
+            x_label: "alpha".into(),
+            y_label: "m".into(),
+            series,
+            x_range: Some((0.0, 1.0)),
+            y_range: None,
+            vlines: vec![],
+            log_x: false,
+            log_y: false,
+            width: 480,
+            height: 320,
+        })
+    };
+    let cells = vec![
+        panel("shape error at the peak", &|r| r.peak_error),
+        panel("simultaneous shape error", &|r| r.simultaneous_error),
+        panel("seam measure", &|r| r.seam),
+    ];
+    render::compose_grid(&cells, 3, &[], &[], "edit quality against alpha")
+}
+
+/// The paper's Fig. 7 left: the target (red) and the chosen members' heights (blue) against z.
+pub fn selection_plot(sel: &Selection, title: &str) -> Vec<u8> {
+    let target: Vec<(f64, f64)> = sel.slices.iter().map(|s| (s.z, s.target)).collect();
+    let chosen: Vec<(f64, f64)> = sel.slices.iter().map(|s| (s.z, s.height)).collect();
+    let chart = Chart {
+        title: format!("{title}: target (red), chosen heights (blue)"),
+        x_label: "z (m)".into(),
+        y_label: "height at the section (m)".into(),
+        series: vec![
+            Series {
+                name: "target".into(),
+                color: RED,
+                points: target,
+                style: Style::Line,
+            },
+            Series {
+                name: "chosen".into(),
+                color: BLUE,
+                points: chosen,
+                style: Style::LineMarkers,
+            },
+        ],
+        x_range: None,
+        y_range: None,
+        vlines: sel.slices.iter().map(|s| (s.z, [200, 200, 200])).collect(),
+        log_x: false,
+        log_y: false,
+        width: 640,
+        height: 400,
+    };
+    render::line_chart(&chart).to_png()
+}
+
+/// H_n(a) of every member and the dissimilarity matrix as a heat map.
+pub fn database_plots(db: &Database) -> (Vec<u8>, Vec<u8>) {
+    let nx = db.grid.nx;
+    let n = db.members.len();
+    let series = (0..n)
+        .map(|m| {
+            let t = if n > 1 {
+                m as f64 / (n - 1) as f64
+            } else {
+                0.0
+            };
+            let color = [(40.0 + 180.0 * t) as u8, 80, (220.0 - 180.0 * t) as u8];
+            Series {
+                name: db.members[m].clone(),
+                color,
+                points: (0..nx)
+                    .map(|a| (db.grid.x(a), db.max_heights[m * nx + a] as f64))
+                    .collect(),
+                style: Style::Line,
+            }
+        })
+        .collect();
+    let chart = Chart {
+        title: "maximum wave height H_n(x), eq. 4".into(),
+        x_label: "x (m)".into(),
+        y_label: "H (m)".into(),
+        series,
+        x_range: None,
+        y_range: None,
+        vlines: vec![],
+        log_x: false,
+        log_y: false,
+        width: 720,
+        height: 420,
+    };
+    let labels: Vec<String> = (0..n).map(|i| i.to_string()).collect();
+    let heat = render::heatmap(
+        &db.dissimilarity,
+        n,
+        n,
+        "dissimilarity D (eq. 5), row = from",
+        &labels,
+        &labels,
+    );
+    (render::line_chart(&chart).to_png(), heat.to_png())
+}
+
+/// Particles of a few frames coloured by speed, walls grey.
+pub fn simulation_preview(sim: &crate::mps::Simulation, title: &str) -> Vec<u8> {
+    let n = sim.frames.len();
+    let picks: Vec<usize> = if n <= 4 {
+        (0..n).collect()
+    } else {
+        (0..4).map(|i| i * (n - 1) / 3).collect()
+    };
+    let walls: Vec<(f32, f32)> = sim
+        .boundary
+        .x
+        .iter()
+        .zip(&sim.boundary.y)
+        .map(|(&x, &y)| (x, y))
+        .collect();
+    let vmax = (2.0 * 9.81 * sim.tank[1]).sqrt() as f32;
+    let mut cells = Vec::new();
+    let mut labels = Vec::new();
+    for &f in &picks {
+        let fr = &sim.frames[f];
+        let pts: Vec<(f32, f32, f32)> = (0..fr.x.len())
+            .map(|i| {
+                (
+                    fr.x[i],
+                    fr.y[i],
+                    (fr.vx[i] * fr.vx[i] + fr.vy[i] * fr.vy[i]).sqrt(),
+                )
+            })
+            .collect();
+        let label = format!("t = {:.2} s", fr.time);
+        let lo = -3.0 * sim.l0;
+        let hi = [sim.tank[0] + 3.0 * sim.l0, sim.tank[1] + 3.0 * sim.l0];
+        cells.push(render::particles(
+            &pts,
+            (0.0, vmax),
+            ([lo, lo], hi),
+            &walls,
+            &label,
+            420,
+        ));
+        labels.push(label);
+    }
+    render::compose_grid(
+        &cells,
+        2,
+        &[],
+        &[],
+        &format!("{title}: speed (0 to sqrt(2 g H))"),
+    )
+    .to_png()
+}
+
+/// The signed distance field of the middle frame.
+pub fn sdf_preview(f: &Fields, title: &str) -> Vec<u8> {
+    if f.frames() == 0 {
+        return Image::new(64, 64, [255, 255, 255]).to_png();
+    }
+    let t = f.frames() / 2;
+    let band = f
+        .frame(t)
+        .iter()
+        .fold(0.0f32, |m, v| m.max(v.abs()))
+        .max(1e-6);
+    render::field(
+        &f.grid,
+        f.frame(t),
+        (-band, band),
+        &format!("{title} t = {:.2} s", f.times[t]),
+        true,
+    )
+    .to_png()
+}

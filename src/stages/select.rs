@@ -1,0 +1,110 @@
+//! `select`: the user's edit (METHOD.md §4, eqs. 6–8), via [`crate::selection`].
+
+use std::sync::Arc;
+
+use super::{
+    Artifact, Ctx, Kind, Output, Port, PortMode, StageError, params_of, typed, wrong_input,
+};
+use crate::params::Invalid;
+use crate::selection::{self, Inputs, SelectParams};
+
+/// The `select` kind.
+pub struct Select;
+
+impl Kind for Select {
+    fn name(&self) -> &'static str {
+        "select"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn ports(&self) -> &'static [Port] {
+        &[Port {
+            name: "database",
+            kinds: &["features"],
+            mode: PortMode::Map,
+        }]
+    }
+    fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid> {
+        typed::<SelectParams>(params, |p| p.validate())
+    }
+    fn run(
+        &self,
+        _ctx: &Ctx,
+        params: &serde_json::Value,
+        inputs: &[Vec<Arc<Output>>],
+    ) -> Result<Output, StageError> {
+        let p: SelectParams = params_of(params)?;
+        let Output::Database(db) = &*inputs[0][0] else {
+            return Err(wrong_input("select"));
+        };
+        let g = db.grid;
+        let Some(section) = db.section(p.section) else {
+            return Err(StageError(format!(
+                "section = {} lies outside the grid, which spans x in [{}, {}]: choose a cross-section inside it",
+                p.section,
+                g.x(0),
+                g.x(g.nx.saturating_sub(1))
+            )));
+        };
+        let inputs = Inputs {
+            section_heights: &section.max_heights,
+            dissimilarity: &db.dissimilarity,
+            times: &db.times,
+            section_series: &section.series,
+            heights: &db.heights,
+            nx: g.nx,
+        };
+        let sel = selection::select(&p, &inputs).map_err(|e| StageError(e.to_string()))?;
+        Ok(Output::Selection(Box::new(sel)))
+    }
+    fn artifacts(
+        &self,
+        ctx: &Ctx,
+        _p: &serde_json::Value,
+        output: &Output,
+    ) -> Result<Vec<Artifact>, StageError> {
+        let Output::Selection(sel) = output else {
+            return Err(wrong_input("select"));
+        };
+        let dir = std::path::PathBuf::from(&ctx.node.variant);
+        Ok(vec![
+            Artifact::new(
+                dir.join("selection.json"),
+                serde_json::to_vec_pretty(&selection::to_json(sel)).expect("json"),
+            ),
+            Artifact::new(dir.join("selection.csv"), selection::slices_csv(sel)),
+            Artifact::new(
+                dir.join("selection.png"),
+                super::render::selection_plot(sel, &ctx.node.id),
+            ),
+        ])
+    }
+    fn export_formats(&self) -> &'static [&'static str] {
+        &["json", "csv"]
+    }
+    fn export(
+        &self,
+        _ctx: &Ctx,
+        _p: &serde_json::Value,
+        output: &Output,
+        format: &str,
+    ) -> Result<Vec<Artifact>, StageError> {
+        let Output::Selection(sel) = output else {
+            return Err(wrong_input("select"));
+        };
+        match format {
+            "json" => Ok(vec![Artifact::new(
+                "selection.json",
+                serde_json::to_vec_pretty(&selection::to_json(sel)).expect("json"),
+            )]),
+            "csv" => Ok(vec![Artifact::new(
+                "selection.csv",
+                selection::slices_csv(sel),
+            )]),
+            _ => Err(StageError(format!(
+                "kind `select` exports `json` or `csv`, not `{format}`"
+            ))),
+        }
+    }
+}

@@ -1,0 +1,163 @@
+//! Shared helpers of the integration tests: a temporary work directory with a pipeline file,
+//! and the binary run inside it.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use std::process::Command;
+
+/// A small but complete pipeline: two members of a dam break onto still water, a few frames.
+pub const TINY: &str = r#"
+[pipeline]
+name = "tiny"
+output = "out/tiny"
+
+[stages.simulate]
+kind = "simulate"
+l0 = 0.02
+duration = 0.24
+frames = 6
+tank = { length = 0.6, height = 0.3 }
+column = { width = 0.12, height = { sweep = [0.1, 0.14] } }
+still_water = { depth = 0.04 }
+
+[stages.grid]
+kind = "grid"
+inputs = ["simulate"]
+
+[stages.features]
+kind = "features"
+inputs = ["grid"]
+
+[stages.sdf]
+kind = "sdf"
+inputs = ["grid"]
+band = 3.0
+
+[stages.select]
+kind = "select"
+inputs = ["features"]
+section = 0.25
+width = 0.3
+slices = 4
+target = { points = [[0.0, 0.06], [0.3, 0.1]] }
+alpha = { sweep = [1.0, 0.4] }
+
+[stages.mesh]
+kind = "mesh"
+inputs = ["select", "sdf"]
+z_cells = 2
+
+[stages.render]
+kind = "render"
+inputs = ["mesh", "select"]
+frames = 2
+width = 160
+
+[stages.report]
+kind = "report"
+inputs = ["render"]
+"#;
+
+/// One row of `run --json`.
+#[derive(Debug, Clone, serde::Deserialize)]
+pub struct NodeRow {
+    pub id: String,
+    pub stage: String,
+    pub kind: String,
+    pub key: Option<String>,
+    pub digest: Option<String>,
+    pub status: String,
+    pub seconds: f64,
+    pub bytes: u64,
+}
+
+/// Parses the `nodes` of `run --json`.
+pub fn parse_nodes(stdout: &[u8]) -> Vec<NodeRow> {
+    let v: serde_json::Value = serde_json::from_slice(stdout)
+        .unwrap_or_else(|e| panic!("not JSON ({e}): {}", String::from_utf8_lossy(stdout)));
+    serde_json::from_value(v["nodes"].clone()).unwrap()
+}
+
+/// A temporary directory holding `p.toml`; the binary runs with it as working directory and
+/// `./cache` as its cache.
+pub struct Env {
+    pub dir: tempfile::TempDir,
+}
+
+impl Env {
+    pub fn new(pipeline: &str) -> Env {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("p.toml"), pipeline).unwrap();
+        Env { dir }
+    }
+
+    pub fn command(&self, args: &[&str]) -> Command {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_wavedb"));
+        c.args(args)
+            .current_dir(self.dir.path())
+            .env_remove("WAVEDB_CACHE")
+            .env_remove("WAVEDB_LOG");
+        c
+    }
+
+    pub fn wavedb(&self, args: &[&str]) -> std::process::Output {
+        self.command(args).output().unwrap()
+    }
+
+    /// `run p.toml --json` plus `extra`; asserts success.
+    pub fn run_ok(&self, extra: &[&str]) -> Vec<NodeRow> {
+        let mut args = vec!["run", "p.toml", "--json"];
+        args.extend_from_slice(extra);
+        let out = self.wavedb(&args);
+        assert!(
+            out.status.success(),
+            "run failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        parse_nodes(&out.stdout)
+    }
+
+    /// Ids of the nodes a run computed.
+    pub fn ran(&self, extra: &[&str]) -> Vec<String> {
+        self.run_ok(extra)
+            .into_iter()
+            .filter(|n| n.status == "ran")
+            .map(|n| n.id)
+            .collect()
+    }
+
+    /// Node id → key from `plan --json` of `file`.
+    pub fn plan_keys(&self, file: &str) -> std::collections::BTreeMap<String, String> {
+        let out = self.wavedb(&["plan", file, "--json"]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|r| {
+                (
+                    r["id"].as_str().unwrap().to_string(),
+                    r["key"].as_str().unwrap_or("").to_string(),
+                )
+            })
+            .collect()
+    }
+
+    pub fn blob_files(&self) -> Vec<PathBuf> {
+        let mut out = Vec::new();
+        let root = self.dir.path().join("cache/blobs");
+        if let Ok(rd) = std::fs::read_dir(&root) {
+            for d in rd.flatten() {
+                for f in std::fs::read_dir(d.path()).unwrap().flatten() {
+                    out.push(f.path());
+                }
+            }
+        }
+        out.sort();
+        out
+    }
+}

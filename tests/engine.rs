@@ -1,0 +1,444 @@
+//! Engine behaviour through the binary: incremental recompute asserted through the log of
+//! executed nodes, early cutoff, corruption, crashes, concurrency, determinism, bad input.
+
+mod common;
+
+use common::{Env, TINY};
+
+#[test]
+fn rerun_computes_nothing() {
+    let env = Env::new(TINY);
+    let first = env.run_ok(&[]);
+    assert!(first.iter().all(|n| n.status == "ran"), "{first:?}");
+    let ids: Vec<&str> = first.iter().map(|n| n.id.as_str()).collect();
+    for want in [
+        "simulate[column_height=0.1]",
+        "simulate[column_height=0.14]",
+        "features",
+        "select[alpha=1]",
+        "select[alpha=0.4]",
+        "report",
+    ] {
+        assert!(ids.contains(&want), "{want} missing from {ids:?}");
+    }
+    let second = env.run_ok(&[]);
+    assert!(second.iter().all(|n| n.status == "hit"), "{second:?}");
+    assert_eq!(digests(&first), digests(&second));
+}
+
+#[test]
+fn alpha_change_reruns_only_select_and_downstream() {
+    let env = Env::new(TINY);
+    env.run_ok(&[]);
+    let ran = env.ran(&["--set", "stages.select.alpha=0.55"]);
+    assert_eq!(
+        ran,
+        [
+            "select[alpha=0.55]",
+            "mesh[alpha=0.55]",
+            "render[alpha=0.55]",
+            "report"
+        ]
+    );
+    // The section, the target and the slice count are edits too.
+    let ran = env.ran(&["--set", "stages.select.section=0.3"]);
+    assert_eq!(
+        ran.iter().filter(|r| r.starts_with("select")).count(),
+        2,
+        "{ran:?}"
+    );
+    assert!(
+        ran.iter()
+            .all(|r| !r.starts_with("simulate") && !r.starts_with("sdf") && r != "features"),
+        "{ran:?}"
+    );
+}
+
+#[test]
+fn changing_one_member_reruns_only_its_chain_and_the_gathers() {
+    let env = Env::new(TINY);
+    env.run_ok(&[]);
+    let ran = env.ran(&[
+        "--set",
+        "stages.simulate.column.height={ sweep = [0.1, 0.15] }",
+    ]);
+    assert!(
+        ran.contains(&"simulate[column_height=0.15]".to_string()),
+        "{ran:?}"
+    );
+    assert!(
+        ran.contains(&"sdf[column_height=0.15]".to_string()),
+        "{ran:?}"
+    );
+    assert!(ran.contains(&"features".to_string()), "{ran:?}");
+    for r in &ran {
+        assert!(
+            !r.contains("column_height=0.1]"),
+            "the unchanged member reran: {ran:?}"
+        );
+    }
+}
+
+#[test]
+fn file_format_change_stops_at_mesh() {
+    let env = Env::new(TINY);
+    env.run_ok(&[]);
+    // Meshes are identical whatever file format shows them: early cutoff after `mesh`.
+    let ran = env.ran(&["--set", "stages.mesh.format=\"obj\""]);
+    assert_eq!(ran, ["mesh[alpha=1]", "mesh[alpha=0.4]"]);
+    assert!(
+        env.dir
+            .path()
+            .join("out/tiny/alpha-1/meshes/frame_0000.obj")
+            .is_file()
+    );
+}
+
+#[test]
+fn plan_says_why() {
+    let env = Env::new(TINY);
+    env.run_ok(&[]);
+    let out = env.wavedb(&[
+        "plan",
+        "p.toml",
+        "--json",
+        "--set",
+        "stages.select.alpha=0.5",
+    ]);
+    assert!(out.status.success());
+    let rows: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rows = rows.as_array().unwrap();
+    let sel = rows
+        .iter()
+        .find(|r| r["id"] == "select[alpha=0.5]")
+        .unwrap();
+    assert_eq!(sel["status"], "run");
+    assert!(sel["reason"].as_str().unwrap().contains("alpha"), "{sel}");
+    let mesh = rows.iter().find(|r| r["id"] == "mesh[alpha=0.5]").unwrap();
+    assert!(
+        mesh["reason"]
+            .as_str()
+            .unwrap()
+            .contains("select[alpha=0.5]"),
+        "{mesh}"
+    );
+    assert!(
+        rows.iter()
+            .filter(|r| r["stage"] == "simulate")
+            .all(|r| r["status"] == "cached")
+    );
+}
+
+#[test]
+fn reformatted_pipeline_has_the_same_keys() {
+    let env = Env::new(TINY);
+    env.run_ok(&[]);
+    let a = env.plan_keys("p.toml");
+    assert!(
+        a.values().all(|k| !k.is_empty()),
+        "a cached pipeline has every key: {a:?}"
+    );
+    // Same content: keys reordered, numbers written differently, comments added.
+    let other = TINY
+        .replace(
+            "alpha = { sweep = [1.0, 0.4] }",
+            "alpha = { sweep = [1.00, 4e-1] } # edited",
+        )
+        .replace("band = 3.0", "band = 3");
+    std::fs::write(env.dir.path().join("q.toml"), other).unwrap();
+    assert_eq!(a, env.plan_keys("q.toml"));
+    let changed = TINY.replace("band = 3.0", "band = 3.5");
+    std::fs::write(env.dir.path().join("r.toml"), changed).unwrap();
+    let c = env.plan_keys("r.toml");
+    assert_ne!(a["sdf[column_height=0.1]"], c["sdf[column_height=0.1]"]);
+    assert_eq!(
+        a["simulate[column_height=0.1]"],
+        c["simulate[column_height=0.1]"]
+    );
+}
+
+#[test]
+fn damaged_blob_is_detected_and_recomputed() {
+    let env = Env::new(TINY);
+    let first = env.run_ok(&[]);
+    // Damage every blob: truncate one half, flip a byte in the other half.
+    let blobs = env.blob_files();
+    assert!(!blobs.is_empty());
+    for (i, b) in blobs.iter().enumerate() {
+        let mut bytes = std::fs::read(b).unwrap();
+        if i % 2 == 0 {
+            bytes.truncate(bytes.len() / 2);
+        } else {
+            let mid = bytes.len() / 2;
+            bytes[mid] ^= 0x55;
+        }
+        std::fs::write(b, bytes).unwrap();
+    }
+    let v = env.wavedb(&["cache", "verify"]);
+    assert_eq!(
+        v.status.code(),
+        Some(1),
+        "verify must fail: {}",
+        String::from_utf8_lossy(&v.stdout)
+    );
+    let out = env.wavedb(&["run", "p.toml", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let again = common::parse_nodes(&out.stdout);
+    assert_eq!(
+        digests(&first),
+        digests(&again),
+        "recomputed outputs equal the originals"
+    );
+    assert!(again.iter().any(|n| n.status == "ran"));
+    let v = env.wavedb(&["cache", "verify"]);
+    assert_eq!(
+        v.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&v.stdout)
+    );
+}
+
+#[test]
+fn killed_run_leaves_a_consistent_cache() {
+    let env = Env::new(TINY);
+    for delay_ms in [150u64, 400, 900] {
+        let mut child = env.command(&["run", "p.toml", "-q"]).spawn().unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(delay_ms));
+        let _ = child.kill(); // SIGKILL
+        let _ = child.wait();
+        let v = env.wavedb(&["cache", "verify"]);
+        assert_eq!(
+            v.status.code(),
+            Some(0),
+            "after kill at {delay_ms} ms: {}",
+            String::from_utf8_lossy(&v.stdout)
+        );
+    }
+    let nodes = env.run_ok(&[]);
+    assert!(nodes.iter().all(|n| n.status != "failed"));
+    let fresh = Env::new(TINY);
+    assert_eq!(digests(&nodes), digests(&fresh.run_ok(&[])));
+}
+
+#[test]
+fn two_processes_share_one_cache() {
+    let env = Env::new(TINY);
+    let a = env
+        .command(&["run", "p.toml", "--json", "-q"])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let b = env
+        .command(&["run", "p.toml", "--json", "-q"])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (a, b) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
+    assert!(a.status.success() && b.status.success());
+    let (na, nb) = (
+        common::parse_nodes(&a.stdout),
+        common::parse_nodes(&b.stdout),
+    );
+    assert_eq!(digests(&na), digests(&nb));
+    // Every stored node was computed by exactly one of the two (ephemeral `grid` nodes may be
+    // recomputed by the reader that needs them, which is allowed).
+    for (x, y) in na.iter().zip(&nb) {
+        if x.kind != "grid" {
+            assert!(
+                !(x.status == "ran" && y.status == "ran"),
+                "{} computed twice",
+                x.id
+            );
+            assert!(
+                x.status == "ran" || y.status == "ran" || x.status == "hit",
+                "{x:?} {y:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn thread_count_does_not_change_any_digest() {
+    let one = Env::new(TINY);
+    let two = Env::new(TINY);
+    let a = one.run_ok(&["--jobs", "1"]);
+    let b = two.run_ok(&["--jobs", "2"]);
+    assert_eq!(digests(&a), digests(&b));
+    let keys = |v: &[common::NodeRow]| v.iter().map(|n| n.key.clone()).collect::<Vec<_>>();
+    assert_eq!(keys(&a), keys(&b));
+}
+
+#[test]
+fn single_node_entry_point_needs_cached_inputs() {
+    let env = Env::new(TINY);
+    let out = env.wavedb(&["run", "p.toml", "--node", "features", "--json"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not in the cache"));
+    let ok = env.wavedb(&[
+        "run",
+        "p.toml",
+        "--node",
+        "simulate[column_height=0.1]",
+        "--json",
+    ]);
+    assert!(ok.status.success());
+    let nodes = common::parse_nodes(&ok.stdout);
+    assert_eq!(nodes.len(), 1);
+    assert_eq!(nodes[0].status, "ran");
+    let bad = env.wavedb(&["run", "p.toml", "--node", "simulate[column_height=9]"]);
+    assert_eq!(bad.status.code(), Some(2));
+}
+
+#[test]
+fn failing_node_stores_nothing_and_others_finish() {
+    let env = Env::new(TINY);
+    // A section outside the grid fails `select` at run time; the database still completes.
+    let out = env.wavedb(&[
+        "run",
+        "p.toml",
+        "--json",
+        "--set",
+        "stages.select.section=5.0",
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let nodes = common::parse_nodes(&out.stdout);
+    let failed: Vec<&str> = nodes
+        .iter()
+        .filter(|n| n.status == "failed")
+        .map(|n| n.id.as_str())
+        .collect();
+    assert!(
+        failed.contains(&"select[alpha=1]") && failed.contains(&"report"),
+        "{failed:?}"
+    );
+    assert!(
+        nodes
+            .iter()
+            .filter(|n| n.stage == "sdf")
+            .all(|n| n.status == "ran")
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("outside the grid"), "{err}");
+    // Nothing was stored for it: a plan still wants to run it.
+    let plan = env.wavedb(&[
+        "plan",
+        "p.toml",
+        "--json",
+        "--set",
+        "stages.select.section=5.0",
+    ]);
+    let rows: serde_json::Value = serde_json::from_slice(&plan.stdout).unwrap();
+    assert!(
+        rows.as_array()
+            .unwrap()
+            .iter()
+            .any(|r| r["id"] == "select[alpha=1]" && r["status"] == "run")
+    );
+}
+
+#[test]
+fn bad_input_exits_2_and_names_the_place() {
+    let env = Env::new(TINY);
+    // Each case replaces the `alpha` line of the select stage.
+    let cases: &[(&str, &str, &[&str])] = &[
+        (
+            "alpah = 0.5",
+            "p.toml:",
+            &["unknown field `alpah`", "alpha"],
+        ),
+        ("alpha = \"high\"", "stages.select.alpha", &["invalid type"]),
+        ("alpha = 1.5", "stages.select.alpha", &["[0, 1]"]),
+        (
+            "alpha = { sweep = [] }",
+            "stages.select.alpha.sweep",
+            &["empty sweep"],
+        ),
+        ("alpha = nan", "stages.select.alpha", &["finite"]),
+        ("alpha = 0.5\nkind = \"selct\"", "toml", &["duplicate key"]),
+    ];
+    for (line, place, words) in cases {
+        let src = TINY.replace("alpha = { sweep = [1.0, 0.4] }", line);
+        std::fs::write(env.dir.path().join("bad.toml"), &src).unwrap();
+        let out = env.wavedb(&["run", "bad.toml"]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{line}: {err}");
+        assert!(err.contains(place), "{line}: `{place}` not in: {err}");
+        for w in *words {
+            assert!(err.contains(w), "{line}: `{w}` not in: {err}");
+        }
+        assert!(
+            !err.contains("panicked") && !err.contains("RUST_BACKTRACE"),
+            "{err}"
+        );
+    }
+    let src = TINY.replace("kind = \"select\"", "kind = \"selct\"");
+    std::fs::write(env.dir.path().join("bad.toml"), &src).unwrap();
+    let out = env.wavedb(&["run", "bad.toml"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        err.contains("stages.select.kind")
+            && err.contains("unknown kind `selct`")
+            && err.contains("select"),
+        "{err}"
+    );
+    assert!(
+        !env.dir.path().join("cache/actions").exists() || env.blob_files().is_empty(),
+        "nothing computed"
+    );
+    for (args, word) in [
+        (vec!["run", "missing.toml"], "cannot read"),
+        (
+            vec!["run", "p.toml", "--set", "stages.nope.x=1"],
+            "no stage named `nope`",
+        ),
+        (
+            vec!["run", "p.toml", "--set", "pipeline.output=\"../escape\""],
+            "without `..`",
+        ),
+        (vec!["run", "p.toml", "--target", "nope"], "no such stage"),
+        (
+            vec!["run", "p.toml", "--cache-dir", "/proc/forbidden"],
+            "cache directory",
+        ),
+    ] {
+        let out = env.wavedb(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(word), "{args:?}: `{word}` not in {err}");
+    }
+    std::fs::write(env.dir.path().join("cyc.toml"), "[pipeline]\nname = \"c\"\n[stages.a]\nkind = \"grid\"\ninputs = [\"b\"]\n[stages.b]\nkind = \"grid\"\ninputs = [\"a\"]\n").unwrap();
+    let out = env.wavedb(&["run", "cyc.toml"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cycle"));
+}
+
+#[test]
+fn gc_keeps_what_a_pipeline_reaches() {
+    let env = Env::new(TINY);
+    env.run_ok(&[]);
+    env.run_ok(&["--set", "stages.select.alpha=0.55"]);
+    let out = env.wavedb(&["cache", "gc", "--pipeline", "p.toml"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let again = env.run_ok(&[]);
+    assert!(again.iter().all(|n| n.status == "hit"), "{again:?}");
+    let ran = env.ran(&["--set", "stages.select.alpha=0.55"]);
+    assert!(
+        ran.contains(&"select[alpha=0.55]".to_string()),
+        "the other variant was collected: {ran:?}"
+    );
+    assert_eq!(env.wavedb(&["cache", "verify"]).status.code(), Some(0));
+}
+
+fn digests(v: &[common::NodeRow]) -> Vec<(String, Option<String>)> {
+    v.iter().map(|n| (n.id.clone(), n.digest.clone())).collect()
+}
