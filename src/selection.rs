@@ -441,27 +441,13 @@ fn check_inputs(inputs: &Inputs) -> Result<usize, SelectError> {
         n.checked_mul(nt).and_then(|x| x.checked_mul(inputs.nx)),
         "members × frames × columns",
     )?;
-    let finite = |what: &str, values: &mut dyn Iterator<Item = f64>| match values
-        .enumerate()
-        .find(|(_, v)| !v.is_finite())
-    {
-        Some((index, value)) => Err(SelectError::NonFinite {
-            what: what.to_string(),
-            index,
-            value,
-        }),
-        None => Ok(()),
-    };
-    finite(
-        "section_heights",
-        &mut inputs.section_heights.iter().copied(),
-    )?;
-    finite("dissimilarity", &mut inputs.dissimilarity.iter().copied())?;
-    finite("times", &mut inputs.times.iter().copied())?;
+    check_finite("section_heights", inputs.section_heights)?;
+    check_finite("dissimilarity", inputs.dissimilarity)?;
+    check_finite("times", inputs.times)?;
     for (m, s) in inputs.section_series.iter().enumerate() {
-        finite(&format!("section_series[{m}]"), &mut s.iter().copied())?;
+        check_finite(&format!("section_series[{m}]"), s)?;
     }
-    finite("heights", &mut inputs.heights.iter().map(|&h| h as f64))?;
+    check_finite("heights", inputs.heights)?;
     if let Some(index) = (1..nt).find(|&f| inputs.times[f] <= inputs.times[f - 1]) {
         return Err(SelectError::TimesNotIncreasing {
             index,
@@ -470,6 +456,36 @@ fn check_inputs(inputs: &Inputs) -> Result<usize, SelectError> {
         });
     }
     Ok(n)
+}
+
+/// Values whose finiteness [`check_finite`] can test.
+trait Finite: Copy + Into<f64> {
+    fn finite(self) -> bool;
+}
+impl Finite for f64 {
+    fn finite(self) -> bool {
+        self.is_finite()
+    }
+}
+impl Finite for f32 {
+    fn finite(self) -> bool {
+        self.is_finite()
+    }
+}
+
+/// Fails with the first non-finite value of `values`. The first pass is a branch-free fold the
+/// compiler vectorises (clean inputs are the rule and the height fields are large); only a
+/// failure pays for locating the value.
+fn check_finite<T: Finite>(what: &str, values: &[T]) -> Result<(), SelectError> {
+    if values.iter().fold(true, |ok, &v| ok & v.finite()) {
+        return Ok(());
+    }
+    let index = values.iter().position(|&v| !v.finite()).unwrap_or(0);
+    Err(SelectError::NonFinite {
+        what: what.to_string(),
+        index,
+        value: values.get(index).map_or(f64::NAN, |&v| v.into()),
+    })
 }
 
 /// The selection as JSON for reports and plots: `slices: [{z, target, member, height,

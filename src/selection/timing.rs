@@ -174,11 +174,7 @@ pub fn metrics(inputs: &Inputs, assignment: &[usize], targets: &[f64], shifts: &
                     if assignment[i] == assignment[i + 1] && frames[i] == frames[i + 1] {
                         continue;
                     }
-                    sum += row(i)
-                        .iter()
-                        .zip(row(i + 1))
-                        .map(|(&a, &b)| (a as f64 - b as f64).abs())
-                        .sum::<f64>();
+                    sum += abs_diff_sum(row(i), row(i + 1));
                 }
                 sum
             })
@@ -194,9 +190,45 @@ pub fn metrics(inputs: &Inputs, assignment: &[usize], targets: &[f64], shifts: &
     }
 }
 
+/// `Σ_a |x_a - y_a|` in f64. Eight accumulators in a fixed order break the add chain so the
+/// loop vectorises; the order does not depend on anything but the length, so results are
+/// reproducible.
+fn abs_diff_sum(x: &[f32], y: &[f32]) -> f64 {
+    const LANES: usize = 8;
+    let mut acc = [0.0f64; LANES];
+    let xs = x.chunks_exact(LANES);
+    let ys = y.chunks_exact(LANES);
+    let tail: f64 = xs
+        .remainder()
+        .iter()
+        .zip(ys.remainder())
+        .map(|(&a, &b)| (a as f64 - b as f64).abs())
+        .sum();
+    for (a, b) in xs.zip(ys) {
+        for k in 0..LANES {
+            acc[k] += (a[k] as f64 - b[k] as f64).abs();
+        }
+    }
+    acc.iter().sum::<f64>() + tail
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn abs_diff_sum_matches_a_plain_sum() {
+        for len in [0, 3, 8, 13, 64] {
+            let x: Vec<f32> = (0..len).map(|i| (i as f32 * 0.37).sin()).collect();
+            let y: Vec<f32> = (0..len).map(|i| (i as f32 * 0.11).cos()).collect();
+            let plain: f64 = x
+                .iter()
+                .zip(&y)
+                .map(|(&a, &b)| (a as f64 - b as f64).abs())
+                .sum();
+            assert!((abs_diff_sum(&x, &y) - plain).abs() < 1e-12, "{len}");
+        }
+    }
 
     #[test]
     fn member_time_picks_the_nearest_frame_and_clamps() {
