@@ -383,7 +383,8 @@ mod tests {
     #[test]
     fn greedy_fills_outward_using_the_neighbour_on_the_fixed_side() {
         // 3 members, 3 slices, k = 1. S_h favours member 2 at slice 1, member 0 at slices 0, 2.
-        // Member 1 is similar to 2 (from 1's side); member 0 is not.
+        // Member 2 seen from member 1 is similar (D_12 = 0.1), but not the other way round
+        // (D_21 = 0.9): eq. 8 looks from the candidate, D_{n, d(j')}, so member 1 can follow 2.
         let shape = [
             0.9, 0.0, 0.9, // member 0
             0.5, 0.5, 0.5, // member 1
@@ -392,7 +393,7 @@ mod tests {
         let d = [
             0.0, 1.0, 1.0, //
             1.0, 0.0, 0.1, //
-            1.0, 0.1, 0.0, //
+            1.0, 0.9, 0.0, //
         ];
         // α = 0.5: slice 0 candidates: m0 0.45 + 0.5·0 = 0.45, m1 0.25 + 0.5·0.99 = 0.745,
         // m2 0 + 0.5 = 0.5 → member 1 on both sides.
