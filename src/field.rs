@@ -2,8 +2,18 @@
 //!
 //! All members of a database are gridded onto the same [`Grid2`], so fields can be compared
 //! sample by sample (eq. 3, eq. 5).
+//!
+//! Submodules hold the kernels that make and read such fields: [`grid`] splats particles into
+//! a normalised density (eq. 3), [`height`] extracts the water surface height per column (the
+//! input of eq. 4), [`sdf`] turns a density frame into a signed distance field (§5) and [`vtk`]
+//! writes a frame for inspection in ParaView.
 
 use serde::{Deserialize, Serialize};
+
+pub mod grid;
+pub mod height;
+pub mod sdf;
+pub mod vtk;
 
 /// A regular 2D grid of samples at `origin + (i * cell, j * cell)`, `0 <= i < nx`, `0 <= j < ny`
 /// (x = travel direction, y = up). Samples are node-centred: the grid spans

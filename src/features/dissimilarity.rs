@@ -1,0 +1,297 @@
+//! The dissimilarity between members, eq. 5 of METHOD.md §3, computed exactly and fast.
+//!
+//! `D'_ij = Σ_t Σ_x (V_i(x,t) - V_j(x,t))²` is summed directly, in f64, over the differences:
+//! the shortcut `|V_i|² + |V_j|² - 2 V_i·V_j` cancels catastrophically when two members are
+//! nearly equal (the case that matters most when choosing similar neighbours), the direct sum
+//! has no cancellation at all. It costs the same number of operations as the Gram matrix.
+//!
+//! # Blocking and determinism
+//! The flat sample range (all frames) is cut into chunks whose size depends only on the data
+//! size (never on the thread count); chunks run in parallel and each yields its partial
+//! `D'` upper triangle; partials are added in chunk order. Inside a chunk, tiles of [`TILE`]
+//! samples of every member stay in cache while all pairs are visited, so the data is read from
+//! memory once per chunk rather than once per pair. A tile sum uses 8 f64 lanes reduced in a
+//! fixed tree. The result is therefore bit-identical for any thread count.
+//!
+//! # Sparsity
+//! Air is exactly 0, and a large part of every tank is air in every frame. A tile that is all
+//! zero in member `i` contributes `Σ V_j²` over the tile, which is computed once per member and
+//! tile; since `(0 - v)² = v²` exactly and the lane structure is the same, this shortcut gives
+//! the bit-identical value of the direct sum (test `zero_tile_shortcut_is_bit_identical`).
+
+use rayon::prelude::*;
+
+/// Samples per tile: one tile of 100 members (200 KB) stays in L2 while all pairs are visited.
+pub const TILE: usize = 512;
+/// Minimum samples per parallel chunk.
+const MIN_CHUNK: usize = 64 * TILE;
+/// Upper bound on the number of chunks, which bounds the memory of the partial sums.
+const MAX_CHUNKS: usize = 256;
+/// f64 lanes of a tile sum.
+const LANES: usize = 8;
+
+/// Reduces the lanes in a fixed tree.
+fn reduce(acc: [f64; LANES]) -> f64 {
+    ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
+}
+
+/// `Σ (a - b)²` in f64 with the fixed lane structure.
+fn sum_sq_diff(a: &[f32], b: &[f32]) -> f64 {
+    let mut acc = [0.0f64; LANES];
+    let (ca, cb) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for k in 0..LANES {
+            let d = x[k] as f64 - y[k] as f64;
+            acc[k] += d * d;
+        }
+    }
+    for k in 0..ra.len().min(rb.len()) {
+        let d = ra[k] as f64 - rb[k] as f64;
+        acc[k] += d * d;
+    }
+    reduce(acc)
+}
+
+/// `Σ (0 - b)²`, bit-identical to `sum_sq_diff(zeros, b)`.
+fn sum_sq(b: &[f32]) -> f64 {
+    let mut acc = [0.0f64; LANES];
+    let cb = b.chunks_exact(LANES);
+    let rb = cb.remainder();
+    for y in cb {
+        for k in 0..LANES {
+            let d = 0.0 - y[k] as f64;
+            acc[k] += d * d;
+        }
+    }
+    for k in 0..rb.len() {
+        let d = 0.0 - rb[k] as f64;
+        acc[k] += d * d;
+    }
+    reduce(acc)
+}
+
+/// Index of pair `i < j` in the packed upper triangle of an `n × n` matrix.
+fn pair_index(n: usize, i: usize, j: usize) -> usize {
+    i * n - i * (i + 1) / 2 + (j - i - 1)
+}
+
+/// Packed upper-triangle partial sums of one chunk `[lo, hi)` of samples.
+fn chunk_partial(members: &[&[f32]], lo: usize, hi: usize, zero: bool) -> Vec<f64> {
+    let n = members.len();
+    let mut out = vec![0.0f64; n * (n - 1) / 2];
+    let mut tile_sq = vec![0.0f64; n];
+    let mut is_zero = vec![false; n];
+    let mut start = lo;
+    while start < hi {
+        let end = (start + TILE).min(hi);
+        for (m, v) in members.iter().enumerate() {
+            let t = &v[start..end];
+            is_zero[m] = zero && t.iter().all(|&a| a == 0.0);
+            tile_sq[m] = if is_zero[m] { 0.0 } else { sum_sq(t) };
+        }
+        for i in 0..n {
+            let a = &members[i][start..end];
+            for j in i + 1..n {
+                let s = match (is_zero[i], is_zero[j]) {
+                    (true, true) => 0.0,
+                    (true, false) => tile_sq[j],
+                    (false, true) => tile_sq[i],
+                    (false, false) => sum_sq_diff(a, &members[j][start..end]),
+                };
+                out[pair_index(n, i, j)] += s;
+            }
+        }
+        start = end;
+    }
+    out
+}
+
+/// `D'` of eq. 5 as a full, symmetric `N × N` row-major matrix with a zero diagonal, from one
+/// flat sample vector per member (all frames). Members of different lengths are compared over
+/// the common prefix (the caller checks lengths). Non-finite samples propagate into the sums.
+pub fn dissimilarity_raw(members: &[&[f32]]) -> Vec<f64> {
+    dissimilarity_raw_with(members, true)
+}
+
+/// [`dissimilarity_raw`], optionally without the zero-tile shortcut (for tests).
+fn dissimilarity_raw_with(members: &[&[f32]], zero_shortcut: bool) -> Vec<f64> {
+    let n = members.len();
+    let mut d = vec![0.0f64; n * n];
+    if n < 2 {
+        return d;
+    }
+    let len = members.iter().map(|m| m.len()).min().unwrap_or(0);
+    // The chunk size depends on the data only, which fixes the reduction order.
+    let chunk = MIN_CHUNK.max(len.div_ceil(MAX_CHUNKS).div_ceil(TILE) * TILE);
+    let bounds: Vec<(usize, usize)> = (0..len.div_ceil(chunk))
+        .map(|c| (c * chunk, ((c + 1) * chunk).min(len)))
+        .collect();
+    let partials: Vec<Vec<f64>> = bounds
+        .par_iter()
+        .map(|&(lo, hi)| chunk_partial(members, lo, hi, zero_shortcut))
+        .collect();
+    let mut packed = vec![0.0f64; n * (n - 1) / 2];
+    for p in &partials {
+        for (acc, v) in packed.iter_mut().zip(p) {
+            *acc += v;
+        }
+    }
+    for i in 0..n {
+        for j in i + 1..n {
+            let v = packed[pair_index(n, i, j)];
+            d[i * n + j] = v;
+            d[j * n + i] = v;
+        }
+    }
+    d
+}
+
+/// `D_ij = D'_ij / max_j D'_ij` (eq. 5): each row of the `n × n` matrix `raw` divided by its
+/// own maximum, so every row's maximum is 1. A row whose maximum is 0 (a member identical to
+/// all others, or a single member) is all 0 rather than NaN: such a member is as similar as
+/// can be to every other. NaN entries are ignored when finding the maximum.
+pub fn row_normalise(raw: &[f64], n: usize) -> Vec<f64> {
+    let mut d = vec![0.0f64; raw.len()];
+    for (row_out, row) in d.chunks_mut(n.max(1)).zip(raw.chunks(n.max(1))) {
+        let max = row.iter().copied().fold(0.0f64, f64::max);
+        if max > 0.0 {
+            for (o, v) in row_out.iter_mut().zip(row) {
+                *o = v / max;
+            }
+        }
+    }
+    d
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn naive(members: &[Vec<f32>]) -> Vec<f64> {
+        let n = members.len();
+        let mut d = vec![0.0; n * n];
+        for i in 0..n {
+            for j in 0..n {
+                d[i * n + j] = members[i]
+                    .iter()
+                    .zip(&members[j])
+                    .map(|(&a, &b)| (a as f64 - b as f64).powi(2))
+                    .sum();
+            }
+        }
+        d
+    }
+
+    fn check_invariants(raw: &[f64], d: &[f64], n: usize) {
+        for i in 0..n {
+            assert_eq!(raw[i * n + i], 0.0);
+            assert_eq!(d[i * n + i], 0.0);
+            let mut max = 0.0f64;
+            for j in 0..n {
+                assert_eq!(raw[i * n + j].to_bits(), raw[j * n + i].to_bits());
+                assert!((0.0..=1.0).contains(&d[i * n + j]));
+                max = max.max(d[i * n + j]);
+            }
+            let row_zero = raw[i * n..(i + 1) * n].iter().all(|&v| v == 0.0);
+            assert_eq!(max, if row_zero { 0.0 } else { 1.0 });
+        }
+    }
+
+    /// Deterministic pseudo-random field with a lot of exact zeros (air).
+    fn field(seed: u64, len: usize) -> Vec<f32> {
+        let mut s = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (0..len)
+            .map(|k| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let u = (s >> 40) as f32 / (1u64 << 24) as f32;
+                if (k / 700) % 3 == 0 { 0.0 } else { u }
+            })
+            .collect()
+    }
+
+    proptest! {
+        /// Exact against the naive double loop (to f64 rounding of a reordered sum), and the
+        /// invariants hold, on small random data including exact zeros and equal members.
+        #[test]
+        fn efficient_equals_naive(
+            base in proptest::collection::vec(prop_oneof![Just(0.0f32), 0.0f32..1.2], 1..3000),
+            n in 1usize..7,
+            noise in proptest::collection::vec(-0.01f32..0.01, 7),
+        ) {
+            let members: Vec<Vec<f32>> = (0..n)
+                .map(|m| base.iter().enumerate().map(|(k, &v)| {
+                    // Members 0 and 1 are identical; the others differ a little.
+                    if m < 2 || v == 0.0 { v } else { v + noise[m] * ((k % 5) as f32) }
+                }).collect())
+                .collect();
+            let refs: Vec<&[f32]> = members.iter().map(|m| m.as_slice()).collect();
+            let raw = dissimilarity_raw(&refs);
+            let expect = naive(&members);
+            for (a, b) in raw.iter().zip(&expect) {
+                prop_assert!((a - b).abs() <= 1e-12 * b.abs(), "{a} vs {b}");
+            }
+            check_invariants(&raw, &row_normalise(&raw, n), n);
+        }
+    }
+
+    #[test]
+    fn zero_tile_shortcut_is_bit_identical() {
+        let members: Vec<Vec<f32>> = (0..5).map(|m| field(m, 70_001)).collect();
+        let refs: Vec<&[f32]> = members.iter().map(|m| m.as_slice()).collect();
+        let a = dissimilarity_raw_with(&refs, true);
+        let b = dissimilarity_raw_with(&refs, false);
+        assert_eq!(
+            a.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            b.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
+    }
+
+    /// Several chunks (more than MIN_CHUNK samples): 1 and 2 threads agree bit for bit.
+    #[test]
+    fn bit_identical_across_thread_counts() {
+        let members: Vec<Vec<f32>> = (0..4).map(|m| field(m + 10, 3 * MIN_CHUNK + 17)).collect();
+        let refs: Vec<&[f32]> = members.iter().map(|m| m.as_slice()).collect();
+        let run = |threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| dissimilarity_raw(&refs))
+        };
+        let (a, b) = (run(1), run(2));
+        assert_eq!(
+            a.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            b.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
+        check_invariants(&a, &row_normalise(&a, 4), 4);
+    }
+
+    /// Nearly equal members: the direct sum keeps the tiny difference that the Gram form
+    /// |a|² + |b|² - 2 a·b loses to cancellation.
+    #[test]
+    fn nearly_equal_members_keep_their_difference() {
+        let a = vec![0.75f32; 100_000];
+        let mut b = a.clone();
+        b[12_345] += 1e-4;
+        let raw = dissimilarity_raw(&[&a, &b]);
+        let diff = (b[12_345] as f64 - a[12_345] as f64).powi(2);
+        assert_eq!(raw[1], diff);
+        assert_eq!(row_normalise(&raw, 2), vec![0.0, 1.0, 1.0, 0.0]);
+    }
+
+    #[test]
+    fn single_and_identical_members_give_zero_rows() {
+        let a = vec![0.5f32; 10];
+        assert_eq!(dissimilarity_raw(&[&a]), vec![0.0]);
+        assert_eq!(row_normalise(&dissimilarity_raw(&[&a]), 1), vec![0.0]);
+        let raw = dissimilarity_raw(&[&a, &a, &a]);
+        assert_eq!(row_normalise(&raw, 3), vec![0.0; 9]);
+        assert!(dissimilarity_raw(&[]).is_empty());
+    }
+}
