@@ -10,8 +10,10 @@
 //! size (never on the thread count); chunks run in parallel and each yields its partial
 //! `D'` upper triangle; partials are added in chunk order. Inside a chunk, tiles of [`TILE`]
 //! samples of every member stay in cache while all pairs are visited, so the data is read from
-//! memory once per chunk rather than once per pair. A tile sum uses 8 f64 lanes reduced in a
-//! fixed tree. The result is therefore bit-identical for any thread count.
+//! memory once per chunk rather than once per pair. Tiles are converted to f64 once; a tile
+//! sum uses 4 f64 lanes reduced in a fixed tree, and one tile of member `i` is compared with
+//! four members `j` per pass (each pair keeps its own lanes, so grouping changes no bit).
+//! The result is therefore bit-identical for any thread count.
 //!
 //! # Sparsity
 //! Air is exactly 0, and a large part of every tank is air in every frame. A tile that is all
@@ -28,44 +30,61 @@ const MIN_CHUNK: usize = 64 * TILE;
 /// Upper bound on the number of chunks, which bounds the memory of the partial sums.
 const MAX_CHUNKS: usize = 256;
 /// f64 lanes of a tile sum.
-const LANES: usize = 8;
+const LANES: usize = 4;
+/// Pairs per micro-kernel call: one tile of member `i` against `GROUP` members `j` at once, so
+/// each value of `i` is loaded once for four pairs (4 × 4 accumulators fit the registers).
+const GROUP: usize = 4;
 
 /// Reduces the lanes in a fixed tree.
 fn reduce(acc: [f64; LANES]) -> f64 {
-    ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
 }
 
-/// `Σ (a - b)²` in f64 with the fixed lane structure.
-fn sum_sq_diff(a: &[f32], b: &[f32]) -> f64 {
+/// `Σ (a - b)²` over one tile with the fixed lane structure: lane `k` sums the samples
+/// `k, k + LANES, ...`, the remainder goes to the first lanes, then [`reduce`].
+fn sum_sq_diff(a: &[f64], b: &[f64]) -> f64 {
+    sum_sq_diff_group(a, [b])[0]
+}
+
+/// [`sum_sq_diff`] of `a` against several tiles at once; each result is bit-identical to the
+/// single-pair call because every pair keeps its own lanes and order.
+fn sum_sq_diff_group<const G: usize>(a: &[f64], b: [&[f64]; G]) -> [f64; G] {
+    let mut acc = [[0.0f64; LANES]; G];
+    let len = b.iter().map(|t| t.len()).fold(a.len(), usize::min);
+    let full = len / LANES * LANES;
+    let mut s = 0;
+    while s < full {
+        let x = &a[s..s + LANES];
+        for g in 0..G {
+            let y = &b[g][s..s + LANES];
+            for k in 0..LANES {
+                let d = x[k] - y[k];
+                acc[g][k] += d * d;
+            }
+        }
+        s += LANES;
+    }
+    for g in 0..G {
+        for k in 0..len - full {
+            let d = a[full + k] - b[g][full + k];
+            acc[g][k] += d * d;
+        }
+    }
+    acc.map(reduce)
+}
+
+/// `Σ (0 - b)²`, bit-identical to `sum_sq_diff(zeros, b)` since `(0 - v)² = v²` exactly.
+fn sum_sq(b: &[f64]) -> f64 {
     let mut acc = [0.0f64; LANES];
-    let (ca, cb) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
+    let full = b.len() / LANES * LANES;
+    for y in b[..full].chunks_exact(LANES) {
         for k in 0..LANES {
-            let d = x[k] as f64 - y[k] as f64;
+            let d = 0.0 - y[k];
             acc[k] += d * d;
         }
     }
-    for k in 0..ra.len().min(rb.len()) {
-        let d = ra[k] as f64 - rb[k] as f64;
-        acc[k] += d * d;
-    }
-    reduce(acc)
-}
-
-/// `Σ (0 - b)²`, bit-identical to `sum_sq_diff(zeros, b)`.
-fn sum_sq(b: &[f32]) -> f64 {
-    let mut acc = [0.0f64; LANES];
-    let cb = b.chunks_exact(LANES);
-    let rb = cb.remainder();
-    for y in cb {
-        for k in 0..LANES {
-            let d = 0.0 - y[k] as f64;
-            acc[k] += d * d;
-        }
-    }
-    for k in 0..rb.len() {
-        let d = 0.0 - rb[k] as f64;
+    for k in 0..b.len() - full {
+        let d = 0.0 - b[full + k];
         acc[k] += d * d;
     }
     reduce(acc)
@@ -82,24 +101,48 @@ fn chunk_partial(members: &[&[f32]], lo: usize, hi: usize, zero: bool) -> Vec<f6
     let mut out = vec![0.0f64; n * (n - 1) / 2];
     let mut tile_sq = vec![0.0f64; n];
     let mut is_zero = vec![false; n];
+    // Every member's current tile converted to f64 once, reused by all its pairs.
+    let mut tiles = vec![0.0f64; n * TILE];
+    let mut dense: Vec<usize> = Vec::with_capacity(n);
     let mut start = lo;
     while start < hi {
         let end = (start + TILE).min(hi);
+        let w = end - start;
         for (m, v) in members.iter().enumerate() {
-            let t = &v[start..end];
-            is_zero[m] = zero && t.iter().all(|&a| a == 0.0);
+            let src = &v[start..end];
+            let t = &mut tiles[m * TILE..m * TILE + w];
+            for (d, &a) in t.iter_mut().zip(src) {
+                *d = a as f64;
+            }
+            is_zero[m] = zero && src.iter().all(|&a| a == 0.0);
             tile_sq[m] = if is_zero[m] { 0.0 } else { sum_sq(t) };
         }
+        let tile = |m: usize| &tiles[m * TILE..m * TILE + w];
         for i in 0..n {
-            let a = &members[i][start..end];
+            if is_zero[i] {
+                for j in i + 1..n {
+                    out[pair_index(n, i, j)] += tile_sq[j];
+                }
+                continue;
+            }
+            dense.clear();
             for j in i + 1..n {
-                let s = match (is_zero[i], is_zero[j]) {
-                    (true, true) => 0.0,
-                    (true, false) => tile_sq[j],
-                    (false, true) => tile_sq[i],
-                    (false, false) => sum_sq_diff(a, &members[j][start..end]),
-                };
-                out[pair_index(n, i, j)] += s;
+                if is_zero[j] {
+                    out[pair_index(n, i, j)] += tile_sq[i];
+                } else {
+                    dense.push(j);
+                }
+            }
+            let a = tile(i);
+            let mut groups = dense.chunks_exact(GROUP);
+            for g in groups.by_ref() {
+                let sums = sum_sq_diff_group(a, [tile(g[0]), tile(g[1]), tile(g[2]), tile(g[3])]);
+                for (&j, s) in g.iter().zip(sums) {
+                    out[pair_index(n, i, j)] += s;
+                }
+            }
+            for &j in groups.remainder() {
+                out[pair_index(n, i, j)] += sum_sq_diff(a, tile(j));
             }
         }
         start = end;

@@ -17,42 +17,59 @@ use crate::field::Grid2;
 /// empty grid gives no column.
 pub fn column_heights(grid: &Grid2, frame: &[f32], iso: f64) -> Vec<f32> {
     let (nx, ny) = (grid.nx, grid.ny);
-    let value = |i: usize, j: usize| -> f64 {
-        let v = frame.get(grid.index(i, j)).copied().unwrap_or(0.0) as f64;
+    let mut heights = vec![grid.origin[1] as f32; nx];
+    if nx == 0 || ny == 0 {
+        return heights;
+    }
+    // Rows are scanned from the top down, all columns at once, so memory is read in order;
+    // a column is done at its first (highest) water sample.
+    let row = |j: usize| -> &[f32] { frame.get(j * nx..(j + 1) * nx).unwrap_or(&[]) };
+    let value = |r: &[f32], i: usize| -> f64 {
+        let v = r.get(i).copied().unwrap_or(0.0) as f64;
         if v.is_nan() { f64::NEG_INFINITY } else { v }
     };
-    (0..nx)
-        .map(|i| {
-            if ny == 0 {
-                return grid.origin[1] as f32;
+    let top = ny - 1;
+    let mut done = vec![false; nx];
+    let mut left = nx;
+    let top_row = row(top);
+    for i in 0..nx {
+        if value(top_row, i) >= iso {
+            heights[i] = grid.y(top) as f32;
+            done[i] = true;
+            left -= 1;
+        }
+    }
+    for j in (0..top).rev() {
+        if left == 0 {
+            break;
+        }
+        let (here, up) = (row(j), row(j + 1));
+        for i in 0..nx {
+            if done[i] {
+                continue;
             }
-            let top = ny - 1;
-            if value(i, top) >= iso {
-                return grid.y(top) as f32;
+            let below = value(here, i);
+            if below >= iso {
+                // below >= iso > above: the crossing lies between this sample and the (air)
+                // sample above it, t in [0, 1).
+                let above = value(up, i);
+                let t = if above.is_finite() {
+                    (below - iso) / (below - above)
+                } else {
+                    0.0
+                };
+                let t = if t.is_finite() {
+                    t.clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                heights[i] = (grid.y(j) + t * grid.cell) as f32;
+                done[i] = true;
+                left -= 1;
             }
-            // Scan down from the top for the first water sample; the crossing lies between it
-            // and the (air) sample above it.
-            for j in (0..top).rev() {
-                let below = value(i, j);
-                if below >= iso {
-                    let above = value(i, j + 1);
-                    // below >= iso > above, so the denominator is positive and t in [0, 1).
-                    let t = if above.is_finite() {
-                        (below - iso) / (below - above)
-                    } else {
-                        0.0
-                    };
-                    let t = if t.is_finite() {
-                        t.clamp(0.0, 1.0)
-                    } else {
-                        0.0
-                    };
-                    return (grid.y(j) + t * grid.cell) as f32;
-                }
-            }
-            grid.origin[1] as f32
-        })
-        .collect()
+        }
+    }
+    heights
 }
 
 #[cfg(test)]
