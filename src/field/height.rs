@@ -77,6 +77,37 @@ mod tests {
     use super::*;
     use crate::field::grid::testing::block;
     use crate::field::grid::{GridParams, density, tank_grid};
+    use proptest::prelude::*;
+
+    proptest! {
+        /// On random fields: every sample above the height is air, the sample just below the
+        /// height is water, and the height is the grid top exactly when the top sample is water
+        /// (the grid bottom when the column has no water at all).
+        #[test]
+        fn height_is_the_highest_crossing(
+            values in proptest::collection::vec(0.0f32..1.2, 5 * 7),
+            iso in 0.2f64..0.9,
+        ) {
+            let g = grid(5, 7);
+            let h = column_heights(&g, &values, iso);
+            for i in 0..g.nx {
+                let col: Vec<f64> = (0..g.ny).map(|j| values[g.index(i, j)] as f64).collect();
+                let hi = h[i] as f64;
+                let wet: Vec<usize> = (0..g.ny).filter(|&j| col[j] >= iso).collect();
+                match wet.last() {
+                    None => prop_assert_eq!(h[i], g.y(0) as f32),
+                    Some(&j) if j == g.ny - 1 => prop_assert_eq!(h[i], g.y(j) as f32),
+                    Some(&j) => {
+                        // The crossing lies in [y(j), y(j + 1)), everything above is air.
+                        prop_assert!(hi >= g.y(j) - 1e-6 && hi < g.y(j + 1) + 1e-6, "{} {}", hi, j);
+                        let t = (hi - g.y(j)) / g.cell;
+                        let lerp = col[j] + t * (col[j + 1] - col[j]);
+                        prop_assert!((lerp - iso).abs() < 1e-4, "{} {}", lerp, iso);
+                    }
+                }
+            }
+        }
+    }
 
     fn grid(nx: usize, ny: usize) -> Grid2 {
         Grid2 {
