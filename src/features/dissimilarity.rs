@@ -27,8 +27,10 @@ use rayon::prelude::*;
 pub const TILE: usize = 512;
 /// Minimum samples per parallel chunk.
 const MIN_CHUNK: usize = 64 * TILE;
-/// Upper bound on the number of chunks, which bounds the memory of the partial sums.
+/// Upper bound on the number of chunks (so that chunks stay large for big data).
 const MAX_CHUNKS: usize = 256;
+/// Chunks computed in parallel before their partials are added (bounds their memory).
+const BATCH: usize = 16;
 /// f64 lanes of a tile sum.
 const LANES: usize = 4;
 /// Pairs per micro-kernel call: one tile of member `i` against `GROUP` members `j` at once, so
@@ -170,14 +172,18 @@ fn dissimilarity_raw_with(members: &[&[f32]], zero_shortcut: bool) -> Vec<f64> {
     let bounds: Vec<(usize, usize)> = (0..len.div_ceil(chunk))
         .map(|c| (c * chunk, ((c + 1) * chunk).min(len)))
         .collect();
-    let partials: Vec<Vec<f64>> = bounds
-        .par_iter()
-        .map(|&(lo, hi)| chunk_partial(members, lo, hi, zero_shortcut))
-        .collect();
+    // Chunks run in parallel batches; partials are added in chunk order whatever the batch
+    // size, and batching bounds the memory of the partials to BATCH packed triangles.
     let mut packed = vec![0.0f64; n * (n - 1) / 2];
-    for p in &partials {
-        for (acc, v) in packed.iter_mut().zip(p) {
-            *acc += v;
+    for batch in bounds.chunks(BATCH) {
+        let partials: Vec<Vec<f64>> = batch
+            .par_iter()
+            .map(|&(lo, hi)| chunk_partial(members, lo, hi, zero_shortcut))
+            .collect();
+        for p in &partials {
+            for (acc, v) in packed.iter_mut().zip(p) {
+                *acc += v;
+            }
         }
     }
     for i in 0..n {
@@ -295,10 +301,11 @@ mod tests {
         );
     }
 
-    /// Several chunks (more than MIN_CHUNK samples): 1 and 2 threads agree bit for bit.
+    /// More than one batch of chunks: 1 and 2 threads agree bit for bit.
     #[test]
     fn bit_identical_across_thread_counts() {
-        let members: Vec<Vec<f32>> = (0..4).map(|m| field(m + 10, 3 * MIN_CHUNK + 17)).collect();
+        let len = (BATCH + 1) * MIN_CHUNK + 17;
+        let members: Vec<Vec<f32>> = (0..4).map(|m| field(m + 10, len)).collect();
         let refs: Vec<&[f32]> = members.iter().map(|m| m.as_slice()).collect();
         let run = |threads| {
             rayon::ThreadPoolBuilder::new()
