@@ -1,0 +1,895 @@
+//! Charts: line/marker plots with axes, ticks, legend and title, heat maps, colour bars.
+//!
+//! The axis machinery here (nice tick steps, tick labels, margins sized to the labels) is
+//! shared with the particle and field previews, which draw world coordinates the same way.
+//! Everything is drawn in a fixed order on one thread, so output bytes are deterministic.
+
+use super::colormap::{self, ValueRange};
+use super::font::{draw_text, draw_text_up, text_height, text_width};
+use super::raster::Rect;
+use super::{Chart, Image, Style};
+
+/// Page background.
+pub(super) const BACKGROUND: [u8; 3] = [255, 255, 255];
+/// Axes, ticks and text.
+pub(super) const INK: [u8; 3] = [32, 32, 32];
+/// Grid lines.
+const GRID: [u8; 3] = [228, 228, 228];
+/// Length of a tick mark in pixels (times the text scale).
+const TICK: i32 = 4;
+/// Padding around blocks of text, in pixels (times the text scale).
+const PAD: i32 = 6;
+/// Smallest and largest picture side accepted; other sizes are clamped into this range.
+pub const MIN_SIDE: u32 = 64;
+/// See [`MIN_SIDE`].
+pub const MAX_SIDE: u32 = 8192;
+
+/// Text scale for a picture of this size: 1 (5×7 px glyphs) for ordinary sizes, 2 for big ones.
+pub(super) fn text_scale(w: u32, h: u32) -> u32 {
+    if w.min(h) >= 900 { 2 } else { 1 }
+}
+
+/// The title scale: twice the text scale when the title then fits the width, else the text
+/// scale.
+pub(super) fn title_scale(title: &str, width: u32, scale: u32) -> u32 {
+    if text_width(title, 2 * scale) + 2 * PAD as u32 * scale <= width {
+        2 * scale
+    } else {
+        scale
+    }
+}
+
+/// Draws `title` centred at the top; returns the y just below it (plus padding).
+pub(super) fn draw_title(img: &mut Image, title: &str, scale: u32) -> i32 {
+    let pad = PAD * scale as i32;
+    if title.is_empty() {
+        return pad;
+    }
+    let ts = title_scale(title, img.width, scale);
+    let w = text_width(title, ts) as i32;
+    let x = ((img.width as i32 - w) / 2).max(pad);
+    draw_text(img, x, pad, title, INK, ts);
+    pad + text_height(ts) as i32 + pad
+}
+
+/// Height the title block takes, as [`draw_title`] will draw it.
+pub(super) fn title_block(title: &str, width: u32, scale: u32) -> i32 {
+    let pad = PAD * scale as i32;
+    if title.is_empty() {
+        // Room for the top tick number, which is centred on the plot's top edge.
+        2 * pad
+    } else {
+        2 * pad + text_height(title_scale(title, width, scale)) as i32
+    }
+}
+
+/// One axis: a data interval mapped linearly (or log-linearly) onto a pixel interval.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct Axis {
+    /// Low end in axis space (log10 of the value for a log axis).
+    lo: f64,
+    /// High end in axis space.
+    hi: f64,
+    /// Logarithmic axis.
+    log: bool,
+    /// Pixel coordinate of `lo`.
+    p0: f64,
+    /// Pixel coordinate of `hi`.
+    p1: f64,
+}
+
+impl Axis {
+    /// An axis over the resolved interval `range` (value space) from pixel `p0` to `p1`.
+    pub(super) fn new(range: (f64, f64), log: bool, p0: f64, p1: f64) -> Axis {
+        let (lo, hi) = if log {
+            (range.0.log10(), range.1.log10())
+        } else {
+            range
+        };
+        Axis {
+            lo,
+            hi,
+            log,
+            p0,
+            p1,
+        }
+    }
+
+    /// Pixel coordinate of value `v`; NaN for a value the axis cannot show (non-finite, or
+    /// not positive on a log axis).
+    pub(super) fn map(&self, v: f64) -> f64 {
+        let a = if self.log {
+            if v > 0.0 { v.log10() } else { f64::NAN }
+        } else {
+            v
+        };
+        if !a.is_finite() {
+            return f64::NAN;
+        }
+        self.p0 + (a - self.lo) / (self.hi - self.lo) * (self.p1 - self.p0)
+    }
+
+    /// Tick values and labels, about one per `spacing` pixels.
+    pub(super) fn ticks(&self, spacing: f64) -> Vec<(f64, String)> {
+        let target = ((self.p1 - self.p0).abs() / spacing)
+            .floor()
+            .clamp(2.0, 12.0) as usize;
+        if self.log {
+            log_ticks(self.lo, self.hi, target)
+        } else {
+            linear_ticks(self.lo, self.hi, target)
+        }
+    }
+}
+
+/// A 1-2-5 step near `(hi - lo) / target`.
+fn nice_step(span: f64, target: usize) -> f64 {
+    let raw = span / target.max(1) as f64;
+    let mag = 10f64.powf(raw.log10().floor());
+    let norm = raw / mag;
+    let m = if norm <= 1.0 {
+        1.0
+    } else if norm <= 2.0 {
+        2.0
+    } else if norm <= 5.0 {
+        5.0
+    } else {
+        10.0
+    };
+    m * mag
+}
+
+/// Multiples of a nice step inside [lo, hi], labelled with just enough decimals.
+fn linear_ticks(lo: f64, hi: f64, target: usize) -> Vec<(f64, String)> {
+    let step = nice_step(hi - lo, target);
+    if !(step.is_finite() && step > 0.0) {
+        return Vec::new();
+    }
+    let k0 = (lo / step - 1e-9).ceil();
+    let k1 = (hi / step + 1e-9).floor();
+    if !(k0.is_finite() && k1.is_finite()) || k1 - k0 > 100.0 {
+        return Vec::new();
+    }
+    let values: Vec<f64> = (0..=(k1 - k0) as i64)
+        .map(|i| (k0 + i as f64) * step)
+        .collect();
+    let max_abs = values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    values
+        .iter()
+        .map(|&v| (v, format_tick(v, step, max_abs)))
+        .collect()
+}
+
+/// Formats a tick value so that neighbouring ticks `step` apart read differently.
+pub(super) fn format_tick(v: f64, step: f64, max_abs: f64) -> String {
+    // A tick that should be zero can come out as ±1e-17 from k * step.
+    let v = if v.abs() < step * 1e-6 { 0.0 } else { v };
+    let step_exp = step.abs().log10().floor() as i32;
+    if max_abs >= 1e5 || (step < 1e-3 && max_abs < 1e-2) {
+        let digits = ((max_abs.log10().floor() as i32) - step_exp).clamp(0, 6) as usize;
+        if v == 0.0 {
+            return "0".to_string();
+        }
+        return format!("{v:.digits$e}");
+    }
+    // Steps like 2.5 need one decimal more than their magnitude.
+    let mut decimals = (-step_exp).max(0) as usize;
+    let scaled = step / 10f64.powi(step_exp);
+    if (scaled - scaled.round()).abs() > 1e-6 {
+        decimals += 1;
+    }
+    format!("{v:.decimals$}")
+}
+
+/// Decade ticks, or 1-2-5 ticks inside a short log range, or linear ticks as a last resort.
+fn log_ticks(lo: f64, hi: f64, target: usize) -> Vec<(f64, String)> {
+    let d0 = (lo - 1e-9).ceil() as i64;
+    let d1 = (hi + 1e-9).floor() as i64;
+    // Plain numbers when every decade shown reads well as one, powers of ten otherwise, so
+    // the labels of one axis share a style.
+    let plain = d0 >= -3 && d1 <= 4;
+    let label = |v: f64, e: i64| {
+        if plain {
+            format_tick(v, 10f64.powi(e.min(0) as i32), v)
+        } else {
+            format!("1e{e}")
+        }
+    };
+    if d1 - d0 + 1 >= 2 {
+        let every = ((d1 - d0 + 1) as usize).div_ceil(target.max(2)).max(1) as i64;
+        return (d0..=d1)
+            .filter(|d| (d - d0) % every == 0)
+            .map(|d| (10f64.powi(d as i32), label(10f64.powi(d as i32), d)))
+            .collect();
+    }
+    let mut out = Vec::new();
+    for d in (lo.floor() as i64)..=(hi.ceil() as i64) {
+        for m in [1.0, 2.0, 5.0] {
+            let v = m * 10f64.powi(d as i32);
+            let a = v.log10();
+            if a >= lo - 1e-9 && a <= hi + 1e-9 {
+                let s = 10f64.powi(d as i32);
+                out.push((v, format_tick(v, s, v)));
+            }
+        }
+    }
+    if out.len() >= 2 {
+        return out;
+    }
+    linear_ticks(10f64.powf(lo), 10f64.powf(hi), target)
+}
+
+/// The shown interval for one axis: `requested` when usable, else the data's extent plus a
+/// small margin, widened around a single value; `(1, 10)` or `(0, 1)` with no data.
+pub(super) fn resolve_range(
+    requested: Option<(f64, f64)>,
+    data: impl Iterator<Item = f64>,
+    log: bool,
+) -> (f64, f64) {
+    let usable =
+        |lo: f64, hi: f64| lo.is_finite() && hi.is_finite() && hi > lo && (!log || lo > 0.0);
+    if let Some((lo, hi)) = requested
+        && usable(lo, hi)
+    {
+        return (lo, hi);
+    }
+    let to_axis = |v: f64| if log { v.log10() } else { v };
+    let from_axis = |a: f64| if log { 10f64.powf(a) } else { a };
+    let (mut min, mut max) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in data {
+        let a = to_axis(v);
+        if a.is_finite() {
+            min = min.min(a);
+            max = max.max(a);
+        }
+    }
+    if min > max {
+        return if log { (1.0, 10.0) } else { (0.0, 1.0) };
+    }
+    let (lo, hi) = if max > min {
+        let m = 0.03 * (max - min);
+        (min - m, max + m)
+    } else {
+        let pad = if log || min == 0.0 {
+            0.5
+        } else {
+            min.abs() * 0.1
+        };
+        (min - pad, max + pad)
+    };
+    let (lo, hi) = (from_axis(lo), from_axis(hi));
+    if usable(lo, hi) {
+        (lo, hi)
+    } else if log {
+        (1.0, 10.0)
+    } else {
+        (0.0, 1.0)
+    }
+}
+
+/// What an axes frame shows: labels and the two value intervals.
+pub(super) struct Frame<'a> {
+    /// Label under the x axis (may be empty).
+    pub x_label: &'a str,
+    /// Label left of the y axis, drawn reading upward (may be empty).
+    pub y_label: &'a str,
+    /// Shown x interval (value space).
+    pub x: (f64, f64),
+    /// Shown y interval (value space).
+    pub y: (f64, f64),
+    /// Logarithmic x axis.
+    pub log_x: bool,
+    /// Logarithmic y axis.
+    pub log_y: bool,
+}
+
+/// Pixel spacing aimed at between x ticks and between y ticks, times the text scale.
+const X_TICK_SPACING: f64 = 90.0;
+const Y_TICK_SPACING: f64 = 50.0;
+
+impl Frame<'_> {
+    /// Space needed below the plot area (ticks, numbers, x label).
+    pub(super) fn bottom_margin(&self, scale: u32) -> i32 {
+        let s = scale as i32;
+        let th = text_height(scale) as i32;
+        let mut m = TICK * s + 3 * s + th + PAD * s;
+        if !self.x_label.is_empty() {
+            m += th + PAD * s;
+        }
+        m
+    }
+
+    /// Space needed left of a plot area `plot_h` pixels tall (y label, tick numbers, ticks).
+    pub(super) fn left_margin(&self, plot_h: i32, scale: u32) -> i32 {
+        let s = scale as i32;
+        let y = Axis::new(self.y, self.log_y, plot_h as f64, 0.0);
+        let widest = y
+            .ticks(Y_TICK_SPACING * scale as f64)
+            .iter()
+            .map(|(_, l)| text_width(l, scale) as i32)
+            .max()
+            .unwrap_or(0);
+        let mut m = PAD * s + widest + 3 * s + TICK * s;
+        if !self.y_label.is_empty() {
+            m += text_height(scale) as i32 + PAD * s;
+        }
+        m
+    }
+
+    /// Draws grid lines inside `plot`, returning the axes for mapping data.
+    pub(super) fn grid(&self, img: &mut Image, plot: Rect, scale: u32) -> (Axis, Axis) {
+        let (xa, ya) = self.axes(plot);
+        for (v, _) in xa.ticks(X_TICK_SPACING * scale as f64) {
+            let px = xa.map(v).floor() as i32;
+            if px > plot.x0 && px < plot.x1 - 1 {
+                img.fill_rect(px, plot.y0, 1, plot.height(), GRID);
+            }
+        }
+        for (v, _) in ya.ticks(Y_TICK_SPACING * scale as f64) {
+            let py = ya.map(v).floor() as i32;
+            if py > plot.y0 && py < plot.y1 - 1 {
+                img.fill_rect(plot.x0, py, plot.width(), 1, GRID);
+            }
+        }
+        (xa, ya)
+    }
+
+    /// The axes for `plot`: x left to right, y bottom to top (pixel edges of the area).
+    pub(super) fn axes(&self, plot: Rect) -> (Axis, Axis) {
+        (
+            Axis::new(self.x, self.log_x, plot.x0 as f64, plot.x1 as f64),
+            Axis::new(self.y, self.log_y, plot.y1 as f64, plot.y0 as f64),
+        )
+    }
+
+    /// Draws the box, ticks, tick numbers and axis labels around `plot`.
+    pub(super) fn decorate(&self, img: &mut Image, plot: Rect, scale: u32) {
+        let s = scale as i32;
+        let th = text_height(scale) as i32;
+        let (xa, ya) = self.axes(plot);
+        img.stroke_rect(
+            Rect {
+                x0: plot.x0 - 1,
+                y0: plot.y0 - 1,
+                x1: plot.x1 + 1,
+                y1: plot.y1 + 1,
+            },
+            INK,
+        );
+        let mut widest = 0;
+        for (v, label) in ya.ticks(Y_TICK_SPACING * scale as f64) {
+            let py = ya.map(v).floor() as i32;
+            if py < plot.y0 - 1 || py > plot.y1 {
+                continue;
+            }
+            img.fill_rect(plot.x0 - 1 - TICK * s, py, TICK * s, s, INK);
+            let w = text_width(&label, scale) as i32;
+            widest = widest.max(w);
+            let x = plot.x0 - 1 - TICK * s - 3 * s - w;
+            draw_text(img, x, py - (7 * s) / 2, &label, INK, scale);
+        }
+        let mut last_right = i32::MIN;
+        for (v, label) in xa.ticks(X_TICK_SPACING * scale as f64) {
+            let px = xa.map(v).floor() as i32;
+            if px < plot.x0 - 1 || px > plot.x1 {
+                continue;
+            }
+            img.fill_rect(px, plot.y1 + 1, s, TICK * s, INK);
+            let w = text_width(&label, scale) as i32;
+            let x = px - w / 2;
+            // Skip a number that would overprint its left neighbour.
+            if x > last_right + 2 * s {
+                draw_text(img, x, plot.y1 + 1 + TICK * s + 3 * s, &label, INK, scale);
+                last_right = x + w;
+            }
+        }
+        if !self.x_label.is_empty() {
+            let w = text_width(self.x_label, scale) as i32;
+            let y = plot.y1 + 1 + TICK * s + 3 * s + th + PAD * s;
+            let x = plot.x0 + (plot.width() - w) / 2;
+            draw_text(img, x, y, self.x_label, INK, scale);
+        }
+        if !self.y_label.is_empty() {
+            let h = text_width(self.y_label, scale) as i32;
+            let x = plot.x0 - 1 - TICK * s - 3 * s - widest - PAD * s - th;
+            let y = plot.y0 + (plot.height() - h) / 2;
+            draw_text_up(img, x.max(0), y, self.y_label, INK, scale);
+        }
+    }
+}
+
+/// Draws a vertical colour bar in `bar` with tick numbers to its right.
+pub(super) fn colorbar(img: &mut Image, bar: Rect, range: ValueRange, diverging: bool, scale: u32) {
+    let s = scale as i32;
+    let h = bar.height().max(1);
+    for y in bar.y0..bar.y1 {
+        // Row centre → value, top = hi.
+        let f = 1.0 - ((y - bar.y0) as f64 + 0.5) / h as f64;
+        let v = range.lo + f * (range.hi - range.lo);
+        let c = if diverging {
+            colormap::diverging(range.diverging_unit(v))
+        } else {
+            colormap::sequential(range.unit(v))
+        };
+        img.fill_rect(bar.x0, y, bar.width(), 1, c);
+    }
+    img.stroke_rect(
+        Rect {
+            x0: bar.x0 - 1,
+            y0: bar.y0 - 1,
+            x1: bar.x1 + 1,
+            y1: bar.y1 + 1,
+        },
+        INK,
+    );
+    let axis = Axis::new((range.lo, range.hi), false, bar.y1 as f64, bar.y0 as f64);
+    for (v, label) in axis.ticks(Y_TICK_SPACING * scale as f64) {
+        let py = axis.map(v).floor() as i32;
+        if py < bar.y0 - 1 || py > bar.y1 {
+            continue;
+        }
+        img.fill_rect(bar.x1 + 1, py, TICK * s, s, INK);
+        draw_text(
+            img,
+            bar.x1 + 1 + TICK * s + 3 * s,
+            py - (7 * s) / 2,
+            &label,
+            INK,
+            scale,
+        );
+    }
+}
+
+/// Width a colour bar of width `bar_w` needs with its numbers, plus the gap before it.
+pub(super) fn colorbar_width(range: ValueRange, bar_h: i32, bar_w: i32, scale: u32) -> i32 {
+    let s = scale as i32;
+    let axis = Axis::new((range.lo, range.hi), false, bar_h as f64, 0.0);
+    let widest = axis
+        .ticks(Y_TICK_SPACING * scale as f64)
+        .iter()
+        .map(|(_, l)| text_width(l, scale) as i32)
+        .max()
+        .unwrap_or(0);
+    2 * PAD * s + bar_w + 1 + TICK * s + 3 * s + widest + PAD * s
+}
+
+/// Line width and marker radius for a chart at text `scale`.
+fn pen(scale: u32) -> (f64, f64) {
+    (1.0 + scale as f64, 2.5 * scale as f64 + 0.5)
+}
+
+/// A line chart: axes with ticks and numbers, optional vertical lines, the series (polylines
+/// and/or markers), a legend of the named series and the title. Non-finite points, and points
+/// not positive on a log axis, are skipped (they break a line). Sizes are clamped into
+/// [`MIN_SIDE`]..=[`MAX_SIDE`]; with no data the axes span (0, 1).
+pub fn line_chart(chart: &Chart) -> Image {
+    let w = chart.width.clamp(MIN_SIDE, MAX_SIDE);
+    let h = chart.height.clamp(MIN_SIDE, MAX_SIDE);
+    let scale = text_scale(w, h);
+    let s = scale as i32;
+    let mut img = Image::new(w, h, BACKGROUND);
+
+    let xs = chart
+        .series
+        .iter()
+        .flat_map(|se| se.points.iter().filter(|p| p.1.is_finite()).map(|p| p.0))
+        .chain(chart.vlines.iter().map(|v| v.0));
+    let x = resolve_range(chart.x_range, xs, chart.log_x);
+    let ys = chart
+        .series
+        .iter()
+        .flat_map(|se| se.points.iter().filter(|p| p.0.is_finite()).map(|p| p.1));
+    let y = resolve_range(chart.y_range, ys, chart.log_y);
+    let frame = Frame {
+        x_label: &chart.x_label,
+        y_label: &chart.y_label,
+        x,
+        y,
+        log_x: chart.log_x,
+        log_y: chart.log_y,
+    };
+
+    let top = title_block(&chart.title, w, scale);
+    let bottom = frame.bottom_margin(scale);
+    let plot_h = (h as i32 - top - bottom).max(8);
+    let left = frame.left_margin(plot_h, scale);
+    // The last x number is centred on its tick, which may sit at the right edge.
+    let guess = Axis::new(x, chart.log_x, left as f64, w as f64 - 20.0);
+    let last = guess
+        .ticks(X_TICK_SPACING * scale as f64)
+        .last()
+        .map_or(0, |t| text_width(&t.1, scale));
+    let right = PAD * s + (last as i32 / 2).max(text_width("0", scale) as i32);
+    let plot_w = (w as i32 - left - right).max(8);
+    let plot = Rect::new(left, top, plot_w, plot_h);
+
+    let (xa, ya) = frame.grid(&mut img, plot, scale);
+    let (lw, mr) = pen(scale);
+    for &(vx, color) in &chart.vlines {
+        let px = xa.map(vx);
+        if px.is_finite() {
+            img.segment(plot, (px, plot.y0 as f64), (px, plot.y1 as f64), lw, color);
+        }
+    }
+    for se in &chart.series {
+        let pts: Vec<(f64, f64)> = se
+            .points
+            .iter()
+            .map(|&(px, py)| (xa.map(px), ya.map(py)))
+            .collect();
+        if matches!(se.style, Style::Line | Style::LineMarkers) {
+            img.polyline(plot, &pts, lw, se.color);
+        }
+        if matches!(se.style, Style::Markers | Style::LineMarkers) {
+            for &p in &pts {
+                img.disc(plot, p, mr, se.color);
+            }
+        }
+    }
+    frame.decorate(&mut img, plot, scale);
+    legend(&mut img, plot, chart, scale);
+    draw_title(&mut img, &chart.title, scale);
+    img
+}
+
+/// The legend of the named series, in a boxed panel at the top right of the plot area.
+fn legend(img: &mut Image, plot: Rect, chart: &Chart, scale: u32) {
+    let s = scale as i32;
+    let named: Vec<_> = chart
+        .series
+        .iter()
+        .filter(|se| !se.name.is_empty())
+        .collect();
+    if named.is_empty() {
+        return;
+    }
+    let th = text_height(scale) as i32;
+    let row = th + 3 * s;
+    let swatch = 20 * s;
+    let widest = named
+        .iter()
+        .map(|se| text_width(&se.name, scale) as i32)
+        .max()
+        .unwrap_or(0);
+    let bw = PAD * s + swatch + PAD * s + widest + PAD * s;
+    let bh = PAD * s + row * named.len() as i32 - 3 * s + PAD * s;
+    let x0 = (plot.x1 - bw - PAD * s).max(plot.x0);
+    let y0 = plot.y0 + PAD * s;
+    let panel = Rect::new(x0, y0, bw, bh);
+    for y in panel.y0..panel.y1 {
+        for x in panel.x0..panel.x1 {
+            img.blend(x, y, BACKGROUND, 0.85);
+        }
+    }
+    img.stroke_rect(panel, [170, 170, 170]);
+    let (lw, mr) = pen(scale);
+    for (i, se) in named.iter().enumerate() {
+        let ty = y0 + PAD * s + i as i32 * row;
+        let cy = ty as f64 + 3.5 * s as f64;
+        let sx0 = (x0 + PAD * s) as f64;
+        let sx1 = sx0 + swatch as f64;
+        if matches!(se.style, Style::Line | Style::LineMarkers) {
+            img.segment(img.bounds(), (sx0, cy), (sx1, cy), lw, se.color);
+        }
+        if matches!(se.style, Style::Markers | Style::LineMarkers) {
+            img.disc(img.bounds(), ((sx0 + sx1) * 0.5, cy), mr, se.color);
+        }
+        draw_text(
+            img,
+            x0 + PAD * s + swatch + PAD * s,
+            ty,
+            &se.name,
+            INK,
+            scale,
+        );
+    }
+}
+
+/// A heat map of a `rows`×`cols` matrix (`values` row-major, row 0 at the top) with the
+/// sequential colour map, row labels at the left, column labels below (turned upward when
+/// they do not fit a cell), the value printed in each cell when it fits, a colour bar and
+/// the title. Missing or non-finite values draw grey; with no cell the picture says so.
+pub fn heatmap(
+    values: &[f64],
+    rows: usize,
+    cols: usize,
+    title: &str,
+    row_labels: &[String],
+    col_labels: &[String],
+) -> Image {
+    let scale = 1u32;
+    let s = scale as i32;
+    let th = text_height(scale) as i32;
+    let cells = rows.saturating_mul(cols);
+    if rows == 0 || cols == 0 || cells > (MAX_SIDE as usize).pow(2) {
+        let mut img = Image::new(320, 120, BACKGROUND);
+        let y = draw_title(&mut img, title, scale);
+        draw_text(&mut img, PAD, y, "no data", INK, scale);
+        return img;
+    }
+    let value = |r: usize, c: usize| values.get(r * cols + c).copied().unwrap_or(f64::NAN);
+    let range = ValueRange::resolve((f64::NAN, f64::NAN), values.iter().take(cells).copied());
+    let cell = (480 / rows.max(cols) as i32).clamp(1, 48);
+    let grid_w = cell * cols as i32;
+    let grid_h = cell * rows as i32;
+
+    let row_w = row_labels
+        .iter()
+        .take(rows)
+        .map(|l| text_width(l, scale) as i32)
+        .max()
+        .unwrap_or(0);
+    let col_w = col_labels
+        .iter()
+        .take(cols)
+        .map(|l| text_width(l, scale) as i32)
+        .max()
+        .unwrap_or(0);
+    let col_upright = col_w <= cell - 2;
+    let col_block = if col_labels.is_empty() {
+        0
+    } else if col_upright {
+        th + PAD * s
+    } else {
+        col_w + PAD * s
+    };
+    let left = PAD * s + if row_w > 0 { row_w + PAD * s } else { 0 };
+    let bar_w = 16 * s;
+    let right = colorbar_width(range, grid_h, bar_w, scale);
+    let mut width = (left + grid_w + right) as u32;
+    let title_h = title_block(title, width.max(MIN_SIDE), scale);
+    width = width
+        .max(text_width(title, scale) + 2 * PAD as u32)
+        .clamp(MIN_SIDE, MAX_SIDE);
+    let height =
+        ((title_h + grid_h + PAD * s + col_block + PAD * s) as u32).clamp(MIN_SIDE, MAX_SIDE);
+    let mut img = Image::new(width, height, BACKGROUND);
+    let top = draw_title(&mut img, title, scale);
+
+    let decimals = if range.hi.abs().max(range.lo.abs()) < 10.0 {
+        2
+    } else {
+        0
+    };
+    let show_numbers = rows * cols <= 900;
+    for r in 0..rows {
+        for c in 0..cols {
+            let v = value(r, c);
+            let color = colormap::sequential(range.unit(v));
+            let (x, y) = (left + c as i32 * cell, top + r as i32 * cell);
+            img.fill_rect(x, y, cell, cell, color);
+            if show_numbers && v.is_finite() {
+                let label = format!("{v:.decimals$}");
+                let lw = text_width(&label, scale) as i32;
+                if lw + 2 <= cell && 7 * s + 2 <= cell {
+                    let luma = 0.2126 * color[0] as f64
+                        + 0.7152 * color[1] as f64
+                        + 0.0722 * color[2] as f64;
+                    let ink = if luma > 140.0 {
+                        [0, 0, 0]
+                    } else {
+                        [255, 255, 255]
+                    };
+                    draw_text(
+                        &mut img,
+                        x + (cell - lw) / 2,
+                        y + (cell - 7 * s) / 2,
+                        &label,
+                        ink,
+                        scale,
+                    );
+                }
+            }
+        }
+    }
+    img.stroke_rect(Rect::new(left - 1, top - 1, grid_w + 2, grid_h + 2), INK);
+    for (r, label) in row_labels.iter().take(rows).enumerate() {
+        let lw = text_width(label, scale) as i32;
+        let y = top + r as i32 * cell + (cell - 7 * s) / 2;
+        draw_text(&mut img, left - PAD * s - lw, y, label, INK, scale);
+    }
+    for (c, label) in col_labels.iter().take(cols).enumerate() {
+        let lw = text_width(label, scale) as i32;
+        let y0 = top + grid_h + PAD * s;
+        if col_upright {
+            draw_text(
+                &mut img,
+                left + c as i32 * cell + (cell - lw) / 2,
+                y0,
+                label,
+                INK,
+                scale,
+            );
+        } else {
+            let x = left + c as i32 * cell + (cell - 7 * s) / 2;
+            draw_text_up(&mut img, x, y0 + col_w - lw, label, INK, scale);
+        }
+    }
+    let bar = Rect::new(left + grid_w + 2 * PAD * s, top, bar_w, grid_h);
+    colorbar(&mut img, bar, range, false, scale);
+    img
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::Series;
+    use super::*;
+
+    fn chart(series: Vec<Series>) -> Chart {
+        Chart {
+            title: "test".into(),
+            x_label: "x".into(),
+            y_label: "y".into(),
+            series,
+            x_range: Some((0.0, 10.0)),
+            y_range: Some((0.0, 10.0)),
+            vlines: vec![],
+            log_x: false,
+            log_y: false,
+            width: 400,
+            height: 300,
+        }
+    }
+
+    /// Recomputes the plot area `line_chart` uses for `c`.
+    fn plot_area(c: &Chart) -> Rect {
+        let scale = text_scale(c.width, c.height);
+        let frame = Frame {
+            x_label: &c.x_label,
+            y_label: &c.y_label,
+            x: c.x_range.unwrap(),
+            y: c.y_range.unwrap(),
+            log_x: c.log_x,
+            log_y: c.log_y,
+        };
+        let top = title_block(&c.title, c.width, scale);
+        let plot_h = c.height as i32 - top - frame.bottom_margin(scale);
+        let left = frame.left_margin(plot_h, scale);
+        let guess = Axis::new(
+            c.x_range.unwrap(),
+            c.log_x,
+            left as f64,
+            c.width as f64 - 20.0,
+        );
+        let last = guess
+            .ticks(X_TICK_SPACING)
+            .last()
+            .map_or(0, |t| text_width(&t.1, scale));
+        let right = PAD + (last as i32 / 2).max(text_width("0", scale) as i32);
+        Rect::new(left, top, c.width as i32 - left - right, plot_h)
+    }
+
+    #[test]
+    fn a_marker_lands_where_its_value_maps() {
+        let red = [220, 20, 20];
+        let mut c = chart(vec![Series {
+            name: String::new(),
+            color: red,
+            points: vec![(2.5, 7.5)],
+            style: Style::Markers,
+        }]);
+        c.title.clear();
+        let img = line_chart(&c);
+        let p = plot_area(&c);
+        let px = p.x0 as f64 + 0.25 * p.width() as f64;
+        let py = p.y1 as f64 - 0.75 * p.height() as f64;
+        assert_eq!(img.pixel(px as u32, py as u32), red);
+        // A pixel well away from the marker is not red.
+        let far = img.pixel((px + 12.0) as u32, py as u32);
+        assert_ne!(far, red);
+        // No red pixel anywhere outside the marker's neighbourhood.
+        for y in 0..img.height {
+            for x in 0..img.width {
+                if img.pixel(x, y) == red {
+                    assert!((x as f64 - px).abs() < 5.0 && (y as f64 - py).abs() < 5.0);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn non_finite_points_are_ignored() {
+        let blue = [20, 20, 220];
+        let finite = vec![(1.0, 1.0), (2.0, 3.0), (3.0, 2.0)];
+        let mut with_bad = finite.clone();
+        with_bad.insert(0, (f64::NAN, 5.0));
+        with_bad.push((4.0, f64::INFINITY));
+        with_bad.push((f64::NEG_INFINITY, f64::NAN));
+        let mk = |pts: Vec<(f64, f64)>| {
+            let mut c = chart(vec![Series {
+                name: "s".into(),
+                color: blue,
+                points: pts,
+                style: Style::LineMarkers,
+            }]);
+            c.x_range = None;
+            c.y_range = None;
+            line_chart(&c)
+        };
+        assert_eq!(mk(finite), mk(with_bad));
+    }
+
+    #[test]
+    fn empty_and_degenerate_charts_render() {
+        let mut c = chart(vec![]);
+        c.x_range = None;
+        c.y_range = None;
+        c.width = 0;
+        c.height = 1_000_000;
+        let img = line_chart(&c);
+        assert_eq!((img.width, img.height), (MIN_SIDE, MAX_SIDE));
+        let mut c = chart(vec![Series {
+            name: "one".into(),
+            color: [0; 3],
+            points: vec![(3.0, 3.0); 4],
+            style: Style::Line,
+        }]);
+        c.x_range = Some((5.0, 5.0));
+        c.y_range = Some((f64::NAN, 1.0));
+        c.log_x = true;
+        c.log_y = true;
+        let img = line_chart(&c);
+        assert_eq!(img.rgb.len(), (img.width * img.height * 3) as usize);
+    }
+
+    #[test]
+    fn linear_ticks_are_nice_and_inside() {
+        let t = linear_ticks(0.0, 1.0, 5);
+        let labels: Vec<_> = t.iter().map(|t| t.1.as_str()).collect();
+        assert_eq!(labels, ["0.0", "0.2", "0.4", "0.6", "0.8", "1.0"]);
+        let t = linear_ticks(-3.7, 12.2, 4);
+        let labels: Vec<_> = t.iter().map(|t| t.1.as_str()).collect();
+        assert_eq!(labels, ["0", "5", "10"]);
+        let t = linear_ticks(-0.3, 0.3, 6);
+        assert!(t.iter().any(|t| t.1 == "0.0"), "{t:?}");
+        let t = linear_ticks(0.0, 2e6, 4);
+        let labels: Vec<_> = t.iter().map(|t| t.1.as_str()).collect();
+        assert_eq!(labels, ["0", "5.0e5", "1.0e6", "1.5e6", "2.0e6"]);
+    }
+
+    #[test]
+    fn log_ticks_mark_decades() {
+        let t = log_ticks(-2.0, 3.0, 8);
+        let labels: Vec<_> = t.iter().map(|t| t.1.as_str()).collect();
+        assert_eq!(labels, ["0.01", "0.1", "1", "10", "100", "1000"]);
+        let t = log_ticks(-6.0, 0.0, 8);
+        assert!(t.iter().all(|t| t.1.starts_with("1e")), "{t:?}");
+        let t = log_ticks(0.1, 0.9, 5);
+        assert!(t.len() >= 2, "{t:?}");
+    }
+
+    #[test]
+    fn ranges_fall_back_sensibly() {
+        assert_eq!(
+            resolve_range(Some((1.0, 2.0)), std::iter::empty(), false),
+            (1.0, 2.0)
+        );
+        assert_eq!(resolve_range(None, std::iter::empty(), false), (0.0, 1.0));
+        assert_eq!(
+            resolve_range(Some((-1.0, 2.0)), std::iter::empty(), true),
+            (1.0, 10.0)
+        );
+        let (lo, hi) = resolve_range(None, [4.0, 4.0].into_iter(), false);
+        assert!(lo < 4.0 && hi > 4.0);
+        let (lo, hi) = resolve_range(None, [0.0, 10.0].into_iter(), false);
+        assert!(lo < 0.0 && hi > 10.0 && hi < 11.0);
+    }
+
+    #[test]
+    fn heatmap_cells_take_their_colour_and_empty_input_renders() {
+        let vals: Vec<f64> = (0..4).map(|i| i as f64).collect();
+        let img = heatmap(&vals, 2, 2, "", &[], &[]);
+        // Corner cells: value 0 is the darkest map colour; the top-left pixel of the cell
+        // (away from the printed number) shows it.
+        let found = (0..img.height)
+            .any(|y| (0..img.width).any(|x| img.pixel(x, y) == colormap::sequential(0.0)));
+        assert!(found);
+        let found = (0..img.height)
+            .any(|y| (0..img.width).any(|x| img.pixel(x, y) == colormap::sequential(1.0)));
+        assert!(found);
+        let img = heatmap(&[], 0, 5, "empty", &[], &[]);
+        assert!(img.width > 0 && img.height > 0);
+        let img = heatmap(&[1.0], 3, 3, "short", &["a".into()], &["b".into()]);
+        assert!(img.width > 0);
+    }
+}
