@@ -102,6 +102,13 @@ fn gallery() {
         "heatmap.png",
         &heatmap(&m, n, n, "Similarity S_h(n, m)", &labels, &labels),
     );
+    let long: Vec<String> = (0..6).map(|i| format!("member {i}")).collect();
+    let m6: Vec<f64> = (0..36).map(|k| ((k * 7) % 11) as f64 * 120.0).collect();
+    save(
+        &dir,
+        "heatmap_long_labels.png",
+        &heatmap(&m6, 6, 6, "Cost", &long, &long),
+    );
 
     // Dam break at rest: a 1 m × 2 m block in a 4 m × 2.5 m tank, 2 cm spacing, coloured by
     // hydrostatic pressure.

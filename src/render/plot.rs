@@ -702,7 +702,8 @@ pub fn heatmap(
             );
         } else {
             let x = left + c as i32 * cell + (cell - 7 * s) / 2;
-            draw_text_up(&mut img, x, y0 + col_w - lw, label, INK, scale);
+            // Reading upward, each label ends next to the grid.
+            draw_text_up(&mut img, x, y0, label, INK, scale);
         }
     }
     let bar = Rect::new(left + grid_w + 2 * PAD * s, top, bar_w, grid_h);
