@@ -1,0 +1,240 @@
+//! The sparse pressure Poisson system and its Jacobi-preconditioned conjugate gradient solver.
+//!
+//! The system is `(D − N) p = b` with `D` diagonal and `N` the off-diagonal couplings, stored
+//! row-chunked (see [`super::grid`]). It is symmetric positive definite: Dirichlet (free
+//! surface) rows are identity rows whose columns are dropped from the other rows, and the
+//! compressibility term makes the diagonal strictly dominant. Dot products are sums of
+//! per-chunk partial sums taken in chunk order, so the iterates are bit-identical for any
+//! number of threads.
+
+use rayon::prelude::*;
+
+use super::grid::{CHUNK, Rows};
+
+/// `(D − N)`: `diag[r]` and, per row, the off-diagonal magnitudes `N_rc` (stored positive).
+#[derive(Default)]
+pub(crate) struct Matrix {
+    pub diag: Vec<f64>,
+    pub off: Rows<f64>,
+}
+
+/// Scratch vectors of the solver, reused between steps.
+#[derive(Default)]
+pub(crate) struct CgWork {
+    r: Vec<f64>,
+    d: Vec<f64>,
+    q: Vec<f64>,
+}
+
+impl CgWork {
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        (self.r.capacity() + self.d.capacity() + self.q.capacity()) * 8
+    }
+}
+
+/// Outcome of one solve.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct CgResult {
+    pub iterations: u32,
+    /// `|b − A x| / |b|` at exit (0 when b = 0).
+    pub relative_residual: f64,
+    pub converged: bool,
+}
+
+/// Fixed-order sum of per-chunk partial sums.
+fn ordered_sum(parts: Vec<f64>) -> f64 {
+    parts.into_iter().fold(0.0, |a, b| a + b)
+}
+
+/// `y = A x`, returning `x · y`.
+fn apply(a: &Matrix, x: &[f64], y: &mut [f64]) -> f64 {
+    let parts: Vec<f64> = y
+        .par_chunks_mut(CHUNK)
+        .zip(a.off.chunks.par_iter())
+        .enumerate()
+        .map(|(k, (yc, ch))| {
+            let base = k * CHUNK;
+            let mut dot = 0.0;
+            for (r, yr) in yc.iter_mut().enumerate() {
+                let i = base + r;
+                let (cols, vals) = ch.row(r);
+                let mut s = a.diag[i] * x[i];
+                for (&c, &v) in cols.iter().zip(vals) {
+                    s -= v * x[c as usize];
+                }
+                *yr = s;
+                dot += x[i] * s;
+            }
+            dot
+        })
+        .collect();
+    ordered_sum(parts)
+}
+
+/// Solves `A x = b` by Jacobi-preconditioned CG from the initial guess in `x` (warm start),
+/// until `|r| ≤ tol · |b|` or `max_iter` iterations.
+pub(crate) fn solve(
+    a: &Matrix,
+    b: &[f64],
+    x: &mut [f64],
+    tol: f64,
+    max_iter: u32,
+    w: &mut CgWork,
+) -> CgResult {
+    let m = b.len();
+    let bnorm2 = ordered_sum(
+        b.par_chunks(CHUNK)
+            .map(|c| c.iter().map(|v| v * v).sum())
+            .collect(),
+    );
+    if bnorm2 == 0.0 {
+        x.fill(0.0);
+        return CgResult {
+            iterations: 0,
+            relative_residual: 0.0,
+            converged: true,
+        };
+    }
+    let goal2 = tol * tol * bnorm2;
+    w.r.resize(m, 0.0);
+    w.d.resize(m, 0.0);
+    w.q.resize(m, 0.0);
+    let (r, d, q) = (&mut w.r, &mut w.d, &mut w.q);
+    // r = b − A x, d = M⁻¹ r.
+    apply(a, x, q);
+    let parts: Vec<(f64, f64)> = r
+        .par_chunks_mut(CHUNK)
+        .zip(d.par_chunks_mut(CHUNK))
+        .enumerate()
+        .map(|(k, (rc, dc))| {
+            let (mut rz, mut rr) = (0.0, 0.0);
+            for t in 0..rc.len() {
+                let i = k * CHUNK + t;
+                let ri = b[i] - q[i];
+                rc[t] = ri;
+                dc[t] = ri / a.diag[i];
+                rz += ri * dc[t];
+                rr += ri * ri;
+            }
+            (rz, rr)
+        })
+        .collect();
+    let mut rz = ordered_sum(parts.iter().map(|p| p.0).collect());
+    let mut rr = ordered_sum(parts.iter().map(|p| p.1).collect());
+    let mut it = 0;
+    while rr > goal2 && it < max_iter {
+        let dq = apply(a, d, q);
+        if dq.is_nan() || dq <= 0.0 || dq.is_infinite() {
+            break;
+        }
+        let alpha = rz / dq;
+        let parts: Vec<(f64, f64)> = x
+            .par_chunks_mut(CHUNK)
+            .zip(r.par_chunks_mut(CHUNK))
+            .enumerate()
+            .map(|(k, (xc, rc))| {
+                let (mut rz, mut rr) = (0.0, 0.0);
+                for t in 0..xc.len() {
+                    let i = k * CHUNK + t;
+                    xc[t] += alpha * d[i];
+                    rc[t] -= alpha * q[i];
+                    rz += rc[t] * rc[t] / a.diag[i];
+                    rr += rc[t] * rc[t];
+                }
+                (rz, rr)
+            })
+            .collect();
+        let rz_new = ordered_sum(parts.iter().map(|p| p.0).collect());
+        rr = ordered_sum(parts.iter().map(|p| p.1).collect());
+        let beta = rz_new / rz;
+        rz = rz_new;
+        let r: &[f64] = r;
+        d.par_chunks_mut(CHUNK).enumerate().for_each(|(k, dc)| {
+            for t in 0..dc.len() {
+                let i = k * CHUNK + t;
+                dc[t] = r[i] / a.diag[i] + beta * dc[t];
+            }
+        });
+        it += 1;
+    }
+    let rel = (rr / bnorm2).sqrt();
+    CgResult {
+        iterations: it,
+        relative_residual: rel,
+        converged: rr <= goal2,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// 1D Dirichlet Laplacian plus a small shift, rows chunked like the solver's.
+    fn laplacian_1d(m: usize, shift: f64) -> Matrix {
+        let mut a = Matrix {
+            diag: vec![2.0 + shift; m],
+            ..Matrix::default()
+        };
+        a.off.build(0, m, &mut vec![(); m], |i, ch, _| {
+            if i > 0 {
+                ch.cols.push(i as u32 - 1);
+                ch.vals.push(1.0);
+            }
+            if i + 1 < m {
+                ch.cols.push(i as u32 + 1);
+                ch.vals.push(1.0);
+            }
+        });
+        a
+    }
+
+    #[test]
+    fn cg_solves_a_laplacian_and_is_thread_count_independent() {
+        let m = 1000;
+        let a = laplacian_1d(m, 1e-3);
+        let want: Vec<f64> = (0..m).map(|i| ((i as f64) * 0.01).sin()).collect();
+        let mut b = vec![0.0; m];
+        apply(&a, &want, &mut b);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let mut x = vec![0.0; m];
+                let res = solve(&a, &b, &mut x, 1e-10, 5000, &mut CgWork::default());
+                (x, res)
+            })
+        };
+        let (x1, r1) = run(1);
+        let (x2, r2) = run(2);
+        assert!(r1.converged, "{r1:?}");
+        assert_eq!(r1.iterations, r2.iterations);
+        assert!(x1.iter().zip(&x2).all(|(a, b)| a.to_bits() == b.to_bits()));
+        let err = x1
+            .iter()
+            .zip(&want)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-5, "max error {err}");
+        // Warm start from the solution: no iteration needed.
+        let mut x = want.clone();
+        let res = solve(&a, &b, &mut x, 1e-8, 10, &mut CgWork::default());
+        assert_eq!(res.iterations, 0);
+        // b = 0 gives x = 0 at once.
+        let mut x = want;
+        let res = solve(&a, &vec![0.0; m], &mut x, 1e-8, 10, &mut CgWork::default());
+        assert!(res.converged && x.iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn cg_reports_non_convergence() {
+        let a = laplacian_1d(2000, 0.0);
+        let b = vec![1.0; 2000];
+        let mut x = vec![0.0; 2000];
+        let res = solve(&a, &b, &mut x, 1e-12, 10, &mut CgWork::default());
+        assert!(!res.converged);
+        assert_eq!(res.iterations, 10);
+    }
+}

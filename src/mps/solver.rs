@@ -1,0 +1,842 @@
+//! MPS time stepping (Koshizuka & Oka 1996, Nucl. Sci. Eng. 123, 421–434).
+//!
+//! Operators, with `w` the weight of [`super::kernel::weight`], d = 2 and `r_ij = r_j − r_i`:
+//! - number density `n_i = Σ_j w(|r_ij|, re_d)`;
+//! - gradient `⟨∇p⟩_i = d/n0 Σ_j (p_j − p̂_i) r_ij / |r_ij|² w_ij`, `p̂_i` the neighbourhood
+//!   minimum (keeps every pair repulsive, the classic tensile-instability fix);
+//! - Laplacian `⟨∇²φ⟩_i = 2d/(λ n0) Σ_j (φ_j − φ_i) w(|r_ij|, re_l)`;
+//! - divergence `⟨∇·u⟩_i = d/n0 Σ_j (u_j − u_i)·r_ij / |r_ij|² w_ij` (mixed source only).
+//!
+//! One step of length Δt:
+//! 1. explicit prediction `u* = uⁿ + Δt (ν ⟨∇²u⟩ + g)`, `r* = rⁿ + Δt u*`;
+//! 2. collision: pairs closer than `collision_distance · l0` that approach exchange momentum
+//!    inelastically (restitution e; a wall is infinitely heavy);
+//! 3. number density `n*` at `r*`; free-surface particles (Dirichlet p = 0) are those with
+//!    `n* < β n0` *and* either few neighbours or a lopsided neighbourhood (density alone flags
+//!    interior particles whenever the density fluctuates);
+//! 4. the PPE `⟨∇²p⟩ − (α ρ/Δt²) p = −γ (ρ/Δt²)(n* − n0)/n0` (standard) or
+//!    `= (ρ/Δt)⟨∇·u*⟩ − γ (ρ/Δt²)(nⁿ − n0)/n0` (mixed, Tanaka & Masunaga 2010), for fluid and
+//!    wall particles, solved by Jacobi-PCG warm-started from the last pressure; negative
+//!    pressure is clipped to 0;
+//! 5. correction `u' = −Δt/ρ ⟨∇p⟩`, `uⁿ⁺¹ = u* + u'`, `rⁿ⁺¹ = r* + Δt u'`; fluid that left the
+//!    tank is removed.
+//!
+//! Fluid particles are re-sorted by cell every step so neighbours are close in memory; the
+//! output restores the initial order.
+
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use super::grid::{Cells, Neighbours, RowChunk, counting_sort, for_rows, neighbours};
+use super::kernel::{LatticeConstants, lattice_constants, weight};
+use super::ppe::{self, CgWork, Matrix};
+use super::scene::{Scene, Source};
+use super::setup::{self, KIND_DUMMY, KIND_WALL};
+use super::{BoundaryParticles, FrameStats, MpsError, ParticleFrame, Simulation};
+
+/// Space dimension of the operators.
+const DIM: f64 = 2.0;
+
+/// Wall-clock seconds per phase and work counters of one run.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Timings {
+    /// Re-sorting particles, cell lists and neighbour lists.
+    pub neighbour_search: f64,
+    /// Viscosity, gravity and collisions.
+    pub explicit: f64,
+    /// Number density, free-surface detection, PPE matrix and source.
+    pub ppe_assembly: f64,
+    /// Conjugate gradient.
+    pub solve: f64,
+    /// Pressure gradient, correction, checks and removal.
+    pub update: f64,
+    /// Building output frames.
+    pub output: f64,
+    /// Whole run.
+    pub total: f64,
+    /// Time steps.
+    pub steps: u64,
+    /// Σ over steps of the particles simulated (fluid + wall + dummy).
+    pub particle_steps: u64,
+    /// Σ over steps of the fluid particles.
+    pub fluid_particle_steps: u64,
+    /// Σ over steps of the CG iterations.
+    pub cg_iterations: u64,
+    /// Particles at the start (fluid + boundary).
+    pub particles: usize,
+    /// Bytes of solver working memory at the end of the run (state, lists, matrix, CG),
+    /// without the stored output frames.
+    pub working_bytes: usize,
+}
+
+/// Constants derived from the scene.
+struct Consts {
+    l0: f64,
+    rho: f64,
+    nu: f64,
+    g: f64,
+    re_d: f64,
+    re_l: f64,
+    dens: LatticeConstants,
+    lap: LatticeConstants,
+    beta_n0: f64,
+    surf_count: f64,
+    surf_asym: f64,
+    source: Source,
+    gamma: f64,
+    alpha: f64,
+    tol: f64,
+    max_iter: u32,
+    coll_d: f64,
+    restitution: f64,
+    courant: f64,
+    u_limit: f64,
+    u_ref: f64,
+    factor: f64,
+    /// Fluid outside `[lo, hi]` has left the tank.
+    lo: [f64; 2],
+    hi: [f64; 2],
+}
+
+/// The particle system. Indices: dummies `0..nd`, walls `nd..nb`, fluid `nb..`.
+struct State {
+    c: Consts,
+    nd: usize,
+    nb: usize,
+    pos: Vec<[f64; 2]>,
+    vel: Vec<[f64; 2]>,
+    p: Vec<f64>,
+    /// Initial index of each fluid particle (`id[k]` for particle `nb + k`).
+    id: Vec<u32>,
+    n_initial: usize,
+    cells: Cells,
+    nbr: Neighbours,
+    /// Per active row (walls and fluid, index − nd).
+    row_v: Vec<[f64; 2]>,
+    row_s: Vec<f64>,
+    nk: Vec<f64>,
+    surf: Vec<bool>,
+    rhs: Vec<f64>,
+    x: Vec<f64>,
+    mat: Matrix,
+    cg: CgWork,
+    // Re-sorting scratch.
+    key: Vec<u32>,
+    start: Vec<u32>,
+    items: Vec<u32>,
+    tmp2: Vec<[f64; 2]>,
+    tmp1: Vec<f64>,
+    tmpu: Vec<u32>,
+    removed: u32,
+}
+
+/// What one step reports.
+struct StepInfo {
+    cg_iterations: u32,
+}
+
+fn secs(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64()
+}
+
+impl State {
+    fn new(scene: &Scene) -> State {
+        let s = &scene.solver;
+        let l0 = scene.l0;
+        let init = setup::build(scene);
+        let dens = lattice_constants(s.re_density, l0);
+        let lap = lattice_constants(s.re_laplacian, l0);
+        let top = init
+            .fluid
+            .iter()
+            .map(|p| p[1] + 0.5 * l0)
+            .fold(0.0, f64::max);
+        // Velocity scale of the flow: free fall from the top of the fluid. Without gravity,
+        // crossing the fluid height once in the run time.
+        let u_ref = (2.0 * scene.gravity * top).sqrt().max(top / scene.duration);
+        let (len, hei) = (init.nx as f64 * l0, init.ny as f64 * l0);
+        let nd = init.n_dummy;
+        let nb = init.boundary.len();
+        let nf = init.fluid.len();
+        let mut pos = init.boundary;
+        pos.extend(init.fluid);
+        let n = pos.len();
+        let layers = (s.wall_layers + s.dummy_layers()) as f64;
+        let re_l = s.re_laplacian * l0;
+        let re_d = s.re_density * l0;
+        let size = re_l.max(re_d);
+        let cells = Cells::new(
+            [-layers * l0 - size, -layers * l0 - size],
+            [len + layers * l0 + size, hei + 2.0 * size],
+            size,
+        );
+        State {
+            c: Consts {
+                l0,
+                rho: scene.density,
+                nu: scene.viscosity,
+                g: scene.gravity,
+                re_d,
+                re_l,
+                dens,
+                lap,
+                beta_n0: s.beta * dens.n0,
+                surf_count: s.surface_neighbours * dens.count as f64,
+                surf_asym: s.surface_asymmetry * dens.surface_asymmetry,
+                source: s.source,
+                gamma: s.relaxation_value(),
+                alpha: s.compressibility,
+                tol: s.cg_tolerance,
+                max_iter: s.cg_max_iterations,
+                coll_d: s.collision_distance * l0,
+                restitution: s.collision_restitution,
+                courant: s.courant,
+                u_limit: s.max_speed_factor * u_ref,
+                u_ref,
+                factor: s.max_speed_factor,
+                lo: [-0.5 * l0, -0.5 * l0],
+                hi: [len + 0.5 * l0, hei],
+            },
+            nd,
+            nb,
+            pos,
+            vel: vec![[0.0; 2]; n],
+            p: vec![0.0; n],
+            id: (0..nf as u32).collect(),
+            n_initial: nf,
+            cells,
+            nbr: Neighbours::default(),
+            row_v: Vec::new(),
+            row_s: Vec::new(),
+            nk: Vec::new(),
+            surf: Vec::new(),
+            rhs: Vec::new(),
+            x: Vec::new(),
+            mat: Matrix::default(),
+            cg: CgWork::default(),
+            key: Vec::new(),
+            start: Vec::new(),
+            items: Vec::new(),
+            tmp2: Vec::new(),
+            tmp1: Vec::new(),
+            tmpu: Vec::new(),
+            removed: 0,
+        }
+    }
+
+    fn n(&self) -> usize {
+        self.pos.len()
+    }
+
+    fn nf(&self) -> usize {
+        self.pos.len() - self.nb
+    }
+
+    fn active(&self) -> usize {
+        self.pos.len() - self.nd
+    }
+
+    fn working_bytes(&self) -> usize {
+        let v = |c: usize, s: usize| c * s;
+        v(self.pos.capacity(), 16)
+            + v(self.vel.capacity(), 16)
+            + v(self.p.capacity(), 8)
+            + v(self.id.capacity(), 4)
+            + v(self.row_v.capacity(), 16)
+            + v(self.row_s.capacity(), 8)
+            + v(self.nk.capacity(), 8)
+            + v(self.surf.capacity(), 1)
+            + v(self.rhs.capacity(), 8)
+            + v(self.x.capacity(), 8)
+            + v(self.mat.diag.capacity(), 8)
+            + self.mat.off.bytes()
+            + self.nbr.bytes()
+            + self.cg.bytes()
+            + v(self.key.capacity(), 4)
+            + v(self.start.capacity(), 4)
+            + v(self.items.capacity(), 4)
+            + v(self.tmp2.capacity(), 16)
+            + v(self.tmp1.capacity(), 8)
+            + v(self.tmpu.capacity(), 4)
+    }
+
+    /// Re-sorts the fluid particles by cell (stable), for memory locality.
+    fn sort_fluid(&mut self) {
+        let nb = self.nb;
+        let cells = &self.cells;
+        self.key.clear();
+        self.key
+            .extend(self.pos[nb..].iter().map(|&p| cells.cell(p)));
+        counting_sort(&self.key, cells.len(), &mut self.start, &mut self.items);
+        let items = &self.items;
+        macro_rules! permute {
+            ($v:expr, $tmp:expr) => {{
+                $tmp.clear();
+                $tmp.extend(items.iter().map(|&k| $v[nb + k as usize]));
+                $v[nb..].copy_from_slice(&$tmp);
+            }};
+        }
+        permute!(self.pos, self.tmp2);
+        permute!(self.vel, self.tmp2);
+        permute!(self.p, self.tmp1);
+        self.tmpu.clear();
+        self.tmpu.extend(items.iter().map(|&k| self.id[k as usize]));
+        std::mem::swap(&mut self.id, &mut self.tmpu);
+    }
+
+    /// Cell lists and Laplacian-radius neighbour lists of the active particles at the current
+    /// positions.
+    fn search(&mut self) {
+        self.cells.rebuild(&self.pos);
+        neighbours(&mut self.nbr, &self.cells, &self.pos, self.nd, self.c.re_l);
+    }
+
+    fn resize_rows(&mut self) {
+        let m = self.active();
+        self.row_v.resize(m, [0.0; 2]);
+        self.row_s.resize(m, 0.0);
+        self.nk.resize(m, 0.0);
+        self.surf.resize(m, false);
+        self.rhs.resize(m, 0.0);
+        self.x.resize(m, 0.0);
+        self.mat.diag.resize(m, 0.0);
+    }
+
+    /// Step 1: `u* = u + Δt (ν∇²u + g)` for fluid, and `nⁿ` for every active particle.
+    fn predict(&mut self, dt: f64) {
+        let c = &self.c;
+        let (pos, vel, nb) = (&self.pos, &self.vel, self.nb);
+        let coef = c.nu * 2.0 * DIM / (c.lap.lambda * c.lap.n0);
+        let (nk, row_v) = (&mut self.nk, &mut self.row_v);
+        let mut pairs: Vec<(f64, [f64; 2])> = vec![(0.0, [0.0; 2]); row_v.len()];
+        for_rows(&self.nbr, &mut pairs, |i, cols, _, o| {
+            let pi = pos[i];
+            let ui = vel[i];
+            let (mut n, mut lx, mut ly) = (0.0, 0.0, 0.0);
+            for &j in cols {
+                let j = j as usize;
+                let dx = pos[j][0] - pi[0];
+                let dy = pos[j][1] - pi[1];
+                let r = (dx * dx + dy * dy).sqrt();
+                n += weight(r, c.re_d);
+                let w = weight(r, c.re_l);
+                lx += (vel[j][0] - ui[0]) * w;
+                ly += (vel[j][1] - ui[1]) * w;
+            }
+            let u = if i >= nb {
+                [ui[0] + dt * coef * lx, ui[1] + dt * (coef * ly - c.g)]
+            } else {
+                [0.0; 2]
+            };
+            *o = (n, u);
+        });
+        for (r, (n, u)) in pairs.into_iter().enumerate() {
+            nk[r] = n;
+            row_v[r] = u;
+        }
+        let nd = self.nd;
+        self.vel[nb..].copy_from_slice(&self.row_v[nb - nd..]);
+        let vel = &self.vel;
+        self.pos[nb..]
+            .par_iter_mut()
+            .zip(vel[nb..].par_iter())
+            .for_each(|(p, u)| {
+                p[0] += dt * u[0];
+                p[1] += dt * u[1];
+            });
+    }
+
+    /// Step 2: inelastic collisions of approaching too-close pairs (fluid rows).
+    fn collide(&mut self, dt: f64) {
+        let c = &self.c;
+        if c.coll_d <= 0.0 {
+            return;
+        }
+        let (pos, vel, nb) = (&self.pos, &self.vel, self.nb);
+        let d2 = c.coll_d * c.coll_d;
+        let e = c.restitution;
+        let du = &mut self.row_v;
+        for_rows(&self.nbr, du, |i, cols, _, o| {
+            *o = [0.0; 2];
+            if i < nb {
+                return;
+            }
+            let pi = pos[i];
+            let ui = vel[i];
+            for &j in cols {
+                let j = j as usize;
+                let dx = pos[j][0] - pi[0];
+                let dy = pos[j][1] - pi[1];
+                let r2 = dx * dx + dy * dy;
+                if r2 >= d2 || r2 == 0.0 {
+                    continue;
+                }
+                let r = r2.sqrt();
+                let (nx, ny) = (dx / r, dy / r);
+                let vr = (ui[0] - vel[j][0]) * nx + (ui[1] - vel[j][1]) * ny;
+                if vr > 0.0 {
+                    // Equal masses share the impulse; a boundary particle does not move.
+                    let k = if j >= nb { 0.5 * (1.0 + e) } else { 1.0 + e };
+                    o[0] -= k * vr * nx;
+                    o[1] -= k * vr * ny;
+                }
+            }
+        });
+        let off = nb - self.nd;
+        let du = &self.row_v[off..];
+        self.vel[nb..]
+            .par_iter_mut()
+            .zip(self.pos[nb..].par_iter_mut())
+            .zip(du.par_iter())
+            .for_each(|((u, p), d)| {
+                u[0] += d[0];
+                u[1] += d[1];
+                p[0] += dt * d[0];
+                p[1] += dt * d[1];
+            });
+    }
+
+    /// Step 3: number density `n*` and free-surface flags of the active particles.
+    fn classify(&mut self) {
+        let c = &self.c;
+        let pos = &self.pos;
+        let mut out: Vec<(f64, bool)> = vec![(0.0, false); self.active()];
+        for_rows(&self.nbr, &mut out, |i, cols, _, o| {
+            let pi = pos[i];
+            let (mut n, mut count, mut fx, mut fy) = (0.0, 0.0, 0.0, 0.0);
+            for &j in cols {
+                let j = j as usize;
+                let dx = pos[j][0] - pi[0];
+                let dy = pos[j][1] - pi[1];
+                let r2 = dx * dx + dy * dy;
+                if r2 < c.re_d * c.re_d && r2 > 0.0 {
+                    let r = r2.sqrt();
+                    let w = weight(r, c.re_d);
+                    n += w;
+                    count += 1.0;
+                    fx += w * dx / r;
+                    fy += w * dy / r;
+                }
+            }
+            let lopsided = (fx * fx + fy * fy).sqrt() >= c.surf_asym;
+            let sparse = count < c.surf_count;
+            *o = (n, n < c.beta_n0 && (lopsided || sparse));
+        });
+        for (r, (n, s)) in out.into_iter().enumerate() {
+            self.row_s[r] = n;
+            self.surf[r] = s;
+        }
+    }
+
+    /// Step 4: the PPE matrix, source term and warm start.
+    fn assemble(&mut self, dt: f64) {
+        let c = &self.c;
+        let (pos, vel, nd) = (&self.pos, &self.vel, self.nd);
+        let surf = &self.surf;
+        let nstar = &self.row_s;
+        let nk = &self.nk;
+        let p = &self.p;
+        let coef = 2.0 * DIM / (c.lap.lambda * c.lap.n0);
+        let shift = c.alpha * c.rho / (dt * dt);
+        let dens_term = c.gamma * c.rho / (dt * dt) / c.dens.n0;
+        let div_coef = DIM / c.dens.n0;
+        let m = self.active();
+        let mut out: Vec<(f64, f64, f64)> = vec![(0.0, 0.0, 0.0); m];
+        let (nbr, mat) = (&self.nbr, &mut self.mat);
+        mat.off
+            .build(0, m, &mut out, |r, ch: &mut RowChunk<f64>, o| {
+                let i = r + nd;
+                if surf[r] {
+                    *o = (1.0, 0.0, 0.0);
+                    return;
+                }
+                let chunk = &nbr.chunks[r / super::grid::CHUNK];
+                let (cols, _) = chunk.row(r % super::grid::CHUNK);
+                let pi = pos[i];
+                let ui = vel[i];
+                let (mut diag, mut div) = (shift, 0.0);
+                for &j in cols {
+                    let j = j as usize;
+                    let dx = pos[j][0] - pi[0];
+                    let dy = pos[j][1] - pi[1];
+                    let r2 = dx * dx + dy * dy;
+                    if r2 == 0.0 {
+                        continue;
+                    }
+                    let rr = r2.sqrt();
+                    if c.source == Source::Mixed && r2 < c.re_d * c.re_d {
+                        let w = weight(rr, c.re_d);
+                        div += ((vel[j][0] - ui[0]) * dx + (vel[j][1] - ui[1]) * dy) / r2 * w;
+                    }
+                    if j < nd {
+                        continue;
+                    }
+                    let a = coef * weight(rr, c.re_l);
+                    if a > 0.0 {
+                        diag += a;
+                        if !surf[j - nd] {
+                            ch.cols.push((j - nd) as u32);
+                            ch.vals.push(a);
+                        }
+                    }
+                }
+                let b = match c.source {
+                    Source::Standard => dens_term * (nstar[r] - c.dens.n0),
+                    Source::Mixed => -c.rho / dt * div_coef * div + dens_term * (nk[r] - c.dens.n0),
+                };
+                *o = (diag, b, p[i]);
+            });
+        for (r, (d, b, x0)) in out.into_iter().enumerate() {
+            self.mat.diag[r] = d;
+            self.rhs[r] = b;
+            self.x[r] = x0;
+        }
+    }
+
+    /// Step 5: pressure-gradient correction of the fluid.
+    fn correct(&mut self, dt: f64) {
+        let c = &self.c;
+        let (pos, p, nd, nb) = (&self.pos, &self.p, self.nd, self.nb);
+        let coef = -dt / c.rho * DIM / c.dens.n0;
+        let re2 = c.re_d * c.re_d;
+        // Neighbourhood minimum pressure p̂ of every active particle.
+        let nbr = &self.nbr;
+        for_rows(nbr, &mut self.row_s, |i, cols, _, o| {
+            let pi = pos[i];
+            let mut pmin = p[i];
+            for &j in cols {
+                let j = j as usize;
+                if j < nd {
+                    continue;
+                }
+                let dx = pos[j][0] - pi[0];
+                let dy = pos[j][1] - pi[1];
+                if dx * dx + dy * dy < re2 {
+                    pmin = pmin.min(p[j]);
+                }
+            }
+            *o = pmin;
+        });
+        let pmin = &self.row_s;
+        for_rows(nbr, &mut self.row_v, |i, cols, _, o| {
+            *o = [0.0; 2];
+            if i < nb {
+                return;
+            }
+            let pi = pos[i];
+            let (mut gx, mut gy) = (0.0, 0.0);
+            for &j in cols {
+                let j = j as usize;
+                if j < nd {
+                    continue;
+                }
+                let dx = pos[j][0] - pi[0];
+                let dy = pos[j][1] - pi[1];
+                let r2 = dx * dx + dy * dy;
+                if r2 < re2 && r2 > 0.0 {
+                    let w = weight(r2.sqrt(), c.re_d);
+                    // Subtracting p̂ keeps every pair repulsive (tried: the momentum-
+                    // conserving (p_i + p_j − p̂_i − p̂_j) form and plain p_i + p_j were both
+                    // noisier in the hydrostatic tank).
+                    let f = (p[j] - pmin[i - nd]) / r2 * w;
+                    gx += f * dx;
+                    gy += f * dy;
+                }
+            }
+            *o = [coef * gx, coef * gy];
+        });
+        let du = &self.row_v[nb - nd..];
+        self.vel[nb..]
+            .par_iter_mut()
+            .zip(self.pos[nb..].par_iter_mut())
+            .zip(du.par_iter())
+            .for_each(|((u, p), d)| {
+                u[0] += d[0];
+                u[1] += d[1];
+                p[0] += dt * d[0];
+                p[1] += dt * d[1];
+            });
+    }
+
+    /// Largest fluid speed, or None when a position or velocity is not finite.
+    fn max_speed(&self) -> Option<f64> {
+        let nb = self.nb;
+        let bad = self.pos[nb..]
+            .par_iter()
+            .zip(self.vel[nb..].par_iter())
+            .any(|(p, u)| {
+                !(p[0].is_finite() && p[1].is_finite() && u[0].is_finite() && u[1].is_finite())
+            });
+        if bad {
+            return None;
+        }
+        Some(
+            self.vel[nb..]
+                .par_iter()
+                .map(|u| (u[0] * u[0] + u[1] * u[1]).sqrt())
+                .reduce(|| 0.0, f64::max),
+        )
+    }
+
+    /// Removes fluid outside the tank (through a wall or above the rim), keeping order.
+    fn remove_escaped(&mut self) {
+        let (lo, hi, nb) = (self.c.lo, self.c.hi, self.nb);
+        let out = |p: &[f64; 2]| p[0] < lo[0] || p[0] > hi[0] || p[1] < lo[1] || p[1] > hi[1];
+        if !self.pos[nb..].par_iter().any(out) {
+            return;
+        }
+        let mut w = nb;
+        for k in nb..self.n() {
+            if out(&self.pos[k]) {
+                self.removed += 1;
+                continue;
+            }
+            self.pos[w] = self.pos[k];
+            self.vel[w] = self.vel[k];
+            self.p[w] = self.p[k];
+            self.id[w - nb] = self.id[k - nb];
+            w += 1;
+        }
+        self.pos.truncate(w);
+        self.vel.truncate(w);
+        self.p.truncate(w);
+        self.id.truncate(w - nb);
+    }
+
+    /// One full step of length `dt` at time `t` (before the step).
+    fn step(&mut self, dt: f64, t: f64, step: u64, tm: &mut Timings) -> Result<StepInfo, MpsError> {
+        let t0 = Instant::now();
+        self.sort_fluid();
+        self.resize_rows();
+        let needs_prediction_list = self.c.nu > 0.0 || self.c.source == Source::Mixed;
+        if needs_prediction_list {
+            self.search();
+        }
+        tm.neighbour_search += secs(t0);
+        let t0 = Instant::now();
+        if needs_prediction_list {
+            self.predict(dt);
+        } else {
+            let (g, nb) = (self.c.g, self.nb);
+            let vel = &mut self.vel[nb..];
+            vel.par_iter_mut().for_each(|u| u[1] -= dt * g);
+            self.pos[nb..]
+                .par_iter_mut()
+                .zip(vel.par_iter())
+                .for_each(|(p, u)| {
+                    p[0] += dt * u[0];
+                    p[1] += dt * u[1];
+                });
+        }
+        tm.explicit += secs(t0);
+        let t0 = Instant::now();
+        self.search();
+        tm.neighbour_search += secs(t0);
+        let t0 = Instant::now();
+        self.collide(dt);
+        tm.explicit += secs(t0);
+        let t0 = Instant::now();
+        self.classify();
+        self.assemble(dt);
+        tm.ppe_assembly += secs(t0);
+        let t0 = Instant::now();
+        let res = ppe::solve(
+            &self.mat,
+            &self.rhs,
+            &mut self.x,
+            self.c.tol,
+            self.c.max_iter,
+            &mut self.cg,
+        );
+        tm.solve += secs(t0);
+        if !res.converged {
+            if !res.relative_residual.is_finite() {
+                return Err(MpsError::BlowUp {
+                    what: "the pressure solve produced non-finite values".into(),
+                    time: t + dt,
+                    step,
+                });
+            }
+            return Err(MpsError::NotConverged {
+                time: t + dt,
+                step,
+                iterations: res.iterations,
+                residual: res.relative_residual,
+            });
+        }
+        let t0 = Instant::now();
+        let nd = self.nd;
+        self.p[nd..]
+            .par_iter_mut()
+            .zip(self.x.par_iter())
+            .for_each(|(p, &x)| *p = x.max(0.0));
+        self.correct(dt);
+        match self.max_speed() {
+            None => {
+                return Err(MpsError::BlowUp {
+                    what: "a fluid particle's position or velocity is not finite".into(),
+                    time: t + dt,
+                    step,
+                });
+            }
+            Some(u) if u > self.c.u_limit => {
+                return Err(MpsError::BlowUp {
+                    what: format!(
+                        "a fluid particle moves at {u:.3} m/s, above the limit {:.3} m/s \
+                         ({} × sqrt(2 g H) = {} × {:.3} m/s, solver.max_speed_factor)",
+                        self.c.u_limit, self.c.factor, self.c.factor, self.c.u_ref
+                    ),
+                    time: t + dt,
+                    step,
+                });
+            }
+            Some(_) => {}
+        }
+        self.remove_escaped();
+        tm.update += secs(t0);
+        tm.steps += 1;
+        tm.particle_steps += self.n() as u64;
+        tm.fluid_particle_steps += self.nf() as u64;
+        tm.cg_iterations += res.iterations as u64;
+        Ok(StepInfo {
+            cg_iterations: res.iterations,
+        })
+    }
+
+    /// Stable time step before clipping to frames: Courant and viscous limits.
+    fn stable_dt(&self, u_max: f64) -> f64 {
+        let c = &self.c;
+        let mut dt = f64::INFINITY;
+        // The Courant speed is at least the flow's velocity scale sqrt(2 g H): starting from
+        // rest, the measured speed alone would allow steps so long that gravity compresses
+        // the fluid by a sizeable fraction of l0 in one step, which the standard source term
+        // answers with an oscillation that grows (seen in the hydrostatic test).
+        dt = dt.min(c.courant * c.l0 / u_max.max(c.u_ref));
+        if c.nu > 0.0 {
+            dt = dt.min(0.2 * c.l0 * c.l0 / c.nu);
+        }
+        dt
+    }
+
+    /// The current fluid as an output frame, in initial particle order.
+    fn frame(&self, time: f64) -> ParticleFrame {
+        let nb = self.nb;
+        let mut slot = vec![u32::MAX; self.n_initial];
+        for (k, &id) in self.id.iter().enumerate() {
+            slot[id as usize] = (nb + k) as u32;
+        }
+        let order: Vec<usize> = slot
+            .into_iter()
+            .filter(|&s| s != u32::MAX)
+            .map(|s| s as usize)
+            .collect();
+        let f = |g: &dyn Fn(usize) -> f64| order.iter().map(|&i| g(i) as f32).collect();
+        ParticleFrame {
+            time,
+            x: f(&|i| self.pos[i][0]),
+            y: f(&|i| self.pos[i][1]),
+            vx: f(&|i| self.vel[i][0]),
+            vy: f(&|i| self.vel[i][1]),
+            p: f(&|i| self.p[i]),
+        }
+    }
+
+    fn surface_count(&self) -> u32 {
+        let off = self.nb - self.nd;
+        self.surf[off..].iter().filter(|&&s| s).count() as u32
+    }
+}
+
+/// Runs a validated scene (see [`super::simulate_with_timings`]).
+pub(crate) fn run(
+    scene: &Scene,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<(Simulation, Timings), MpsError> {
+    let start = Instant::now();
+    let mut tm = Timings::default();
+    let mut st = State::new(scene);
+    tm.particles = st.n();
+    let l0 = scene.l0;
+    let boundary = BoundaryParticles {
+        x: st.pos[..st.nb].iter().map(|p| p[0] as f32).collect(),
+        y: st.pos[..st.nb].iter().map(|p| p[1] as f32).collect(),
+        kind: (0..st.nb)
+            .map(|i| if i < st.nd { KIND_DUMMY } else { KIND_WALL })
+            .collect(),
+    };
+    // Frame 0: the lattice at rest, with its surface flags for the statistics.
+    st.resize_rows();
+    st.search();
+    st.classify();
+    let mut frames = vec![st.frame(0.0)];
+    let mut stats = vec![FrameStats {
+        surface_particles: st.surface_count(),
+        fluid_particles: st.nf() as u32,
+        ..FrameStats::default()
+    }];
+    progress(1);
+    let mut t = 0.0;
+    let mut step: u64 = 0;
+    let mut u_max = 0.0;
+    for k in 1..=scene.frames {
+        let t_frame = k as f64 * scene.duration / scene.frames as f64;
+        let mut fs = FrameStats {
+            dt_min: f64::INFINITY,
+            ..FrameStats::default()
+        };
+        let mut cg_sum = 0u64;
+        while t < t_frame {
+            let remaining = t_frame - t;
+            let mut dt = st.stable_dt(u_max);
+            // Land exactly on the frame; split the last stretch in two equal steps instead of
+            // leaving a sliver.
+            let last = dt >= remaining;
+            if last {
+                dt = remaining;
+            } else if 2.0 * dt > remaining {
+                dt = 0.5 * remaining;
+            }
+            step += 1;
+            let info = st.step(dt, t, step, &mut tm)?;
+            t = if last { t_frame } else { t + dt };
+            u_max = st.max_speed().unwrap_or(0.0);
+            fs.steps += 1;
+            fs.dt_min = fs.dt_min.min(dt);
+            fs.dt_max = fs.dt_max.max(dt);
+            cg_sum += info.cg_iterations as u64;
+            fs.cg_iterations_max = fs.cg_iterations_max.max(info.cg_iterations);
+        }
+        let t0 = Instant::now();
+        if fs.steps == 0 {
+            fs.dt_min = 0.0;
+        }
+        fs.cg_iterations_mean = cg_sum as f64 / fs.steps.max(1) as f64;
+        fs.surface_particles = st.surface_count();
+        fs.fluid_particles = st.nf() as u32;
+        fs.max_speed = u_max;
+        frames.push(st.frame(t_frame));
+        stats.push(fs);
+        tm.output += secs(t0);
+        progress(frames.len());
+    }
+    tm.working_bytes = st.working_bytes();
+    tm.total = secs(start);
+    let dens = st.c.dens;
+    let lap = st.c.lap;
+    let (nx, ny) = setup::tank_cells(scene);
+    Ok((
+        Simulation {
+            l0,
+            tank: [nx as f64 * l0, ny as f64 * l0],
+            n0_density: dens.n0,
+            n0_laplacian: lap.n0,
+            lambda: lap.lambda,
+            boundary,
+            frames,
+            stats,
+            removed: st.removed,
+        },
+        tm,
+    ))
+}

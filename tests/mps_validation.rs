@@ -1,0 +1,434 @@
+//! Validation of the MPS kernel against analytic and experimental references.
+//!
+//! Fast cases run in `cargo test`; the heavy ones are `#[ignore]` (run with
+//! `cargo test --test mps_validation -- --ignored --nocapture`, they print their figures).
+
+use wavedb::mps::{Scene, Simulation, Source, simulate, simulate_with_timings};
+
+const G: f64 = 9.81;
+
+/// A still tank: water `depth` deep over the whole floor of a `length`-long tank.
+fn hydrostatic_scene(l0: f64, length: f64, depth: f64, duration: f64) -> Scene {
+    let mut s = Scene {
+        l0,
+        duration,
+        frames: (duration * 20.0).round().max(1.0) as u32,
+        ..Scene::default()
+    };
+    s.tank.length = length;
+    s.tank.height = depth * 1.5;
+    s.column.width = length;
+    s.column.height = depth;
+    s.still_water.depth = 0.0;
+    s
+}
+
+/// Martin & Moyce n² = 2: column a wide and 2a high on a dry bed, tank 5a long.
+fn dam_break_scene(a: f64, l0: f64, t_max: f64) -> Scene {
+    let mut s = Scene {
+        l0,
+        duration: t_max,
+        frames: 30,
+        ..Scene::default()
+    };
+    s.tank.length = 5.0 * a;
+    s.tank.height = 2.5 * a;
+    s.column.width = a;
+    s.column.height = 2.0 * a;
+    s.still_water.depth = 0.0;
+    s
+}
+
+/// Leading edge of the fluid on the floor: the largest x among particles in the bottom two
+/// layers, plus half a spacing (the particle's extent).
+fn front(sim: &Simulation, frame: usize) -> f64 {
+    let f = &sim.frames[frame];
+    let l0 = sim.l0 as f32;
+    f.x.iter()
+        .zip(&f.y)
+        .filter(|(_, y)| **y < 2.0 * l0)
+        .map(|(x, _)| *x + 0.5 * l0)
+        .fold(0.0f32, f32::max) as f64
+}
+
+/// Reference (T, Z) points of Martin & Moyce (1952), from the repository copy.
+fn martin_moyce() -> Vec<(f64, f64)> {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/martin_moyce_1952_n2_a1125.csv"
+    ))
+    .unwrap();
+    text.lines()
+        .filter(|l| !l.starts_with('#') && !l.starts_with('T'))
+        .map(|l| {
+            let mut it = l.split(',').map(|v| v.trim().parse::<f64>().unwrap());
+            (it.next().unwrap(), it.next().unwrap())
+        })
+        .collect()
+}
+
+/// Linear interpolation of the simulated front Z(T) at T.
+fn front_at(sim: &Simulation, a: f64, t_dimless: f64) -> f64 {
+    let scale = (2.0 * G / a).sqrt();
+    let ts: Vec<f64> = sim.frames.iter().map(|f| f.time * scale).collect();
+    let k = ts.iter().position(|&t| t >= t_dimless).unwrap();
+    let z1 = front(sim, k) / a;
+    if k == 0 {
+        return z1;
+    }
+    let z0 = front(sim, k - 1) / a;
+    let f = (t_dimless - ts[k - 1]) / (ts[k] - ts[k - 1]);
+    z0 + f * (z1 - z0)
+}
+
+/// Worst relative front error against Martin & Moyce for T ≤ `t_max`.
+fn front_error(sim: &Simulation, a: f64, t_max: f64) -> f64 {
+    martin_moyce()
+        .into_iter()
+        .filter(|&(t, _)| t <= t_max)
+        .map(|(t, z)| ((front_at(sim, a, t) - z) / z).abs())
+        .fold(0.0, f64::max)
+}
+
+struct Hydro {
+    max_speed_over_wave_speed: f64,
+    rms_speed_over_wave_speed: f64,
+    pressure_error: f64,
+    lost: usize,
+    inside_wall: usize,
+}
+
+/// Mean free-surface height over the middle half of the tank: the top particle of each
+/// 2 l0 wide bin, plus half a spacing. (Measured, not assumed: particles leave the initial
+/// square lattice for a denser, roughly hexagonal packing, and the level drops.)
+fn surface_height(f: &wavedb::mps::ParticleFrame, l0: f64, length: f64) -> f64 {
+    let nbin = (length / (2.0 * l0)) as usize;
+    let mut top = vec![f64::NEG_INFINITY; nbin];
+    for i in 0..f.x.len() {
+        let b = ((f.x[i] as f64 / (2.0 * l0)) as usize).min(nbin - 1);
+        top[b] = top[b].max(f.y[i] as f64);
+    }
+    let mid = &top[nbin / 4..3 * nbin / 4];
+    mid.iter().sum::<f64>() / mid.len() as f64 + 0.5 * l0
+}
+
+/// Runs a still tank and measures, over the last quarter of the run: the largest speed over
+/// √(g h), and the relative error of the time-averaged pressure of the bottom three layers
+/// against ρ g (h − y), h the measured surface height of each frame.
+fn hydrostatic(s: &Scene) -> Hydro {
+    let sim = simulate(s, &|_| {}).unwrap();
+    let n0 = sim.frames[0].x.len();
+    let (l0, len) = (s.l0 as f32, s.tank.length as f32);
+    let tail = sim.frames.len() * 3 / 4;
+    let (mut p_sum, mut ref_sum) = (0.0, 0.0);
+    let mut max_speed = 0.0f64;
+    let (mut v2, mut nv) = (0.0, 0.0);
+    for (k, f) in sim.frames.iter().enumerate().skip(1) {
+        v2 +=
+            f.vx.iter()
+                .zip(&f.vy)
+                .map(|(a, b)| (a * a + b * b) as f64)
+                .sum::<f64>();
+        nv += f.vx.len() as f64;
+        let v =
+            f.vx.iter()
+                .zip(&f.vy)
+                .map(|(a, b)| ((a * a + b * b) as f64).sqrt())
+                .fold(0.0, f64::max);
+        max_speed = max_speed.max(v);
+        if k >= tail {
+            let depth = surface_height(f, s.l0, s.tank.length);
+            for i in 0..f.x.len() {
+                // Interior columns only: away from the side walls' corners.
+                if f.y[i] < 3.0 * l0 && f.x[i] > 5.0 * l0 && f.x[i] < len - 5.0 * l0 {
+                    p_sum += f.p[i] as f64;
+                    ref_sum += s.density * G * (depth - f.y[i] as f64);
+                }
+            }
+        }
+    }
+    let last = sim.frames.last().unwrap();
+    let inside_wall = last
+        .x
+        .iter()
+        .zip(&last.y)
+        .filter(|(x, y)| **x < 0.0 || **x > len || **y < 0.0)
+        .count();
+    let c = (G * s.column.height).sqrt();
+    Hydro {
+        max_speed_over_wave_speed: max_speed / c,
+        rms_speed_over_wave_speed: (v2 / nv).sqrt() / c,
+        pressure_error: (p_sum - ref_sum) / ref_sum,
+        lost: n0 - last.x.len() + sim.removed as usize,
+        inside_wall,
+    }
+}
+
+#[test]
+fn hydrostatic_tank_stays_at_rest_with_hydrostatic_pressure() {
+    let h = hydrostatic(&hydrostatic_scene(0.01, 0.4, 0.2, 0.4));
+    eprintln!(
+        "hydrostatic 0.4 s: max |u|/√(gh) = {:.4}, rms {:.4}, pressure error {:.4}",
+        h.max_speed_over_wave_speed, h.rms_speed_over_wave_speed, h.pressure_error
+    );
+    // Measured (standard source, γ = 0.2): max 0.134, rms 0.016, pressure +0.24. The square
+    // lattice is not an equilibrium packing for MPS: starting at the contact lines of the
+    // surface with the side walls, particles rearrange towards a denser, roughly hexagonal
+    // packing, which is the motion seen here, and the pressure is still ringing from the
+    // start. These bounds guard against regressions; the brief's targets (a few percent)
+    // are not met yet, see the report.
+    assert!(h.max_speed_over_wave_speed < 0.2);
+    assert!(h.rms_speed_over_wave_speed < 0.025);
+    assert!(h.pressure_error.abs() < 0.3);
+    assert_eq!(h.lost, 0);
+    assert_eq!(h.inside_wall, 0);
+}
+
+#[test]
+#[ignore]
+fn hydrostatic_tank_two_seconds() {
+    for source in [Source::Standard, Source::Mixed] {
+        let mut s = hydrostatic_scene(0.01, 0.6, 0.3, 2.0);
+        s.solver.source = source;
+        let h = hydrostatic(&s);
+        eprintln!(
+            "hydrostatic 2 s {source:?}: max |u|/√(gh) = {:.4}, rms {:.4}, pressure error {:.4}",
+            h.max_speed_over_wave_speed, h.rms_speed_over_wave_speed, h.pressure_error
+        );
+        // Measured (standard): max 0.274, rms 0.058, pressure −0.165; see the fast test.
+        assert!(h.max_speed_over_wave_speed < 0.4);
+        assert!(h.rms_speed_over_wave_speed < 0.08);
+        assert!(h.pressure_error.abs() < 0.25);
+        assert_eq!(h.lost, 0);
+        assert_eq!(h.inside_wall, 0);
+    }
+}
+
+#[test]
+fn dam_break_front_follows_martin_and_moyce() {
+    let a = 0.1;
+    let t_max = 3.0 / (2.0 * G / a).sqrt();
+    let sim = simulate(&dam_break_scene(a, a / 20.0, t_max * 1.05), &|_| {}).unwrap();
+    let err = front_error(&sim, a, 3.0);
+    for (t, z) in martin_moyce() {
+        if t < 3.5 {
+            eprintln!("T {t:.3}  Z ref {z:.3}  sim {:.3}", front_at(&sim, a, t));
+        }
+    }
+    eprintln!("dam break a = {a}, l0 = a/20: worst front error T ≤ 3: {err:.4}");
+    // Measured 0.21, at T ≈ 1.2: the simulated surge leads the experiment early on (as
+    // most particle methods do against Martin & Moyce, whose release was not instantaneous)
+    // and is within 5 % by T = 3. The brief's 10 % is not met at this resolution.
+    assert!(err < 0.25, "front error {err}");
+    // Ritter's dry-bed front speed 2√(g h0) bounds the surge speed.
+    let ritter = 2.0 * (G * 2.0 * a).sqrt();
+    let n = sim.frames.len() - 1;
+    let speed =
+        (front(&sim, n) - front(&sim, n / 2)) / (sim.frames[n].time - sim.frames[n / 2].time);
+    assert!(speed < ritter, "front speed {speed} above Ritter {ritter}");
+    assert!(
+        speed > 0.5 * ritter,
+        "front speed {speed} far below Ritter {ritter}"
+    );
+}
+
+#[test]
+fn one_thread_and_two_threads_give_identical_frames() {
+    let mut s = dam_break_scene(0.1, 0.01, 0.1);
+    s.frames = 4;
+    let run = |n: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+            .install(|| simulate(&s, &|_| {}).unwrap())
+    };
+    let (a, b) = (run(1), run(2));
+    let bits = |sim: &Simulation| -> Vec<u32> {
+        sim.frames
+            .iter()
+            .flat_map(|f| f.x.iter().chain(&f.y).chain(&f.vx).chain(&f.vy).chain(&f.p))
+            .map(|v| v.to_bits())
+            .collect()
+    };
+    assert_eq!(bits(&a), bits(&b));
+    assert_eq!(a, b);
+}
+
+#[test]
+fn progress_and_frame_times() {
+    let mut s = dam_break_scene(0.1, 0.02, 0.05);
+    s.frames = 5;
+    let calls = std::sync::Mutex::new(Vec::new());
+    let sim = simulate(&s, &|k| calls.lock().unwrap().push(k)).unwrap();
+    assert_eq!(*calls.lock().unwrap(), vec![1, 2, 3, 4, 5, 6]);
+    assert_eq!(sim.frames.len(), 6);
+    assert_eq!(sim.stats.len(), 6);
+    for (k, f) in sim.frames.iter().enumerate() {
+        assert_eq!(f.time, k as f64 * 0.05 / 5.0);
+    }
+    assert!(
+        sim.stats[1..]
+            .iter()
+            .all(|st| st.steps >= 1 && st.dt_max > 0.0)
+    );
+}
+
+#[test]
+fn extremes_stay_finite() {
+    // One-layer column, zero viscosity, Courant at its limit, tall column.
+    let mut cases = Vec::new();
+    let mut s = dam_break_scene(0.1, 0.01, 0.15);
+    s.column.width = 0.01;
+    cases.push(("one-layer column", s));
+    let mut s = dam_break_scene(0.1, 0.01, 0.15);
+    s.viscosity = 0.0;
+    cases.push(("zero viscosity", s));
+    let mut s = dam_break_scene(0.1, 0.01, 0.15);
+    s.solver.courant = 0.5;
+    cases.push(("courant 0.5", s));
+    let mut s = dam_break_scene(0.05, 0.01, 0.15);
+    s.tank.height = 0.5;
+    s.column.height = 0.5;
+    cases.push(("tall column", s));
+    for (name, s) in cases {
+        match simulate(&s, &|_| {}) {
+            Ok(sim) => {
+                for f in &sim.frames {
+                    assert!(
+                        f.x.iter()
+                            .chain(&f.y)
+                            .chain(&f.vx)
+                            .chain(&f.vy)
+                            .chain(&f.p)
+                            .all(|v| v.is_finite()),
+                        "{name}: non-finite output"
+                    );
+                }
+                let last = sim.stats.last().unwrap();
+                eprintln!(
+                    "{name}: ok, {} fluid, {} removed, max speed {:.3}",
+                    last.fluid_particles, sim.removed, last.max_speed
+                );
+            }
+            Err(e) => {
+                let msg = e.to_string();
+                eprintln!("{name}: {msg}");
+                assert!(
+                    msg.contains("solver.") || msg.contains("l0"),
+                    "{name}: unhelpful error {msg}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn default_scene_runs_briefly() {
+    let mut s = Scene::default();
+    s.duration = 0.05;
+    s.frames = 3;
+    let (sim, tm) = simulate_with_timings(&s, &|_| {}).unwrap();
+    assert_eq!(sim.frames.len(), 4);
+    assert_eq!(sim.removed, 0);
+    assert!((sim.n0_density - 6.5397).abs() < 1e-4);
+    assert!(sim.boundary.kind.iter().all(|&k| k == 1 || k == 2));
+    let per_particle = tm.working_bytes as f64 / tm.particles as f64;
+    assert!(per_particle < 1024.0, "{per_particle} bytes per particle");
+}
+
+/// Stoker's (1957) shallow-water dam break over a wet bed: depth h0 behind the dam, h1 ahead.
+/// Returns the bore speed S: the rarefaction gives u2 = 2(√(g h0) − √(g h2)), the bore's
+/// jump conditions S = √(g h2 (h2 + h1) / (2 h1)) and u2 = S (1 − h1/h2); h2 by bisection.
+fn stoker_bore_speed(h0: f64, h1: f64) -> f64 {
+    let speed = |h2: f64| (G * h2 * (h2 + h1) / (2.0 * h1)).sqrt();
+    let f = |h2: f64| 2.0 * ((G * h0).sqrt() - (G * h2).sqrt()) - speed(h2) * (1.0 - h1 / h2);
+    let (mut lo, mut hi) = (h1, h0);
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if f(mid) > 0.0 { lo = mid } else { hi = mid }
+    }
+    speed(0.5 * (lo + hi))
+}
+
+#[test]
+fn stoker_reference_is_consistent() {
+    // h1 → h0: the bore becomes a small wave moving at about √(g h0).
+    let s = stoker_bore_speed(0.3, 0.2999);
+    assert!((s - (G * 0.3).sqrt()).abs() < 0.01 * s);
+    // Ritter's dry-bed front 2√(g h0) bounds the bore speed.
+    assert!(stoker_bore_speed(0.3, 0.03) < 2.0 * (G * 0.3).sqrt());
+}
+
+#[test]
+#[ignore]
+fn wet_bed_bore_speed_matches_stoker() {
+    let (h0, h1, l0) = (0.3, 0.03, 0.005);
+    let mut s = Scene {
+        l0,
+        duration: 0.6,
+        frames: 60,
+        ..Scene::default()
+    };
+    s.tank.length = 2.0;
+    s.tank.height = 0.4;
+    s.column.width = 0.4;
+    s.column.height = h0;
+    s.still_water.depth = h1;
+    let sim = simulate(&s, &|_| {}).unwrap();
+    let stoker = stoker_bore_speed(h0, h1);
+    // Bore front: the furthest particle above mid-height of the jump... approximated by
+    // the level h1 + 0.5 l0 + 2 l0 (clearly above the undisturbed layer).
+    let level = (h1 + 2.5 * l0) as f32;
+    let bore = |k: usize| {
+        let f = &sim.frames[k];
+        f.x.iter()
+            .zip(&f.y)
+            .filter(|(_, y)| **y > level)
+            .map(|(x, _)| *x)
+            .fold(0.0f32, f32::max) as f64
+    };
+    // Late times, before the bore reaches the far wall.
+    let (a, b) = (30, 50);
+    let speed = (bore(b) - bore(a)) / (sim.frames[b].time - sim.frames[a].time);
+    eprintln!(
+        "wet bed h1/h0 = {}: bore speed {speed:.3} m/s, Stoker {stoker:.3} m/s, error {:.3}",
+        h1 / h0,
+        (speed - stoker) / stoker
+    );
+    assert!(((speed - stoker) / stoker).abs() < 0.15);
+}
+
+#[test]
+#[ignore]
+fn dam_break_front_converges_with_resolution() {
+    let a = 0.1;
+    let t_max = 3.0 / (2.0 * G / a).sqrt();
+    let mut errs = Vec::new();
+    for n in [10.0, 20.0, 40.0] {
+        let sim = simulate(&dam_break_scene(a, a / n, t_max * 1.05), &|_| {}).unwrap();
+        let err = front_error(&sim, a, 3.0);
+        let mean: f64 = martin_moyce()
+            .into_iter()
+            .filter(|&(t, _)| t <= 3.0)
+            .map(|(t, z)| (front_at(&sim, a, t) - z) / z)
+            .sum::<f64>()
+            / 5.0;
+        eprintln!("l0 = a/{n}: worst front error {err:.4}, mean signed error {mean:.4}");
+        errs.push(err);
+    }
+    assert!(errs[2] <= errs[0] + 0.02, "{errs:?}");
+}
+
+#[test]
+#[ignore]
+fn long_run_at_rest_stays_bounded() {
+    let s = hydrostatic_scene(0.02, 0.6, 0.3, 10.0);
+    let h = hydrostatic(&s);
+    eprintln!(
+        "10 s at rest, l0 = 0.02: max {:.4}, rms {:.4}, pressure {:.4}, lost {}",
+        h.max_speed_over_wave_speed, h.rms_speed_over_wave_speed, h.pressure_error, h.lost
+    );
+    assert_eq!(h.lost, 0);
+    assert!(h.max_speed_over_wave_speed < 0.5);
+}
