@@ -1,5 +1,23 @@
-//! Triangle meshes from the interpolated 3D distance field (METHOD.md §5).
+//! Triangle meshes from the interpolated 3D distance field (METHOD.md §5), and the `mesh`
+//! stage's parameters.
+//!
+//! The 3D field φ(x, y, z) is the linear interpolation along z of the slices' 2D signed distance
+//! fields ([`stack`]); its zero level is meshed with marching cubes ([`marching_cubes`]) and
+//! written as PLY ([`ply`]), OBJ ([`obj`]) or POV-Ray `mesh2` ([`pov`]) for the animator.
 
+pub mod frames;
+pub mod marching_cubes;
+pub mod obj;
+pub mod ply;
+pub mod pov;
+pub mod stack;
+mod table;
+
+pub use frames::FrameSelection;
+pub use marching_cubes::marching_cubes;
+pub use stack::{SliceStack, StackError, extract, extract_dense};
+
+use crate::params::Invalid;
 use serde::{Deserialize, Serialize};
 
 /// An indexed (welded) triangle mesh with per-vertex normals, counter-clockwise triangles seen
@@ -26,5 +44,158 @@ impl Mesh {
     /// Number of triangles.
     pub fn triangle_count(&self) -> usize {
         self.indices.len() / 3
+    }
+
+    /// Volume enclosed by the triangles (divergence theorem, sum of signed tetrahedra from the
+    /// origin, in f64): positive for a closed mesh whose triangles wind outward.
+    pub fn signed_volume(&self) -> f64 {
+        let p = |i: u32| {
+            let i = 3 * i as usize;
+            [0, 1, 2].map(|a| self.positions[i + a] as f64)
+        };
+        self.indices
+            .chunks_exact(3)
+            .map(|t| {
+                let (a, b, c) = (p(t[0]), p(t[1]), p(t[2]));
+                a[0] * (b[1] * c[2] - b[2] * c[1])
+                    + a[1] * (b[2] * c[0] - b[0] * c[2])
+                    + a[2] * (b[0] * c[1] - b[1] * c[0])
+            })
+            .sum::<f64>()
+            / 6.0
+    }
+
+    /// True when the mesh is closed and consistently oriented: every directed edge (a, b) of a
+    /// triangle occurs exactly once and its reverse (b, a) occurs exactly once, so every
+    /// undirected edge lies in exactly two triangles that traverse it in opposite directions.
+    /// Triangles with a repeated corner or an index past the vertex count make it false. The
+    /// empty mesh is watertight.
+    pub fn is_watertight(&self) -> bool {
+        let nv = self.vertex_count() as u32;
+        if !self.indices.len().is_multiple_of(3) || self.indices.iter().any(|&i| i >= nv) {
+            return false;
+        }
+        let mut edges: Vec<(u32, u32)> = Vec::with_capacity(self.indices.len());
+        for t in self.indices.chunks_exact(3) {
+            if t[0] == t[1] || t[1] == t[2] || t[2] == t[0] {
+                return false;
+            }
+            edges.extend([(t[0], t[1]), (t[1], t[2]), (t[2], t[0])]);
+        }
+        edges.sort_unstable();
+        if edges.windows(2).any(|w| w[0] == w[1]) {
+            return false;
+        }
+        edges
+            .iter()
+            .all(|&(a, b)| edges.binary_search(&(b, a)).is_ok())
+    }
+
+    /// Axis-aligned bounding box (min, max) of the vertices; `None` without vertices.
+    pub fn bounds(&self) -> Option<([f32; 3], [f32; 3])> {
+        let mut it = self.positions.chunks_exact(3);
+        let first = it.next()?;
+        let (mut lo, mut hi) = (
+            [first[0], first[1], first[2]],
+            [first[0], first[1], first[2]],
+        );
+        for p in it {
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+        Some((lo, hi))
+    }
+}
+
+/// File format of the meshes the `mesh` stage writes.
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum MeshFormat {
+    /// Binary little-endian PLY with normals (TOML `"ply"`, the default), see [`ply`].
+    #[default]
+    Ply,
+    /// Wavefront OBJ text with normals (TOML `"obj"`), see [`obj`].
+    Obj,
+}
+
+impl MeshFormat {
+    /// File name extension, without the dot.
+    pub fn extension(self) -> &'static str {
+        match self {
+            MeshFormat::Ply => "ply",
+            MeshFormat::Obj => "obj",
+        }
+    }
+
+    /// The file contents of `mesh` in this format.
+    pub fn encode(self, mesh: &Mesh) -> Vec<u8> {
+        match self {
+            MeshFormat::Ply => ply::write_binary(mesh),
+            MeshFormat::Obj => obj::write(mesh).into_bytes(),
+        }
+    }
+}
+
+/// Largest accepted `z_cells`.
+pub const MAX_Z_CELLS: usize = 256;
+
+/// Parameters of the `mesh` stage (its TOML table). Every field is optional.
+///
+/// ```toml
+/// [stages.surface.params]
+/// z_cells = 4          # cells along z between adjacent slices
+/// close = true         # outside the domain is air: closed, watertight pieces of water
+/// format = "ply"       # or "obj"
+/// frames = "0..120:4"  # or "all", or [0, 30, 60]
+/// povray = false       # also write POV-Ray mesh2 includes and a scene
+/// ```
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct MeshParams {
+    /// Cells along z between two adjacent slices, 1 ..= 256 (default 4). The field is linear in
+    /// z between slices, so more cells only make the surface smoother where neighbouring slices
+    /// differ.
+    pub z_cells: usize,
+    /// Default true: everything outside the domain (beyond the grid and beyond the outer slices)
+    /// counts as air, so every piece of water is closed and watertight; the cap lies within one
+    /// cell outside the domain. False leaves the surface open where it meets the domain boundary.
+    pub close: bool,
+    /// Mesh file format: `"ply"` (default, binary little-endian) or `"obj"`.
+    pub format: MeshFormat,
+    /// Output frames to mesh: `"all"` (default), `"start..end:step"` (end exclusive, e.g.
+    /// `"0..120:4"`), or a list of frame indices such as `[0, 30, 60]`.
+    pub frames: FrameSelection,
+    /// Default false: also write a POV-Ray `mesh2` include per frame and a scene file.
+    pub povray: bool,
+}
+
+impl Default for MeshParams {
+    fn default() -> Self {
+        MeshParams {
+            z_cells: 4,
+            close: true,
+            format: MeshFormat::Ply,
+            frames: FrameSelection::All,
+            povray: false,
+        }
+    }
+}
+
+impl MeshParams {
+    /// Checks ranges (frame indices against the frame count are checked by
+    /// [`FrameSelection::indices`]).
+    pub fn validate(&self) -> Result<(), Invalid> {
+        if !(1..=MAX_Z_CELLS).contains(&self.z_cells) {
+            return Err(Invalid::new(
+                "z_cells",
+                format!(
+                    "must be an integer in [1, {MAX_Z_CELLS}], got {}",
+                    self.z_cells
+                ),
+            ));
+        }
+        self.frames.check()
     }
 }
