@@ -199,3 +199,105 @@ impl MeshParams {
         self.frames.check()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A unit cube [0, 1]³ of 12 outward triangles.
+    fn cube() -> Mesh {
+        let positions: Vec<f32> = (0..8)
+            .flat_map(|c| [c & 1, (c >> 1) & 1, (c >> 2) & 1].map(|x| x as f32))
+            .collect();
+        #[rustfmt::skip]
+        let indices = vec![
+            0, 2, 1, 1, 2, 3, // z = 0
+            4, 5, 6, 5, 7, 6, // z = 1
+            0, 1, 4, 1, 5, 4, // y = 0
+            2, 6, 3, 3, 6, 7, // y = 1
+            0, 4, 2, 2, 4, 6, // x = 0
+            1, 3, 5, 3, 7, 5, // x = 1
+        ];
+        Mesh {
+            normals: vec![0.0; positions.len()],
+            positions,
+            indices,
+        }
+    }
+
+    #[test]
+    fn volume_watertightness_and_bounds() {
+        let m = cube();
+        assert!(m.is_watertight());
+        assert!((m.signed_volume() - 1.0).abs() < 1e-12);
+        assert_eq!(m.bounds(), Some(([0.0; 3], [1.0; 3])));
+        // One triangle flipped: closed but inconsistently oriented.
+        let mut flipped = m.clone();
+        flipped.indices.swap(0, 1);
+        assert!(!flipped.is_watertight());
+        // One triangle missing: open.
+        let mut open = m.clone();
+        open.indices.truncate(33);
+        assert!(!open.is_watertight());
+        // A triangle doubled: edges in four triangles.
+        let mut doubled = m.clone();
+        doubled.indices.extend_from_slice(&[0, 2, 1, 0, 1, 2]);
+        assert!(!doubled.is_watertight());
+        // Degenerate or out-of-range corners.
+        let mut bad = m.clone();
+        bad.indices[2] = 0;
+        assert!(!bad.is_watertight());
+        bad.indices[2] = 99;
+        assert!(!bad.is_watertight());
+        // Inside-out: negative volume.
+        let mut inverted = m.clone();
+        for t in inverted.indices.chunks_exact_mut(3) {
+            t.swap(1, 2);
+        }
+        assert!(inverted.is_watertight() && (inverted.signed_volume() + 1.0).abs() < 1e-12);
+        assert_eq!(Mesh::default().bounds(), None);
+        assert!(Mesh::default().is_watertight());
+    }
+
+    #[test]
+    fn params_toml_defaults_and_validation() {
+        let p: MeshParams = toml::from_str("").unwrap();
+        assert_eq!(p, MeshParams::default());
+        assert_eq!(
+            (p.z_cells, p.close, p.format, p.povray),
+            (4, true, MeshFormat::Ply, false)
+        );
+        assert_eq!(p.frames, FrameSelection::All);
+        p.validate().unwrap();
+        let p: MeshParams = toml::from_str(
+            "z_cells = 8\nclose = false\nformat = \"obj\"\nframes = [0, 30]\npovray = true",
+        )
+        .unwrap();
+        assert_eq!(p.format.extension(), "obj");
+        assert_eq!(p.frames.indices(31).unwrap(), vec![0, 30]);
+        let back: MeshParams = toml::from_str(&toml::to_string(&p).unwrap()).unwrap();
+        assert_eq!(back, p);
+        assert!(toml::from_str::<MeshParams>("zcells = 3").is_err());
+        assert!(toml::from_str::<MeshParams>("format = \"stl\"").is_err());
+        for (text, path) in [("z_cells = 0", "z_cells"), ("frames = []", "frames")] {
+            let p: MeshParams = toml::from_str(text).unwrap();
+            assert_eq!(p.validate().unwrap_err().path, path);
+        }
+        let e = MeshParams {
+            frames: FrameSelection::parse("0..200").unwrap(),
+            ..MeshParams::default()
+        }
+        .frames
+        .indices(120)
+        .unwrap_err();
+        assert_eq!(e.path, "frames");
+    }
+
+    #[test]
+    fn format_encodes() {
+        let m = cube();
+        assert_eq!(ply::read(&MeshFormat::Ply.encode(&m)).unwrap(), m);
+        let obj = String::from_utf8(MeshFormat::Obj.encode(&m)).unwrap();
+        assert_eq!(obj.lines().filter(|l| l.starts_with("f ")).count(), 12);
+    }
+}

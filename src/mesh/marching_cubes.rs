@@ -38,6 +38,15 @@ pub(crate) trait Field: Sync {
             }
         }
     }
+    /// φ of plane k at the plane indices `idx` (`j * nx + i`), into `out` (same length). Must
+    /// equal [`Field::value`] bit for bit.
+    fn fill_indices(&self, k: usize, idx: &[u32], out: &mut [f32]) {
+        let nx = self.dims()[0];
+        for (o, &n) in out.iter_mut().zip(idx) {
+            let n = n as usize;
+            *o = self.value(n % nx, n / nx, k);
+        }
+    }
     /// World coordinate of node `idx` along `axis`.
     fn coord(&self, axis: usize, idx: usize) -> f64;
     /// Distance from the last node to the pad node beyond it, at the low or high end of `axis`.
@@ -53,10 +62,19 @@ struct Lattice<'f, F: Field> {
     n: [usize; 3],
     o: usize,
     np: [usize; 3],
+    /// World coordinates of the padded nodes along each axis.
+    coords: [Vec<f64>; 3],
+    /// φ of the pad nodes beyond the low and high end of each axis.
+    pads: [[f32; 2]; 3],
 }
 
 impl<F: Field> Lattice<'_, F> {
     fn pad_value(&self, axis: usize, high: bool) -> f32 {
+        self.pads[axis][high as usize]
+    }
+
+    /// φ of the pad nodes beyond the low or high end of `axis` (to fill `pads`).
+    fn field_pad_value(&self, axis: usize, high: bool) -> f32 {
         let v = -(self.field.pad_spacing(axis, high).abs() as f32);
         // Air must be strictly negative even for a degenerate spacing.
         if v < 0.0 { v } else { -f32::MIN_POSITIVE }
@@ -85,6 +103,11 @@ impl<F: Field> Lattice<'_, F> {
     }
 
     fn coord(&self, axis: usize, p: usize) -> f64 {
+        self.coords[axis][p]
+    }
+
+    /// Coordinate of padded node `p` computed from the field (to fill `coords`).
+    fn field_coord(&self, axis: usize, p: usize) -> f64 {
         if p < self.o {
             self.field.coord(axis, 0) - self.field.pad_spacing(axis, false).abs()
         } else if p - self.o >= self.n[axis] {
@@ -131,6 +154,18 @@ impl<F: Field> Lattice<'_, F> {
         }
     }
 
+    /// Sets the pad ring (nodes outside along x or y) of a padded plane buffer.
+    fn fill_ring(&self, out: &mut [f32]) {
+        let [nxp, nyp, _] = self.np;
+        for pj in 0..nyp {
+            for pi in 0..nxp {
+                if let Some((a, high)) = self.outside([pi, pj, self.o]) {
+                    out[pj * nxp + pi] = self.pad_value(a, high);
+                }
+            }
+        }
+    }
+
     /// Outward normal at node `r` (unpadded) times −1: the gradient by central differences,
     /// one-sided at the domain boundary.
     fn gradient(&self, r: [usize; 3]) -> [f64; 3] {
@@ -144,7 +179,7 @@ impl<F: Field> Lattice<'_, F> {
             hi[a] = (r[a] + 1).min(self.n[a] - 1);
             let dv = self.field.value(hi[0], hi[1], hi[2]) as f64
                 - self.field.value(lo[0], lo[1], lo[2]) as f64;
-            let dx = self.field.coord(a, hi[a]) - self.field.coord(a, lo[a]);
+            let dx = self.coord(a, hi[a] + self.o) - self.coord(a, lo[a] + self.o);
             if dx != 0.0 {
                 g[a] = dv / dx;
             }
@@ -234,13 +269,25 @@ impl<F: Field> Lattice<'_, F> {
 /// keys.
 const CENTRE_KEY: u64 = 1 << 63;
 
-/// The case index (`table` module header) of a cube with corner values `v`.
-#[inline]
-fn case_index(v: &[f32; 8]) -> usize {
+/// Bit c set when corner c is inside (φ > 0; exactly 0 is air).
+#[inline(always)]
+fn corner_bits(v: &[f32; 8]) -> usize {
     let mut bits = 0usize;
     for (c, &x) in v.iter().enumerate() {
         bits |= ((x > 0.0) as usize) << c;
     }
+    bits
+}
+
+/// The case index (`table` module header) of a cube with corner values `v`.
+#[inline]
+fn case_index(v: &[f32; 8]) -> usize {
+    case_with_bits(v, corner_bits(v))
+}
+
+/// [`case_index`] given the corner bits.
+#[inline]
+fn case_with_bits(v: &[f32; 8], bits: usize) -> usize {
     let amb = table().ambiguous_faces(bits);
     let mut faces = 0usize;
     if amb != 0 {
@@ -259,11 +306,11 @@ fn case_index(v: &[f32; 8]) -> usize {
 /// `base` (its node index times 3).
 #[inline]
 fn emit(v: &[f32; 8], base: u64, offsets: &[u64; 12], out: &mut Vec<u64>) {
-    let index = case_index(v);
-    let bits = index & 0xff;
+    let bits = corner_bits(v);
     if bits == 0 || bits == 255 {
         return;
     }
+    let index = case_with_bits(v, bits);
     for tri in table().triangles(index) {
         for &e in tri {
             let e = e as usize;
@@ -276,9 +323,33 @@ fn emit(v: &[f32; 8], base: u64, offsets: &[u64; 12], out: &mut Vec<u64>) {
     }
 }
 
-/// Triangulates `field`; `active`, when given, lists per padded cube layer the cubes to visit
-/// (`pj * (nxp - 1) + pi`, ascending); cubes left out must hold no surface.
-pub(crate) fn triangulate<F: Field>(field: &F, close: bool, active: Option<&[&[u32]]>) -> Mesh {
+/// The cubes of one cube layer that can hold surface (narrow band), and the nodes their
+/// corners need.
+#[derive(Clone, Copy)]
+pub(crate) struct Band<'a> {
+    /// Cubes to visit, `pj * (nxp - 1) + pi` on the padded lattice, ascending.
+    pub cells: &'a [u32],
+    /// Padded plane indices `pj * nxp + pi` of the in-domain corner nodes of `cells`.
+    pub nodes: &'a [u32],
+    /// The same nodes as unpadded plane indices `j * nx + i`.
+    pub real: &'a [u32],
+    /// Bands with equal `group` have equal `nodes` (a plane filled for one serves the other).
+    pub group: usize,
+}
+
+/// What a plane buffer currently holds.
+#[derive(Clone, Copy, PartialEq)]
+enum Held {
+    Nothing,
+    /// All of padded plane k.
+    Full(usize),
+    /// Padded plane k at the nodes of band group g, and the ring.
+    Band(usize, usize),
+}
+
+/// Triangulates `field`; `active`, when given, holds per padded cube layer the [`Band`] of
+/// cubes to visit; cubes left out must hold no surface.
+pub(crate) fn triangulate<F: Field>(field: &F, close: bool, active: Option<&[Band]>) -> Mesh {
     let n = field.dims();
     if n.contains(&0) {
         return Mesh::default();
@@ -288,7 +359,16 @@ pub(crate) fn triangulate<F: Field>(field: &F, close: bool, active: Option<&[&[u
     if np.iter().any(|&d| d < 2) {
         return Mesh::default();
     }
-    let lat = Lattice { field, n, o, np };
+    let mut lat = Lattice {
+        field,
+        n,
+        o,
+        np,
+        coords: [Vec::new(), Vec::new(), Vec::new()],
+        pads: [[0.0; 2]; 3],
+    };
+    lat.coords = [0, 1, 2].map(|a| (0..np[a]).map(|p| lat.field_coord(a, p)).collect());
+    lat.pads = [0, 1, 2].map(|a| [false, true].map(|high| lat.field_pad_value(a, high)));
     let [nxp, nyp, nzp] = np;
     let layers = nzp - 1;
     debug_assert!(active.is_none_or(|a| a.len() == layers));
@@ -305,26 +385,53 @@ pub(crate) fn triangulate<F: Field>(field: &F, close: bool, active: Option<&[&[u
             let mut out = Vec::new();
             let plane = nxp * nyp;
             let (mut p0, mut p1) = (vec![0f32; plane], vec![0f32; plane]);
-            let (mut k0, mut k1) = (usize::MAX, usize::MAX);
+            let (mut h0, mut h1) = (Held::Nothing, Held::Nothing);
             let mut real = vec![0f32; if o == 1 { n[0] * n[1] } else { 0 }];
-            let end = ((task + 1) * LAYERS_PER_TASK).min(layers);
-            for pk in task * LAYERS_PER_TASK..end {
-                let cells = active.map(|a| a[pk]);
-                if cells.is_some_and(|c| c.is_empty()) {
-                    continue;
-                }
-                if k0 != pk {
-                    if k1 == pk {
-                        std::mem::swap(&mut p0, &mut p1);
-                        std::mem::swap(&mut k0, &mut k1);
-                    } else {
-                        lat.fill_plane(pk, &mut p0, &mut real);
-                        k0 = pk;
+            let mut compact = Vec::new();
+            if active.is_some() && o == 1 {
+                // The ring of a real plane is air whatever the plane: set it once, a band fill
+                // only writes in-domain nodes.
+                lat.fill_ring(&mut p0);
+                lat.fill_ring(&mut p1);
+            }
+            // Fills `buf` with padded plane k as far as `band` needs it.
+            let mut fill = |k: usize, band: Option<&Band>, buf: &mut [f32]| -> Held {
+                match band {
+                    Some(b) if k >= o && k - o < n[2] => {
+                        compact.resize(b.real.len(), 0.0);
+                        lat.field.fill_indices(k - o, b.real, &mut compact);
+                        for (&p, &v) in b.nodes.iter().zip(&compact) {
+                            buf[p as usize] = v;
+                        }
+                        Held::Band(k, b.group)
+                    }
+                    _ => {
+                        lat.fill_plane(k, buf, &mut real);
+                        Held::Full(k)
                     }
                 }
-                if k1 != pk + 1 {
-                    lat.fill_plane(pk + 1, &mut p1, &mut real);
-                    k1 = pk + 1;
+            };
+            let holds = |h: Held, k: usize, band: Option<&Band>| match h {
+                Held::Full(x) => x == k,
+                Held::Band(x, g) => x == k && band.is_some_and(|b| b.group == g),
+                Held::Nothing => false,
+            };
+            let end = ((task + 1) * LAYERS_PER_TASK).min(layers);
+            for pk in task * LAYERS_PER_TASK..end {
+                let band = active.map(|a| &a[pk]);
+                if band.is_some_and(|b| b.cells.is_empty()) {
+                    continue;
+                }
+                if !holds(h0, pk, band) {
+                    if holds(h1, pk, band) {
+                        std::mem::swap(&mut p0, &mut p1);
+                        std::mem::swap(&mut h0, &mut h1);
+                    } else {
+                        h0 = fill(pk, band, &mut p0);
+                    }
+                }
+                if !holds(h1, pk + 1, band) {
+                    h1 = fill(pk + 1, band, &mut p1);
                 }
                 let layer_base = (pk * nyp * nxp * 3) as u64;
                 let corners = |pi: usize, pj: usize| -> [f32; 8] {
@@ -341,7 +448,7 @@ pub(crate) fn triangulate<F: Field>(field: &F, close: bool, active: Option<&[&[u
                     ]
                 };
                 let base = |pi: usize, pj: usize| layer_base + ((pj * nxp + pi) * 3) as u64;
-                match cells {
+                match band {
                     None => {
                         for pj in 0..nyp - 1 {
                             for pi in 0..cells_x {
@@ -349,8 +456,8 @@ pub(crate) fn triangulate<F: Field>(field: &F, close: bool, active: Option<&[&[u
                             }
                         }
                     }
-                    Some(list) => {
-                        for &c in list {
+                    Some(b) => {
+                        for &c in b.cells {
                             let (pi, pj) = (c as usize % cells_x, c as usize / cells_x);
                             emit(&corners(pi, pj), base(pi, pj), &offsets, &mut out);
                         }
@@ -360,18 +467,52 @@ pub(crate) fn triangulate<F: Field>(field: &F, close: bool, active: Option<&[&[u
             out
         })
         .collect();
-    let corners: Vec<u64> = per_task.concat();
-    drop(per_task);
-    let mut keys = corners.clone();
-    keys.par_sort_unstable();
-    keys.dedup();
-    let indices: Vec<u32> = corners
+    // Weld: vertices are numbered in edge-key order, found with a bitset over all edge keys
+    // and per-word prefix counts (O(1) per corner, memory about 4.5 bits per lattice node,
+    // comparable to one frame's slices), then centre vertices in key order.
+    let words = (nxp * nyp * nzp * 3).div_ceil(64);
+    let mut used = vec![0u64; words];
+    let mut centres: Vec<u64> = Vec::new();
+    for list in &per_task {
+        for &k in list {
+            if k & CENTRE_KEY != 0 {
+                centres.push(k);
+            } else {
+                used[(k / 64) as usize] |= 1 << (k % 64);
+            }
+        }
+    }
+    centres.sort_unstable();
+    centres.dedup();
+    let mut before = Vec::with_capacity(words);
+    let mut edge_vertices = 0u32;
+    for w in &used {
+        before.push(edge_vertices);
+        edge_vertices += w.count_ones();
+    }
+    let rank = |k: u64| -> u32 {
+        if k & CENTRE_KEY != 0 {
+            edge_vertices + centres.binary_search(&k).expect("a collected centre key") as u32
+        } else {
+            let w = (k / 64) as usize;
+            before[w] + (used[w] & ((1u64 << (k % 64)) - 1)).count_ones()
+        }
+    };
+    let indices: Vec<u32> = per_task
         .par_iter()
-        .map(|k| {
-            keys.binary_search(k)
-                .expect("every corner key is a vertex key") as u32
-        })
-        .collect();
+        .map(|list| list.iter().map(|&k| rank(k)).collect::<Vec<u32>>())
+        .collect::<Vec<_>>()
+        .concat();
+    drop(per_task);
+    let mut keys: Vec<u64> = Vec::with_capacity(edge_vertices as usize + centres.len());
+    for (w, &bits) in used.iter().enumerate() {
+        let mut b = bits;
+        while b != 0 {
+            keys.push(w as u64 * 64 + b.trailing_zeros() as u64);
+            b &= b - 1;
+        }
+    }
+    keys.extend_from_slice(&centres);
     let vertices: Vec<([f32; 3], [f32; 3])> = keys.par_iter().map(|&k| lat.vertex(k)).collect();
     let mut mesh = Mesh {
         positions: Vec::with_capacity(vertices.len() * 3),

@@ -16,7 +16,7 @@
 //! ([`extract_dense`]), as the test `narrow_band_equals_dense` checks.
 
 use super::Mesh;
-use super::marching_cubes::{Field, triangulate};
+use super::marching_cubes::{Band, Field, triangulate};
 use crate::field::Grid2;
 use rayon::prelude::*;
 
@@ -71,6 +71,7 @@ pub enum StackError {
 }
 
 /// Where sample k lies relative to the slices.
+#[derive(Clone, Copy)]
 enum Loc {
     /// Exactly on slice s (or beyond the outer slice s).
     Slice(usize),
@@ -192,19 +193,67 @@ impl<'a> SliceStack<'a> {
     }
 }
 
-impl Field for SliceStack<'_> {
-    fn dims(&self) -> [usize; 3] {
-        [self.grid.nx, self.grid.ny, self.nz()]
+/// The stack as the triangulator's [`Field`], with each sample plane's place among the slices
+/// worked out once (it is asked for millions of values).
+struct StackField<'s, 'a> {
+    stack: &'s SliceStack<'a>,
+    locs: Vec<Loc>,
+    z: Vec<f64>,
+}
+
+impl<'s, 'a> StackField<'s, 'a> {
+    fn new(stack: &'s SliceStack<'a>) -> Self {
+        let nz = stack.nz();
+        StackField {
+            stack,
+            locs: (0..nz).map(|k| stack.locate(k)).collect(),
+            z: (0..nz).map(|k| stack.z_at(k)).collect(),
+        }
     }
+
+    #[inline]
+    fn loc(&self, k: usize) -> Loc {
+        self.locs
+            .get(k)
+            .copied()
+            .unwrap_or_else(|| self.stack.locate(k))
+    }
+}
+
+impl Field for StackField<'_, '_> {
+    fn dims(&self) -> [usize; 3] {
+        [self.stack.grid.nx, self.stack.grid.ny, self.locs.len()]
+    }
+    #[inline]
     fn value(&self, i: usize, j: usize, k: usize) -> f32 {
-        SliceStack::value(self, i, j, k)
+        let idx = self.stack.grid.index(i, j);
+        match self.loc(k) {
+            Loc::Slice(s) => self.stack.slices[s][idx],
+            Loc::Between(s, t) => lerp(self.stack.slices[s][idx], self.stack.slices[s + 1][idx], t),
+        }
+    }
+    fn fill_indices(&self, k: usize, idx: &[u32], out: &mut [f32]) {
+        let slices = &self.stack.slices;
+        match self.loc(k) {
+            Loc::Slice(s) => {
+                for (o, &n) in out.iter_mut().zip(idx) {
+                    *o = slices[s][n as usize];
+                }
+            }
+            Loc::Between(s, t) => {
+                let (a, b) = (slices[s], slices[s + 1]);
+                for (o, &n) in out.iter_mut().zip(idx) {
+                    *o = lerp(a[n as usize], b[n as usize], t);
+                }
+            }
+        }
     }
     fn fill_plane(&self, k: usize, out: &mut [f32]) {
-        match self.locate(k) {
-            Loc::Slice(s) => out.copy_from_slice(self.slices[s]),
+        let slices = &self.stack.slices;
+        match self.loc(k) {
+            Loc::Slice(s) => out.copy_from_slice(slices[s]),
             Loc::Between(s, t) => {
-                let (a, b) = (self.slices[s], self.slices[s + 1]);
-                for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {
+                for ((o, &a), &b) in out.iter_mut().zip(slices[s]).zip(slices[s + 1]) {
                     *o = lerp(a, b, t);
                 }
             }
@@ -212,20 +261,24 @@ impl Field for SliceStack<'_> {
     }
     fn coord(&self, axis: usize, idx: usize) -> f64 {
         match axis {
-            0 => self.grid.x(idx),
-            1 => self.grid.y(idx),
-            _ => self.z_at(idx),
+            0 => self.stack.grid.x(idx),
+            1 => self.stack.grid.y(idx),
+            _ => self
+                .z
+                .get(idx)
+                .copied()
+                .unwrap_or_else(|| self.stack.z_at(idx)),
         }
     }
     fn pad_spacing(&self, axis: usize, high: bool) -> f64 {
         if axis < 2 {
-            return self.grid.cell;
+            return self.stack.grid.cell;
         }
-        let nz = self.nz();
+        let nz = self.locs.len();
         if high {
-            self.z_at(nz - 1) - self.z_at(nz - 2)
+            self.coord(2, nz - 1) - self.coord(2, nz - 2)
         } else {
-            self.z_at(1) - self.z_at(0)
+            self.coord(2, 1) - self.coord(2, 0)
         }
     }
 }
@@ -275,59 +328,302 @@ pub fn extract(stack: &SliceStack, close: bool) -> Mesh {
             groups.push(*e);
         }
     }
-    // Inside flags of every slice on the padded x–y lattice (pad nodes are air).
-    let inside: Vec<Vec<bool>> = stack
+    // Per slice and padded x–y cell: are any / all of its 4 corners inside (pad nodes are air)?
+    let cells_x = nxp - 1;
+    let n_cells = cells_x * (nyp - 1);
+    let corner_flags: Vec<(Vec<bool>, Vec<bool>)> = stack
         .slices
         .par_iter()
         .map(|f| {
-            let mut m = vec![false; nxp * nyp];
+            let mut inside = vec![false; nxp * nyp];
             for j in 0..ny {
                 for i in 0..nx {
-                    m[(j + o) * nxp + i + o] = f[stack.grid.index(i, j)] > 0.0;
+                    inside[(j + o) * nxp + i + o] = f[stack.grid.index(i, j)] > 0.0;
                 }
             }
-            m
+            let (mut any, mut all) = (vec![false; n_cells], vec![false; n_cells]);
+            for pj in 0..nyp - 1 {
+                let (r0, r1) = (&inside[pj * nxp..], &inside[(pj + 1) * nxp..]);
+                for pi in 0..cells_x {
+                    let c = [r0[pi], r0[pi + 1], r1[pi], r1[pi + 1]];
+                    any[pj * cells_x + pi] = c[0] | c[1] | c[2] | c[3];
+                    all[pj * cells_x + pi] = c[0] & c[1] & c[2] & c[3];
+                }
+            }
+            (any, all)
         })
         .collect();
-    let air = vec![false; nxp * nyp];
+    let air = (vec![false; n_cells], vec![false; n_cells]);
     let flags = |e: End| match e {
         End::Pad => &air,
-        End::Slice(s) => &inside[s],
+        End::Slice(s) => &corner_flags[s],
     };
-    let lists: Vec<Vec<u32>> = groups
+    // Per group: the active cubes, and the in-domain nodes at their corners.
+    let bands: Vec<(Vec<u32>, Vec<u32>, Vec<u32>)> = groups
         .par_iter()
         .map(|&(a, b)| {
-            let (fa, fb) = (flags(a), flags(b));
-            let mut list = Vec::new();
-            for pj in 0..nyp - 1 {
-                for pi in 0..nxp - 1 {
-                    let (r0, r1) = (pj * nxp + pi, (pj + 1) * nxp + pi);
-                    let c = [r0, r0 + 1, r1, r1 + 1];
-                    let any = c.iter().any(|&n| fa[n] || fb[n]);
-                    let all = c.iter().all(|&n| fa[n] && fb[n]);
-                    if any && !all {
-                        list.push((pj * (nxp - 1) + pi) as u32);
+            let ((any_a, all_a), (any_b, all_b)) = (flags(a), flags(b));
+            let mut cells = Vec::new();
+            let mut needed = vec![false; nxp * nyp];
+            for c in 0..n_cells {
+                if (any_a[c] | any_b[c]) && !(all_a[c] & all_b[c]) {
+                    cells.push(c as u32);
+                    let (pi, pj) = (c % cells_x, c / cells_x);
+                    for p in [pj * nxp + pi, pj * nxp + pi + 1] {
+                        needed[p] = true;
+                        needed[p + nxp] = true;
                     }
                 }
             }
-            list
+            let (mut nodes, mut real) = (Vec::new(), Vec::new());
+            for j in 0..ny {
+                for i in 0..nx {
+                    let p = (j + o) * nxp + i + o;
+                    if needed[p] {
+                        nodes.push(p as u32);
+                        real.push(stack.grid.index(i, j) as u32);
+                    }
+                }
+            }
+            (cells, nodes, real)
         })
         .collect();
-    let per_layer: Vec<&[u32]> = ends
+    let per_layer: Vec<Band> = ends
         .iter()
         .map(|e| {
             let g = groups
                 .iter()
                 .position(|x| x == e)
                 .expect("every end pair is a group");
-            lists[g].as_slice()
+            Band {
+                cells: &bands[g].0,
+                nodes: &bands[g].1,
+                real: &bands[g].2,
+                group: g,
+            }
         })
         .collect();
-    triangulate(stack, close, Some(&per_layer))
+    triangulate(&StackField::new(stack), close, Some(&per_layer))
 }
 
 /// Meshes φ = 0 of the stack visiting every cube (the reference for [`extract`] and its
 /// benchmark baseline).
 pub fn extract_dense(stack: &SliceStack, close: bool) -> Mesh {
-    triangulate(stack, close, None)
+    triangulate(&StackField::new(stack), close, None)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::marching_cubes::marching_cubes;
+
+    /// A plunging-wave-like 2D distance field (positive in water): still water of depth `d`
+    /// with a crest at `xc` of height `a`, and a lip (disk) thrown ahead of the crest.
+    fn wave_slice(grid: &Grid2, d: f64, a: f64, xc: f64) -> Vec<f32> {
+        let mut out = vec![0.0; grid.len()];
+        for j in 0..grid.ny {
+            for i in 0..grid.nx {
+                let (x, y) = (grid.x(i), grid.y(j));
+                let w = 0.15;
+                let g = (-((x - xc) / w).powi(2)).exp();
+                let eta = d + a * g;
+                let slope = -2.0 * a * (x - xc) / (w * w) * g;
+                let body = (eta - y) / (1.0 + slope * slope).sqrt();
+                let (lx, ly, r) = (xc + 0.8 * w, d + 0.8 * a, 0.35 * a);
+                let lip = r - ((x - lx).powi(2) + (y - ly).powi(2)).sqrt();
+                out[grid.index(i, j)] = body.max(lip) as f32;
+            }
+        }
+        out
+    }
+
+    fn wave_slices(grid: &Grid2, l: usize) -> Vec<Vec<f32>> {
+        (0..l)
+            .map(|s| {
+                let u = s as f64 / (l.max(2) - 1) as f64;
+                wave_slice(grid, 0.1, 0.12 + 0.08 * u, 0.5 + 0.2 * u * u)
+            })
+            .collect()
+    }
+
+    fn grid(nx: usize, ny: usize, cell: f64) -> Grid2 {
+        Grid2 {
+            origin: [0.0, 0.0],
+            cell,
+            nx,
+            ny,
+        }
+    }
+
+    #[test]
+    fn field_is_exact_at_slices_and_linear_between() {
+        let g = grid(7, 5, 0.25);
+        let fields: Vec<Vec<f32>> = (0..3)
+            .map(|s| {
+                (0..g.len())
+                    .map(|n| ((n * 7 + s * 13) % 11) as f32 * 0.3 - 1.4)
+                    .collect()
+            })
+            .collect();
+        let z = [0.0, 0.3, 1.0];
+        let st = SliceStack::new(g, &z, fields.iter().map(|f| f.as_slice()).collect(), 4).unwrap();
+        assert_eq!(st.nz(), 9);
+        for s in 0..3 {
+            assert_eq!(st.z_at(4 * s), z[s]);
+        }
+        assert!((st.z_at(2) - 0.15).abs() < 1e-15 && (st.z_at(6) - 0.65).abs() < 1e-15);
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                let idx = g.index(i, j);
+                for s in 0..3 {
+                    assert_eq!(st.value(i, j, 4 * s).to_bits(), fields[s][idx].to_bits());
+                }
+                // Beyond the last slice: the last slice's field.
+                assert_eq!(st.value(i, j, 11), fields[2][idx]);
+                for s in 0..2 {
+                    let (a, b) = (fields[s][idx] as f64, fields[s + 1][idx] as f64);
+                    for r in 1..4 {
+                        let t = r as f64 / 4.0;
+                        let want = a + (b - a) * t;
+                        let got = st.value(i, j, 4 * s + r) as f64;
+                        assert!((got - want).abs() <= 1e-6 * (1.0 + want.abs()));
+                    }
+                }
+            }
+        }
+        // The plane fill used by the triangulator agrees bit for bit.
+        let mut plane = vec![0.0; g.len()];
+        let field = StackField::new(&st);
+        let idx: Vec<u32> = (0..g.len() as u32).rev().collect();
+        let mut picked = vec![0.0; g.len()];
+        for k in 0..st.nz() {
+            field.fill_plane(k, &mut plane);
+            field.fill_indices(k, &idx, &mut picked);
+            for (n, &p) in idx.iter().enumerate() {
+                assert_eq!(picked[n].to_bits(), plane[p as usize].to_bits());
+            }
+            assert_eq!(field.value(3, 2, k).to_bits(), st.value(3, 2, k).to_bits());
+            for j in 0..g.ny {
+                for i in 0..g.nx {
+                    assert_eq!(plane[g.index(i, j)].to_bits(), st.value(i, j, k).to_bits());
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn narrow_band_equals_dense() {
+        let g = grid(81, 31, 0.02);
+        let fields = wave_slices(&g, 5);
+        // Uneven slice spacing.
+        let z = [0.0, 0.1, 0.25, 0.3, 0.5];
+        let st = SliceStack::new(g, &z, fields.iter().map(|f| f.as_slice()).collect(), 3).unwrap();
+        for close in [true, false] {
+            let narrow = extract(&st, close);
+            let dense = extract_dense(&st, close);
+            assert!(narrow.triangle_count() > 2000);
+            assert_eq!(narrow, dense, "close = {close}");
+            if close {
+                assert!(narrow.is_watertight());
+                assert!(narrow.signed_volume() > 0.0);
+            }
+        }
+    }
+
+    #[test]
+    fn identical_for_one_and_two_threads() {
+        let g = grid(81, 31, 0.02);
+        let fields = wave_slices(&g, 4);
+        let z = [0.0, 0.1, 0.2, 0.3];
+        let st = SliceStack::new(g, &z, fields.iter().map(|f| f.as_slice()).collect(), 4).unwrap();
+        let run = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| extract(&st, true))
+        };
+        assert_eq!(run(1), run(2));
+    }
+
+    /// With dyadic coordinates the stack's sample positions equal the uniform grid's exactly,
+    /// so the narrow band reproduces the generic dense marching cubes bit for bit.
+    #[test]
+    fn stack_equals_generic_marching_cubes() {
+        let g = Grid2 {
+            origin: [-0.5, 0.0],
+            cell: 0.015625,
+            nx: 65,
+            ny: 25,
+        };
+        let fields = wave_slices(&g, 3);
+        let z = [0.0, 0.125, 0.25];
+        let st = SliceStack::new(g, &z, fields.iter().map(|f| f.as_slice()).collect(), 8).unwrap();
+        let value = |i: usize, j: usize, k: usize| st.value(i, j, k);
+        for close in [true, false] {
+            let generic = marching_cubes(
+                [g.nx, g.ny, st.nz()],
+                [g.origin[0], g.origin[1], 0.0],
+                [g.cell, g.cell, 0.015625],
+                &value,
+                close,
+            );
+            assert!(generic.triangle_count() > 1000);
+            assert_eq!(extract(&st, close), generic);
+        }
+    }
+
+    #[test]
+    fn single_slice_is_a_slab() {
+        let g = grid(41, 21, 0.025);
+        let f = wave_slices(&g, 1).remove(0);
+        let z = [0.4];
+        let st = SliceStack::new(g, &z, vec![&f], 4).unwrap();
+        assert_eq!(st.nz(), 3);
+        assert_eq!(st.z_at(1), 0.4);
+        assert!((st.z_at(0) - 0.375).abs() < 1e-15 && (st.z_at(2) - 0.425).abs() < 1e-15);
+        let m = extract(&st, true);
+        assert!(m.is_watertight());
+        assert_eq!(m, extract_dense(&st, true));
+        let (lo, hi) = m.bounds().unwrap();
+        assert!(lo[2] < 0.375 && lo[2] > 0.35 && hi[2] > 0.425 && hi[2] < 0.45);
+        // Volume ≈ water area × thickness (caps included): between the slab's 2·cell and
+        // 4·cell thickness.
+        let area: f64 = f.iter().filter(|&&v| v > 0.0).count() as f64 * g.cell * g.cell;
+        let vol = m.signed_volume();
+        assert!(
+            vol > 0.8 * area * 0.05 && vol < 1.2 * area * 0.1,
+            "{vol} vs {area}"
+        );
+    }
+
+    #[test]
+    fn no_water_and_bad_stacks() {
+        let g = grid(9, 9, 0.1);
+        let air = vec![-1.0f32; g.len()];
+        let z = [0.0, 1.0];
+        let st = SliceStack::new(g, &z, vec![&air, &air], 4).unwrap();
+        assert_eq!(extract(&st, true), Mesh::default());
+        assert_eq!(extract(&st, false), Mesh::default());
+        let empty = SliceStack::new(g, &[], vec![], 4).unwrap();
+        assert_eq!(empty.nz(), 0);
+        assert_eq!(extract(&empty, true), Mesh::default());
+        assert!(matches!(
+            SliceStack::new(g, &z, vec![&air], 4),
+            Err(StackError::SliceCount { .. })
+        ));
+        assert!(matches!(
+            SliceStack::new(g, &[1.0, 1.0], vec![&air, &air], 4),
+            Err(StackError::Positions { slice: 1 })
+        ));
+        assert!(matches!(
+            SliceStack::new(g, &z, vec![&air, &air[1..]], 4),
+            Err(StackError::SliceLength { slice: 1, .. })
+        ));
+        // Full water, closed: a box, watertight.
+        let water = vec![0.5f32; g.len()];
+        let st = SliceStack::new(g, &z, vec![&water, &water], 2).unwrap();
+        let m = extract(&st, true);
+        assert!(m.is_watertight() && m.signed_volume() > 0.8 * 1.0);
+    }
 }
