@@ -1,0 +1,629 @@
+//! The 3D field between slices (METHOD.md §5) and its narrow-band surface extraction.
+//!
+//! Each slice i at lateral position z_i carries a 2D signed distance field φ_i(x, y) (world
+//! units, positive inside water). The 3D field is their linear interpolation along z:
+//!
+//!     φ(x, y, z) = (1 − t) φ_i(x, y) + t φ_{i+1}(x, y),   t = (z − z_i) / (z_{i+1} − z_i)
+//!
+//! sampled at `z_cells` cells per slice interval, so slice i sits exactly at sample
+//! k = i · z_cells. At and beyond the outer slices φ equals the outer slice's field. The 3D field
+//! is never stored: samples are computed plane by plane while meshing.
+//!
+//! Narrow band: between two slices each sample is a convex combination of the two slice values
+//! at the same (i, j) (and is clamped to lie between them), so a column of cubes between slices
+//! s and s + 1 can only hold surface if its 4 corners' values at the two slices do not all
+//! share a side. Only those columns are visited; the mesh is identical to the dense pass
+//! ([`extract_dense`]), as the test `narrow_band_equals_dense` checks.
+
+use super::Mesh;
+use super::marching_cubes::{Band, Field, triangulate};
+use crate::field::Grid2;
+use rayon::prelude::*;
+
+/// The 3D field of one output frame, built from the slices' 2D distance fields.
+///
+/// Samples: (i, j) on `grid`, k = 0..[`SliceStack::nz`] along z. With L ≥ 2 slices, sample k
+/// lies in slice interval k / z_cells and slice s sits at k = s · z_cells. With a single slice
+/// (L = 1) the field is a slab: three samples at z_0 − cell, z_0, z_0 + cell (cell =
+/// `grid.cell`), all equal to the slice's field, so the slice sits at k = 1.
+#[derive(Clone, Debug)]
+pub struct SliceStack<'a> {
+    /// The x–y grid of every slice field.
+    pub grid: Grid2,
+    /// Slice positions along z (world units), strictly increasing, length L ≥ 1.
+    pub z: &'a [f64],
+    /// Per slice, its SDF frame: `grid.len()` values in [`Grid2::index`] order.
+    pub slices: Vec<&'a [f32]>,
+    /// Cells along z between two adjacent slices (0 is treated as 1).
+    pub z_cells: usize,
+}
+
+/// A [`SliceStack`] whose parts do not fit together.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum StackError {
+    /// Slice positions and slice fields differ in number.
+    #[error("{positions} slice positions but {fields} slice fields: give one position per slice")]
+    SliceCount {
+        /// Number of positions.
+        positions: usize,
+        /// Number of fields.
+        fields: usize,
+    },
+    /// A slice field does not cover the grid.
+    #[error("slice {slice} holds {len} values but the grid has {expected}: grid the slices alike")]
+    SliceLength {
+        /// Slice index.
+        slice: usize,
+        /// Its length.
+        len: usize,
+        /// `grid.len()`.
+        expected: usize,
+    },
+    /// Positions are not finite and strictly increasing.
+    #[error("slice positions must be finite and strictly increasing (at slice {slice})")]
+    Positions {
+        /// First offending slice.
+        slice: usize,
+    },
+    /// The grid cell is not a positive number.
+    #[error("grid cell must be a finite number > 0, got {0}")]
+    Cell(f64),
+}
+
+/// Where sample k lies relative to the slices.
+#[derive(Clone, Copy)]
+enum Loc {
+    /// Exactly on slice s (or beyond the outer slice s).
+    Slice(usize),
+    /// Between slices s and s + 1 at fraction t in (0, 1).
+    Between(usize, f64),
+}
+
+/// Linear interpolation that never leaves [min(a, b), max(a, b)], so the narrow band's side
+/// test is exact (module header).
+#[inline]
+fn lerp(a: f32, b: f32, t: f64) -> f32 {
+    let v = (a as f64 + (b as f64 - a as f64) * t) as f32;
+    let (lo, hi) = if a <= b { (a, b) } else { (b, a) };
+    if v < lo {
+        lo
+    } else if v > hi {
+        hi
+    } else {
+        v
+    }
+}
+
+impl<'a> SliceStack<'a> {
+    /// Builds a stack after checking that its parts fit together (the fields stay public;
+    /// [`extract`] assumes these conditions).
+    pub fn new(
+        grid: Grid2,
+        z: &'a [f64],
+        slices: Vec<&'a [f32]>,
+        z_cells: usize,
+    ) -> Result<Self, StackError> {
+        if z.len() != slices.len() {
+            return Err(StackError::SliceCount {
+                positions: z.len(),
+                fields: slices.len(),
+            });
+        }
+        if !(grid.cell.is_finite() && grid.cell > 0.0) {
+            return Err(StackError::Cell(grid.cell));
+        }
+        for (s, f) in slices.iter().enumerate() {
+            if f.len() != grid.len() {
+                return Err(StackError::SliceLength {
+                    slice: s,
+                    len: f.len(),
+                    expected: grid.len(),
+                });
+            }
+        }
+        for s in 0..z.len() {
+            if !z[s].is_finite() || (s > 0 && z[s] <= z[s - 1]) {
+                return Err(StackError::Positions { slice: s });
+            }
+        }
+        Ok(SliceStack {
+            grid,
+            z,
+            slices,
+            z_cells,
+        })
+    }
+
+    fn zc(&self) -> usize {
+        self.z_cells.max(1)
+    }
+
+    /// Number of z samples: (L − 1) · z_cells + 1, or 3 for a single slice, 0 without slices.
+    pub fn nz(&self) -> usize {
+        match self.slices.len() {
+            0 => 0,
+            1 => 3,
+            l => (l - 1) * self.zc() + 1,
+        }
+    }
+
+    fn locate(&self, k: usize) -> Loc {
+        let l = self.slices.len();
+        if l <= 1 {
+            return Loc::Slice(0);
+        }
+        let zc = self.zc();
+        let (s, r) = (k / zc, k % zc);
+        if s >= l - 1 {
+            Loc::Slice(l - 1)
+        } else if r == 0 {
+            Loc::Slice(s)
+        } else {
+            Loc::Between(s, r as f64 / zc as f64)
+        }
+    }
+
+    /// φ at sample (i, j, k): the slice value exactly at slice positions, linear in z between.
+    pub fn value(&self, i: usize, j: usize, k: usize) -> f32 {
+        let idx = self.grid.index(i, j);
+        match self.locate(k) {
+            Loc::Slice(s) => self.slices[s][idx],
+            Loc::Between(s, t) => lerp(self.slices[s][idx], self.slices[s + 1][idx], t),
+        }
+    }
+
+    /// World z of sample k (beyond the last sample: extrapolated with the outer spacing).
+    pub fn z_at(&self, k: usize) -> f64 {
+        let l = self.z.len();
+        if l == 0 {
+            return 0.0;
+        }
+        if l == 1 {
+            return self.z[0] + (k as f64 - 1.0) * self.grid.cell;
+        }
+        let zc = self.zc();
+        let (s, r) = (k / zc, k % zc);
+        if r == 0 && s < l {
+            return self.z[s];
+        }
+        // Interval s, or the last interval extrapolated beyond the last slice.
+        let s0 = s.min(l - 2);
+        let r = (k - s0 * zc) as f64;
+        self.z[s0] + (self.z[s0 + 1] - self.z[s0]) * (r / zc as f64)
+    }
+}
+
+/// The stack as the triangulator's [`Field`], with each sample plane's place among the slices
+/// worked out once (it is asked for millions of values).
+struct StackField<'s, 'a> {
+    stack: &'s SliceStack<'a>,
+    locs: Vec<Loc>,
+    z: Vec<f64>,
+}
+
+impl<'s, 'a> StackField<'s, 'a> {
+    fn new(stack: &'s SliceStack<'a>) -> Self {
+        let nz = stack.nz();
+        StackField {
+            stack,
+            locs: (0..nz).map(|k| stack.locate(k)).collect(),
+            z: (0..nz).map(|k| stack.z_at(k)).collect(),
+        }
+    }
+
+    #[inline]
+    fn loc(&self, k: usize) -> Loc {
+        self.locs
+            .get(k)
+            .copied()
+            .unwrap_or_else(|| self.stack.locate(k))
+    }
+}
+
+impl Field for StackField<'_, '_> {
+    fn dims(&self) -> [usize; 3] {
+        [self.stack.grid.nx, self.stack.grid.ny, self.locs.len()]
+    }
+    #[inline]
+    fn value(&self, i: usize, j: usize, k: usize) -> f32 {
+        let idx = self.stack.grid.index(i, j);
+        match self.loc(k) {
+            Loc::Slice(s) => self.stack.slices[s][idx],
+            Loc::Between(s, t) => lerp(self.stack.slices[s][idx], self.stack.slices[s + 1][idx], t),
+        }
+    }
+    fn fill_indices(&self, k: usize, idx: &[u32], out: &mut [f32]) {
+        let slices = &self.stack.slices;
+        match self.loc(k) {
+            Loc::Slice(s) => {
+                for (o, &n) in out.iter_mut().zip(idx) {
+                    *o = slices[s][n as usize];
+                }
+            }
+            Loc::Between(s, t) => {
+                let (a, b) = (slices[s], slices[s + 1]);
+                for (o, &n) in out.iter_mut().zip(idx) {
+                    *o = lerp(a[n as usize], b[n as usize], t);
+                }
+            }
+        }
+    }
+    fn fill_plane(&self, k: usize, out: &mut [f32]) {
+        let slices = &self.stack.slices;
+        match self.loc(k) {
+            Loc::Slice(s) => out.copy_from_slice(slices[s]),
+            Loc::Between(s, t) => {
+                for ((o, &a), &b) in out.iter_mut().zip(slices[s]).zip(slices[s + 1]) {
+                    *o = lerp(a, b, t);
+                }
+            }
+        }
+    }
+    fn coord(&self, axis: usize, idx: usize) -> f64 {
+        match axis {
+            0 => self.stack.grid.x(idx),
+            1 => self.stack.grid.y(idx),
+            _ => self
+                .z
+                .get(idx)
+                .copied()
+                .unwrap_or_else(|| self.stack.z_at(idx)),
+        }
+    }
+    fn pad_spacing(&self, axis: usize, high: bool) -> f64 {
+        if axis < 2 {
+            return self.stack.grid.cell;
+        }
+        let nz = self.locs.len();
+        if high {
+            self.coord(2, nz - 1) - self.coord(2, nz - 2)
+        } else {
+            self.coord(2, 1) - self.coord(2, 0)
+        }
+    }
+}
+
+/// What bounds the values of a cube layer from below or above in the narrow-band test.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum End {
+    Pad,
+    Slice(usize),
+}
+
+/// Meshes φ = 0 of the stack, visiting only cube columns that can hold surface (module header).
+///
+/// With `close`, outside the stack's domain (beyond the grid, and beyond the outer slices along
+/// z by one sample spacing) counts as air, so every piece of water is closed and watertight.
+/// Same output as [`extract_dense`], for any rayon thread count. The stack must satisfy the
+/// conditions [`SliceStack::new`] checks.
+pub fn extract(stack: &SliceStack, close: bool) -> Mesh {
+    let (nx, ny, nz) = (stack.grid.nx, stack.grid.ny, stack.nz());
+    if nx == 0 || ny == 0 || nz == 0 {
+        return Mesh::default();
+    }
+    let o = close as usize;
+    let (nxp, nyp, nzp) = (nx + 2 * o, ny + 2 * o, nz + 2 * o);
+    if nxp < 2 || nyp < 2 {
+        return Mesh::default();
+    }
+    let l = stack.slices.len();
+    // The two ends of every padded cube layer.
+    let ends: Vec<(End, End)> = (0..nzp - 1)
+        .map(|pk| {
+            if pk < o {
+                (End::Pad, End::Slice(0))
+            } else if pk - o + 1 >= nz {
+                (End::Slice(l - 1), End::Pad)
+            } else if l == 1 {
+                (End::Slice(0), End::Slice(0))
+            } else {
+                let s = (pk - o) / stack.zc();
+                (End::Slice(s), End::Slice(s + 1))
+            }
+        })
+        .collect();
+    let mut groups: Vec<(End, End)> = Vec::new();
+    for e in &ends {
+        if !groups.contains(e) {
+            groups.push(*e);
+        }
+    }
+    // Per slice and padded x–y cell: are any / all of its 4 corners inside (pad nodes are air)?
+    let cells_x = nxp - 1;
+    let n_cells = cells_x * (nyp - 1);
+    let corner_flags: Vec<(Vec<bool>, Vec<bool>)> = stack
+        .slices
+        .par_iter()
+        .map(|f| {
+            let mut inside = vec![false; nxp * nyp];
+            for j in 0..ny {
+                for i in 0..nx {
+                    inside[(j + o) * nxp + i + o] = f[stack.grid.index(i, j)] > 0.0;
+                }
+            }
+            let (mut any, mut all) = (vec![false; n_cells], vec![false; n_cells]);
+            for pj in 0..nyp - 1 {
+                let (r0, r1) = (&inside[pj * nxp..], &inside[(pj + 1) * nxp..]);
+                for pi in 0..cells_x {
+                    let c = [r0[pi], r0[pi + 1], r1[pi], r1[pi + 1]];
+                    any[pj * cells_x + pi] = c[0] | c[1] | c[2] | c[3];
+                    all[pj * cells_x + pi] = c[0] & c[1] & c[2] & c[3];
+                }
+            }
+            (any, all)
+        })
+        .collect();
+    let air = (vec![false; n_cells], vec![false; n_cells]);
+    let flags = |e: End| match e {
+        End::Pad => &air,
+        End::Slice(s) => &corner_flags[s],
+    };
+    // Per group: the active cubes, and the in-domain nodes at their corners.
+    let bands: Vec<(Vec<u32>, Vec<u32>, Vec<u32>)> = groups
+        .par_iter()
+        .map(|&(a, b)| {
+            let ((any_a, all_a), (any_b, all_b)) = (flags(a), flags(b));
+            let mut cells = Vec::new();
+            let mut needed = vec![false; nxp * nyp];
+            for c in 0..n_cells {
+                if (any_a[c] | any_b[c]) && !(all_a[c] & all_b[c]) {
+                    cells.push(c as u32);
+                    let (pi, pj) = (c % cells_x, c / cells_x);
+                    for p in [pj * nxp + pi, pj * nxp + pi + 1] {
+                        needed[p] = true;
+                        needed[p + nxp] = true;
+                    }
+                }
+            }
+            let (mut nodes, mut real) = (Vec::new(), Vec::new());
+            for j in 0..ny {
+                for i in 0..nx {
+                    let p = (j + o) * nxp + i + o;
+                    if needed[p] {
+                        nodes.push(p as u32);
+                        real.push(stack.grid.index(i, j) as u32);
+                    }
+                }
+            }
+            (cells, nodes, real)
+        })
+        .collect();
+    let per_layer: Vec<Band> = ends
+        .iter()
+        .map(|e| {
+            let g = groups
+                .iter()
+                .position(|x| x == e)
+                .expect("every end pair is a group");
+            Band {
+                cells: &bands[g].0,
+                nodes: &bands[g].1,
+                real: &bands[g].2,
+                group: g,
+            }
+        })
+        .collect();
+    triangulate(&StackField::new(stack), close, Some(&per_layer))
+}
+
+/// Meshes φ = 0 of the stack visiting every cube (the reference for [`extract`] and its
+/// benchmark baseline).
+pub fn extract_dense(stack: &SliceStack, close: bool) -> Mesh {
+    triangulate(&StackField::new(stack), close, None)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::marching_cubes::marching_cubes;
+
+    /// A plunging-wave-like 2D distance field (positive in water): still water of depth `d`
+    /// with a crest at `xc` of height `a`, and a lip (disk) thrown ahead of the crest.
+    fn wave_slice(grid: &Grid2, d: f64, a: f64, xc: f64) -> Vec<f32> {
+        let mut out = vec![0.0; grid.len()];
+        for j in 0..grid.ny {
+            for i in 0..grid.nx {
+                let (x, y) = (grid.x(i), grid.y(j));
+                let w = 0.15;
+                let g = (-((x - xc) / w).powi(2)).exp();
+                let eta = d + a * g;
+                let slope = -2.0 * a * (x - xc) / (w * w) * g;
+                let body = (eta - y) / (1.0 + slope * slope).sqrt();
+                let (lx, ly, r) = (xc + 0.8 * w, d + 0.8 * a, 0.35 * a);
+                let lip = r - ((x - lx).powi(2) + (y - ly).powi(2)).sqrt();
+                out[grid.index(i, j)] = body.max(lip) as f32;
+            }
+        }
+        out
+    }
+
+    fn wave_slices(grid: &Grid2, l: usize) -> Vec<Vec<f32>> {
+        (0..l)
+            .map(|s| {
+                let u = s as f64 / (l.max(2) - 1) as f64;
+                wave_slice(grid, 0.1, 0.12 + 0.08 * u, 0.5 + 0.2 * u * u)
+            })
+            .collect()
+    }
+
+    fn grid(nx: usize, ny: usize, cell: f64) -> Grid2 {
+        Grid2 {
+            origin: [0.0, 0.0],
+            cell,
+            nx,
+            ny,
+        }
+    }
+
+    #[test]
+    fn field_is_exact_at_slices_and_linear_between() {
+        let g = grid(7, 5, 0.25);
+        let fields: Vec<Vec<f32>> = (0..3)
+            .map(|s| {
+                (0..g.len())
+                    .map(|n| ((n * 7 + s * 13) % 11) as f32 * 0.3 - 1.4)
+                    .collect()
+            })
+            .collect();
+        let z = [0.0, 0.3, 1.0];
+        let st = SliceStack::new(g, &z, fields.iter().map(|f| f.as_slice()).collect(), 4).unwrap();
+        assert_eq!(st.nz(), 9);
+        for s in 0..3 {
+            assert_eq!(st.z_at(4 * s), z[s]);
+        }
+        assert!((st.z_at(2) - 0.15).abs() < 1e-15 && (st.z_at(6) - 0.65).abs() < 1e-15);
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                let idx = g.index(i, j);
+                for s in 0..3 {
+                    assert_eq!(st.value(i, j, 4 * s).to_bits(), fields[s][idx].to_bits());
+                }
+                // Beyond the last slice: the last slice's field.
+                assert_eq!(st.value(i, j, 11), fields[2][idx]);
+                for s in 0..2 {
+                    let (a, b) = (fields[s][idx] as f64, fields[s + 1][idx] as f64);
+                    for r in 1..4 {
+                        let t = r as f64 / 4.0;
+                        let want = a + (b - a) * t;
+                        let got = st.value(i, j, 4 * s + r) as f64;
+                        assert!((got - want).abs() <= 1e-6 * (1.0 + want.abs()));
+                    }
+                }
+            }
+        }
+        // The plane fill used by the triangulator agrees bit for bit.
+        let mut plane = vec![0.0; g.len()];
+        let field = StackField::new(&st);
+        let idx: Vec<u32> = (0..g.len() as u32).rev().collect();
+        let mut picked = vec![0.0; g.len()];
+        for k in 0..st.nz() {
+            field.fill_plane(k, &mut plane);
+            field.fill_indices(k, &idx, &mut picked);
+            for (n, &p) in idx.iter().enumerate() {
+                assert_eq!(picked[n].to_bits(), plane[p as usize].to_bits());
+            }
+            assert_eq!(field.value(3, 2, k).to_bits(), st.value(3, 2, k).to_bits());
+            for j in 0..g.ny {
+                for i in 0..g.nx {
+                    assert_eq!(plane[g.index(i, j)].to_bits(), st.value(i, j, k).to_bits());
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn narrow_band_equals_dense() {
+        let g = grid(81, 31, 0.02);
+        let fields = wave_slices(&g, 5);
+        // Uneven slice spacing.
+        let z = [0.0, 0.1, 0.25, 0.3, 0.5];
+        let st = SliceStack::new(g, &z, fields.iter().map(|f| f.as_slice()).collect(), 3).unwrap();
+        for close in [true, false] {
+            let narrow = extract(&st, close);
+            let dense = extract_dense(&st, close);
+            assert!(narrow.triangle_count() > 2000);
+            assert_eq!(narrow, dense, "close = {close}");
+            if close {
+                assert!(narrow.is_watertight());
+                assert!(narrow.signed_volume() > 0.0);
+            }
+        }
+    }
+
+    #[test]
+    fn identical_for_one_and_two_threads() {
+        let g = grid(81, 31, 0.02);
+        let fields = wave_slices(&g, 4);
+        let z = [0.0, 0.1, 0.2, 0.3];
+        let st = SliceStack::new(g, &z, fields.iter().map(|f| f.as_slice()).collect(), 4).unwrap();
+        let run = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| extract(&st, true))
+        };
+        assert_eq!(run(1), run(2));
+    }
+
+    /// With dyadic coordinates the stack's sample positions equal the uniform grid's exactly,
+    /// so the narrow band reproduces the generic dense marching cubes bit for bit.
+    #[test]
+    fn stack_equals_generic_marching_cubes() {
+        let g = Grid2 {
+            origin: [-0.5, 0.0],
+            cell: 0.015625,
+            nx: 65,
+            ny: 25,
+        };
+        let fields = wave_slices(&g, 3);
+        let z = [0.0, 0.125, 0.25];
+        let st = SliceStack::new(g, &z, fields.iter().map(|f| f.as_slice()).collect(), 8).unwrap();
+        let value = |i: usize, j: usize, k: usize| st.value(i, j, k);
+        for close in [true, false] {
+            let generic = marching_cubes(
+                [g.nx, g.ny, st.nz()],
+                [g.origin[0], g.origin[1], 0.0],
+                [g.cell, g.cell, 0.015625],
+                &value,
+                close,
+            );
+            assert!(generic.triangle_count() > 1000);
+            assert_eq!(extract(&st, close), generic);
+        }
+    }
+
+    #[test]
+    fn single_slice_is_a_slab() {
+        let g = grid(41, 21, 0.025);
+        let f = wave_slices(&g, 1).remove(0);
+        let z = [0.4];
+        let st = SliceStack::new(g, &z, vec![&f], 4).unwrap();
+        assert_eq!(st.nz(), 3);
+        assert_eq!(st.z_at(1), 0.4);
+        assert!((st.z_at(0) - 0.375).abs() < 1e-15 && (st.z_at(2) - 0.425).abs() < 1e-15);
+        let m = extract(&st, true);
+        assert!(m.is_watertight());
+        assert_eq!(m, extract_dense(&st, true));
+        let (lo, hi) = m.bounds().unwrap();
+        assert!(lo[2] < 0.375 && lo[2] > 0.35 && hi[2] > 0.425 && hi[2] < 0.45);
+        // Volume ≈ water area × thickness (caps included): between the slab's 2·cell and
+        // 4·cell thickness.
+        let area: f64 = f.iter().filter(|&&v| v > 0.0).count() as f64 * g.cell * g.cell;
+        let vol = m.signed_volume();
+        assert!(
+            vol > 0.8 * area * 0.05 && vol < 1.2 * area * 0.1,
+            "{vol} vs {area}"
+        );
+    }
+
+    #[test]
+    fn no_water_and_bad_stacks() {
+        let g = grid(9, 9, 0.1);
+        let air = vec![-1.0f32; g.len()];
+        let z = [0.0, 1.0];
+        let st = SliceStack::new(g, &z, vec![&air, &air], 4).unwrap();
+        assert_eq!(extract(&st, true), Mesh::default());
+        assert_eq!(extract(&st, false), Mesh::default());
+        let empty = SliceStack::new(g, &[], vec![], 4).unwrap();
+        assert_eq!(empty.nz(), 0);
+        assert_eq!(extract(&empty, true), Mesh::default());
+        assert!(matches!(
+            SliceStack::new(g, &z, vec![&air], 4),
+            Err(StackError::SliceCount { .. })
+        ));
+        assert!(matches!(
+            SliceStack::new(g, &[1.0, 1.0], vec![&air, &air], 4),
+            Err(StackError::Positions { slice: 1 })
+        ));
+        assert!(matches!(
+            SliceStack::new(g, &z, vec![&air, &air[1..]], 4),
+            Err(StackError::SliceLength { slice: 1, .. })
+        ));
+        // Full water, closed: a box, watertight.
+        let water = vec![0.5f32; g.len()];
+        let st = SliceStack::new(g, &z, vec![&water, &water], 2).unwrap();
+        let m = extract(&st, true);
+        assert!(m.is_watertight() && m.signed_volume() > 0.8 * 1.0);
+    }
+}
