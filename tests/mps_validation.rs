@@ -184,6 +184,8 @@ fn hydrostatic_tank_stays_at_rest_with_hydrostatic_pressure() {
     assert_eq!(h.inside_wall, 0);
 }
 
+/// KNOWN FAILING (mixed source): measured standard max 0.274 / rms 0.058 / pressure −0.165
+/// (passes), mixed max 0.970 / rms 0.044 / pressure +0.306 (fails). Kept strict on purpose.
 #[test]
 #[ignore]
 fn hydrostatic_tank_two_seconds() {
@@ -360,6 +362,8 @@ fn stoker_reference_is_consistent() {
     assert!(stoker_bore_speed(0.3, 0.03) < 2.0 * (G * 0.3).sqrt());
 }
 
+/// KNOWN FAILING: measured 2.387 m/s against Stoker's 1.701 m/s (+40 %); the front measure
+/// (furthest particle above h1 + 2.5 l0) is probably caught by the jet ahead of the bore.
 #[test]
 #[ignore]
 fn wet_bed_bore_speed_matches_stoker() {
@@ -417,6 +421,8 @@ fn dam_break_front_converges_with_resolution() {
         eprintln!("l0 = a/{n}: worst front error {err:.4}, mean signed error {mean:.4}");
         errs.push(err);
     }
+    // Measured worst errors 0.212 (a/10), 0.209 (a/20), 0.211 (a/40): the error does not
+    // shrink with resolution, so it is a model or set-up bias, not discretisation error.
     assert!(errs[2] <= errs[0] + 0.02, "{errs:?}");
 }
 
