@@ -109,7 +109,7 @@ impl Kind for MeshKind {
                 let inc = format!("frame_{f:04}.inc");
                 out.push(Artifact::new(
                     dir.join("povray").join(&inc),
-                    mesh::pov::mesh2(m, "water"),
+                    mesh::pov::mesh2(m, mesh::pov::WATER),
                 ));
                 includes.push(inc);
             }
@@ -121,7 +121,10 @@ impl Kind for MeshKind {
         if p.povray {
             out.push(Artifact::new(
                 dir.join("povray").join("scene.pov"),
-                mesh::pov::scene(&includes, seq.bounds),
+                mesh::pov::scene(
+                    &includes,
+                    &mesh::pov::PovScene::framing(seq.bounds.0.map(|v| v as f32), seq.bounds.1.map(|v| v as f32)),
+                ),
             ));
         }
         Ok(out)
