@@ -2,7 +2,7 @@
 //! stage's parameters.
 //!
 //! The 3D field φ(x, y, z) is the linear interpolation along z of the slices' 2D signed distance
-//! fields ([`stack`]); its zero level is meshed with marching cubes ([`marching_cubes`]) and
+//! fields ([`stack`]); its zero level is meshed with marching cubes ([`marching_cubes()`]) and
 //! written as PLY ([`ply`]), OBJ ([`obj`]) or POV-Ray `mesh2` ([`pov`]) for the animator.
 
 pub mod frames;
@@ -144,7 +144,7 @@ pub const MAX_Z_CELLS: usize = 256;
 /// Parameters of the `mesh` stage (its TOML table). Every field is optional.
 ///
 /// ```toml
-/// [stages.surface.params]
+/// # the mesh stage's parameter table
 /// z_cells = 4          # cells along z between adjacent slices
 /// close = true         # outside the domain is air: closed, watertight pieces of water
 /// format = "ply"       # or "obj"
@@ -277,6 +277,13 @@ mod tests {
         assert_eq!(p.frames.indices(31).unwrap(), vec![0, 30]);
         let back: MeshParams = toml::from_str(&toml::to_string(&p).unwrap()).unwrap();
         assert_eq!(back, p);
+        // The example in the doc of `MeshParams`.
+        let doc: MeshParams = toml::from_str(
+            "z_cells = 4\nclose = true\nformat = \"ply\"\nframes = \"0..120:4\"\npovray = false",
+        )
+        .unwrap();
+        doc.validate().unwrap();
+        assert_eq!(doc.frames.indices(120).unwrap().len(), 30);
         assert!(toml::from_str::<MeshParams>("zcells = 3").is_err());
         assert!(toml::from_str::<MeshParams>("format = \"stl\"").is_err());
         for (text, path) in [("z_cells = 0", "z_cells"), ("frames = []", "frames")] {

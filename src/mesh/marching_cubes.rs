@@ -1,6 +1,6 @@
 //! Marching cubes on a node-sampled scalar field: the surface φ = 0, water where φ > 0
 //! (METHOD.md §5, last step; Lorensen & Cline's method with the consistent face rule of
-//! [`super::table`]).
+//! the `table` module).
 //!
 //! The output is indexed: one vertex per crossed grid edge, shared by the (up to four) cubes
 //! around that edge, placed by linear interpolation of φ along the edge. A corner whose value is
@@ -13,7 +13,8 @@
 //! domain, at h·φ/(φ + h) beyond the boundary node.
 //!
 //! Determinism: cube layers (along z) are triangulated in parallel, each layer's triangles in
-//! cell order; vertices are then numbered by sorting their edge keys `(k, j, i, axis)`. The
+//! cell order and the layers concatenated in order; vertices are then numbered in the order of
+//! their edge keys `(k, j, i, axis)` (extra cube-centre vertices after them, see `table`). The
 //! output depends neither on the thread count nor on which cubes were visited, so the narrow
 //! band in [`super::stack::extract`] produces the same mesh as the dense pass.
 
@@ -556,7 +557,8 @@ impl Field for FnField<'_> {
 /// normals −∇φ/|∇φ| (central differences, one-sided at the boundary, interpolated along the
 /// edge). With `close`, everything outside the grid counts as air, so the mesh is closed and
 /// watertight; without it, the surface stops at the grid's boundary. No water gives an empty
-/// mesh. The result is identical for any rayon thread count.
+/// mesh. The result is identical for any rayon thread count. Vertex indices are `u32`, so the
+/// surface must cross fewer than 2³² grid edges.
 pub fn marching_cubes(
     dims: [usize; 3],
     origin: [f64; 3],
@@ -658,6 +660,33 @@ pub(crate) mod tests {
         for w in errors.windows(2) {
             let ratio = w[0] / w[1];
             assert!((3.0..5.5).contains(&ratio), "errors {errors:?}");
+        }
+    }
+
+    /// Convergence figures for the report: relative volume error and max |φ| at the vertices
+    /// (in cells) for the sphere of radius 0.6 at 16³ … 128³ cells. Run with `--ignored`.
+    #[test]
+    #[ignore]
+    fn sphere_convergence_figures() {
+        let (r, c) = (0.6, [0.013, -0.021, 0.007]);
+        let exact = 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+        for n in [16, 32, 64, 128] {
+            let (m, h) = sphere(n, r, c);
+            let worst = m
+                .positions
+                .chunks_exact(3)
+                .map(|v| {
+                    let d = [0, 1, 2].map(|a| v[a] as f64 - c[a]);
+                    ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() - r).abs()
+                })
+                .fold(0.0, f64::max);
+            eprintln!(
+                "n {n}: volume error {:.3e}, max |phi| {:.3e} cells, {} triangles, watertight {}",
+                (m.signed_volume() - exact) / exact,
+                worst / h,
+                m.triangle_count(),
+                m.is_watertight()
+            );
         }
     }
 

@@ -3,7 +3,9 @@
 //! Each slice i at lateral position z_i carries a 2D signed distance field φ_i(x, y) (world
 //! units, positive inside water). The 3D field is their linear interpolation along z:
 //!
-//!     φ(x, y, z) = (1 − t) φ_i(x, y) + t φ_{i+1}(x, y),   t = (z − z_i) / (z_{i+1} − z_i)
+//! ```text
+//! φ(x, y, z) = (1 − t) φ_i(x, y) + t φ_{i+1}(x, y),   t = (z − z_i) / (z_{i+1} − z_i)
+//! ```
 //!
 //! sampled at `z_cells` cells per slice interval, so slice i sits exactly at sample
 //! k = i · z_cells. At and beyond the outer slices φ equals the outer slice's field. The 3D field
@@ -163,7 +165,8 @@ impl<'a> SliceStack<'a> {
         }
     }
 
-    /// φ at sample (i, j, k): the slice value exactly at slice positions, linear in z between.
+    /// φ at sample (i, j, k), `i < grid.nx`, `j < grid.ny`: the slice value exactly at slice
+    /// positions, linear in z between, the outer slice's value at and beyond the outer slices.
     pub fn value(&self, i: usize, j: usize, k: usize) -> f32 {
         let idx = self.grid.index(i, j);
         match self.locate(k) {
