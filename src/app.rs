@@ -248,7 +248,7 @@ pub fn export(c: &Common, id: &str, format: &str, out: &Path) -> Result<Vec<Path
         .last()
         .and_then(|r| r.digest.clone())
         .expect("the node succeeded");
-    let raw = if node.kind.ephemeral() {
+    let raw = if node.ephemeral {
         None
     } else {
         store.read_blob(&digest)

@@ -45,6 +45,8 @@ pub struct Node {
     pub params: serde_json::Value,
     /// Upstream node indices per port.
     pub inputs: Vec<Vec<usize>>,
+    /// Output not stored (the stage's `ephemeral = true` or the kind's choice).
+    pub ephemeral: bool,
     coords: BTreeMap<usize, usize>,
 }
 
@@ -217,6 +219,7 @@ impl Graph {
                         kind,
                         params: canon.clone(),
                         inputs: ins.clone(),
+                        ephemeral: stage.ephemeral || kind.ephemeral(),
                         coords: c,
                     });
                 }

@@ -13,7 +13,7 @@ use std::path::{Component, Path, PathBuf};
 use toml::Value;
 
 /// Keys of a stage table that belong to the engine, not to the kind's parameters.
-pub const ENGINE_KEYS: &[&str] = &["kind", "inputs"];
+pub const ENGINE_KEYS: &[&str] = &["kind", "inputs", "ephemeral"];
 
 /// A bad-input diagnostic: where (file, line, column or `--set` argument), which key, and what
 /// would be valid. The CLI prints it and exits with code 2.
@@ -92,6 +92,8 @@ pub struct StageDef {
     pub params: toml::Table,
     /// The sweeps found in `params`, in key-path order.
     pub axes: Vec<Axis>,
+    /// `ephemeral = true`: record the digest, do not store the output.
+    pub ephemeral: bool,
 }
 
 /// A parsed pipeline: stages in dependency order (inputs before the stages that use them).
@@ -296,6 +298,13 @@ impl Pipeline {
                     );
                 }
             };
+            let ephemeral = match t.remove("ephemeral") {
+                None => false,
+                Some(Value::Boolean(b)) => b,
+                Some(_) => {
+                    return Err(self.error(&format!("{key}.ephemeral"), "must be true or false"));
+                }
+            };
             let mut axes = Vec::new();
             let default_role = if kind == "simulate" {
                 Role::Member
@@ -320,6 +329,7 @@ impl Pipeline {
                 inputs,
                 params,
                 axes,
+                ephemeral,
             });
         }
         self.stages = self.order_stages(defs)?;

@@ -8,13 +8,19 @@
 //! | kind | inputs | output | stored |
 //! |---|---|---|---|
 //! | `simulate` | none | particle frames of one member | yes |
-//! | `grid` | simulate (map) | density frames, eq. 3 | ephemeral: cheap to recompute, large |
+//! | `grid` | simulate (map) | density frames, eq. 3 | yes (see below) |
 //! | `features` | grid (gather) | heights, H (eq. 4), D (eq. 5) | yes |
 //! | `sdf` | grid (map) | signed distance frames | yes |
 //! | `select` | features (map) | slice assignment (eqs. 6–8) | yes |
 //! | `mesh` | select (map), sdf (gather) | triangle meshes per frame | yes |
 //! | `render` | mesh (map), select (map) | preview pictures | yes |
 //! | `report` | render (all) | composite picture, metric tables | yes |
+//!
+//! Any stage can be made ephemeral in its pipeline with `ephemeral = true`: its digest is
+//! recorded but its output is not stored, and it is recomputed from its inputs whenever a
+//! dependent needs it. That suits outputs that are large and cheap to recompute, such as `grid`
+//! when disk is short; the shipped pipelines store everything, because adding a member would
+//! otherwise recompute every other member's grid for the `features` gather.
 
 mod database;
 mod mesh;
@@ -153,6 +159,11 @@ pub trait Kind: Sync {
         params: &serde_json::Value,
         inputs: &[Vec<Arc<Output>>],
     ) -> Result<Output, StageError>;
+    /// True when [`Kind::artifacts`] writes files, so the engine must decode the output to
+    /// materialize them.
+    fn writes_files(&self) -> bool {
+        true
+    }
     /// Files written into the output directory for this output.
     fn artifacts(
         &self,

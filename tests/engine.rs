@@ -30,7 +30,7 @@ fn rerun_computes_nothing() {
 fn alpha_change_reruns_only_select_and_downstream() {
     let env = Env::new(TINY);
     env.run_ok(&[]);
-    let ran = env.ran(&["--set", "stages.select.alpha=0.55"]);
+    let ran = env.ran(&["--set", "stages.select.alpha={ sweep = [1.0, 0.55] }"]);
     assert_eq!(
         ran,
         [
@@ -40,6 +40,9 @@ fn alpha_change_reruns_only_select_and_downstream() {
             "report"
         ]
     );
+    // A scalar override replaces the sweep: the ids lose their alpha coordinate.
+    let ran = env.ran(&["--set", "stages.select.alpha=0.65"]);
+    assert_eq!(ran, ["select", "mesh", "render", "report"]);
     // The section, the target and the slice count are edits too.
     let ran = env.ran(&["--set", "stages.select.section=0.3"]);
     assert_eq!(
@@ -60,23 +63,39 @@ fn changing_one_member_reruns_only_its_chain_and_the_gathers() {
     env.run_ok(&[]);
     let ran = env.ran(&[
         "--set",
-        "stages.simulate.column.height={ sweep = [0.1, 0.15] }",
+        "stages.simulate.column.height={ sweep = [0.1, 0.18] }",
     ]);
-    assert!(
-        ran.contains(&"simulate[column_height=0.15]".to_string()),
-        "{ran:?}"
-    );
-    assert!(
-        ran.contains(&"sdf[column_height=0.15]".to_string()),
-        "{ran:?}"
-    );
-    assert!(ran.contains(&"features".to_string()), "{ran:?}");
+    for want in [
+        "simulate[column_height=0.18]",
+        "sdf[column_height=0.18]",
+        "features",
+        "select[alpha=1]",
+        "report",
+    ] {
+        assert!(
+            ran.contains(&want.to_string()),
+            "{want} did not run: {ran:?}"
+        );
+    }
     for r in &ran {
         assert!(
             !r.contains("column_height=0.1]"),
             "the unchanged member reran: {ran:?}"
         );
     }
+}
+
+#[test]
+fn identical_output_stops_recomputation() {
+    let env = Env::new(TINY);
+    env.run_ok(&[]);
+    // At l0 = 0.02 a column of 0.15 m holds the same 7 particle rows as one of 0.14 m: the new
+    // member's simulation yields identical bytes, so nothing downstream of it runs.
+    let ran = env.ran(&[
+        "--set",
+        "stages.simulate.column.height={ sweep = [0.1, 0.15] }",
+    ]);
+    assert_eq!(ran, ["simulate[column_height=0.15]"]);
 }
 
 #[test]
@@ -103,7 +122,7 @@ fn plan_says_why() {
         "p.toml",
         "--json",
         "--set",
-        "stages.select.alpha=0.5",
+        "stages.select.alpha={ sweep = [1.0, 0.5] }",
     ]);
     assert!(out.status.success());
     let rows: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -174,6 +193,8 @@ fn damaged_blob_is_detected_and_recomputed() {
         }
         std::fs::write(b, bytes).unwrap();
     }
+    // Without the output directory every output has to be read back (to write its files).
+    std::fs::remove_dir_all(env.dir.path().join("out")).unwrap();
     let v = env.wavedb(&["cache", "verify"]);
     assert_eq!(
         v.status.code(),
@@ -348,7 +369,7 @@ fn bad_input_exits_2_and_names_the_place() {
     let cases: &[(&str, &str, &[&str])] = &[
         (
             "alpah = 0.5",
-            "p.toml:",
+            "bad.toml:35:1",
             &["unknown field `alpah`", "alpha"],
         ),
         ("alpha = \"high\"", "stages.select.alpha", &["invalid type"]),
@@ -387,10 +408,7 @@ fn bad_input_exits_2_and_names_the_place() {
             && err.contains("select"),
         "{err}"
     );
-    assert!(
-        !env.dir.path().join("cache/actions").exists() || env.blob_files().is_empty(),
-        "nothing computed"
-    );
+    assert!(env.blob_files().is_empty(), "nothing computed");
     for (args, word) in [
         (vec!["run", "missing.toml"], "cannot read"),
         (
@@ -422,7 +440,7 @@ fn bad_input_exits_2_and_names_the_place() {
 fn gc_keeps_what_a_pipeline_reaches() {
     let env = Env::new(TINY);
     env.run_ok(&[]);
-    env.run_ok(&["--set", "stages.select.alpha=0.55"]);
+    env.run_ok(&["--set", "stages.select.alpha={ sweep = [1.0, 0.55] }"]);
     let out = env.wavedb(&["cache", "gc", "--pipeline", "p.toml"]);
     assert!(
         out.status.success(),
@@ -431,7 +449,7 @@ fn gc_keeps_what_a_pipeline_reaches() {
     );
     let again = env.run_ok(&[]);
     assert!(again.iter().all(|n| n.status == "hit"), "{again:?}");
-    let ran = env.ran(&["--set", "stages.select.alpha=0.55"]);
+    let ran = env.ran(&["--set", "stages.select.alpha={ sweep = [1.0, 0.55] }"]);
     assert!(
         ran.contains(&"select[alpha=0.55]".to_string()),
         "the other variant was collected: {ran:?}"

@@ -249,14 +249,14 @@ impl<'a> Runner<'a> {
             Ok((digest, status, seconds, bytes)) => {
                 self.record(
                     i,
-                    Some(key),
-                    Some(digest.clone()),
+                    Some(key.clone()),
+                    Some(digest),
                     status,
                     seconds,
                     bytes,
                     None,
                 );
-                if let Err(e) = self.materialize(i, &digest) {
+                if let Err(e) = self.materialize(i, &key) {
                     tracing::error!("{e}");
                     let mut st = self.state.lock().expect("state");
                     if let Some(r) = st.records[i].as_mut() {
@@ -394,7 +394,7 @@ impl<'a> Runner<'a> {
         let mut entry = ActionEntry {
             key: key.to_string(),
             digest: digest.clone(),
-            stored: !node.kind.ephemeral(),
+            stored: !node.ephemeral,
             node: node.meta.id.clone(),
             stage: node.meta.stage.clone(),
             kind: node.kind.name().to_string(),
@@ -408,7 +408,7 @@ impl<'a> Runner<'a> {
             created: now_secs(),
         };
         self.store
-            .put(&mut entry, (!node.kind.ephemeral()).then_some(&bytes[..]))
+            .put(&mut entry, (!node.ephemeral).then_some(&bytes[..]))
             .map_err(|e| format!("{}: {e}", node.meta.id))?;
         tracing::info!(status = "ran", seconds, bytes = bytes.len(), "computed");
         let mut st = self.state.lock().expect("state");
@@ -433,7 +433,7 @@ impl<'a> Runner<'a> {
         let (Some(digest), Some(key)) = (digest, key) else {
             return Err(format!("internal: {} has no output", node.meta.id));
         };
-        let decoded = if node.kind.ephemeral() {
+        let decoded = if node.ephemeral {
             None
         } else {
             self.store
@@ -457,7 +457,11 @@ impl<'a> Runner<'a> {
                     }
                 }
                 let users = self.state.lock().expect("state").users_left[u];
-                let (d, _, _) = self.compute(u, &key, &inputs)?;
+                let (d, seconds, _) = self.compute(u, &key, &inputs)?;
+                if let Some(r) = self.state.lock().expect("state").records[u].as_mut() {
+                    r.status = Status::Ran;
+                    r.seconds += seconds;
+                }
                 if d != digest {
                     tracing::warn!(node = %node.meta.id, "recomputed output differs from the recorded one (non-deterministic kind?)");
                 }
@@ -488,17 +492,23 @@ impl<'a> Runner<'a> {
     }
 
     /// Writes the node's artifacts unless the output directory already holds them for this
-    /// digest.
-    fn materialize(&self, i: usize, digest: &str) -> Result<(), String> {
+    /// key. Artifacts depend on the parameters as well as the output (a file format, say), so
+    /// the manifest records the node key, which covers both.
+    fn materialize(&self, i: usize, key: &str) -> Result<(), String> {
         let node = &self.graph.nodes[i];
+        if !node.kind.writes_files() {
+            return Ok(());
+        }
         let manifest = self
             .opts
             .out_dir
             .join(".wavedb")
             .join(format!("{}.json", super::sanitize(&node.meta.id)));
-        if let Ok(text) = std::fs::read_to_string(&manifest)
-            && let Ok(m) = serde_json::from_str::<Manifest>(&text)
-            && m.digest == digest
+        let old = std::fs::read_to_string(&manifest)
+            .ok()
+            .and_then(|t| serde_json::from_str::<Manifest>(&t).ok());
+        if let Some(m) = &old
+            && m.key == key
             && m.files.iter().all(|f| self.opts.out_dir.join(f).is_file())
         {
             self.state
@@ -508,7 +518,6 @@ impl<'a> Runner<'a> {
                 .extend(m.files.iter().map(|f| self.opts.out_dir.join(f)));
             return Ok(());
         }
-        // Kinds without artifacts are cheap to ask: they need no output.
         let out = self.output(i)?;
         let ctx = Ctx {
             node: &node.meta,
@@ -532,8 +541,16 @@ impl<'a> Runner<'a> {
             .iter()
             .map(|a| a.path.to_string_lossy().into_owned())
             .collect();
+        // Files of the previous manifest that these artifacts do not replace are stale.
+        if let Some(m) = old {
+            for f in m.files.iter().filter(|f| !rel.contains(f)) {
+                if crate::pipeline::safe_relative_path(f).is_ok() {
+                    let _ = std::fs::remove_file(self.opts.out_dir.join(f));
+                }
+            }
+        }
         let m = Manifest {
-            digest: digest.to_string(),
+            key: key.to_string(),
             files: rel,
         };
         write_atomic(&manifest, &serde_json::to_vec(&m).expect("json"))
@@ -545,7 +562,7 @@ impl<'a> Runner<'a> {
 
 #[derive(serde::Serialize, serde::Deserialize)]
 struct Manifest {
-    digest: String,
+    key: String,
     files: Vec<String>,
 }
 

@@ -40,8 +40,8 @@ impl Kind for Grid {
             mode: PortMode::Map,
         }]
     }
-    fn ephemeral(&self) -> bool {
-        true
+    fn writes_files(&self) -> bool {
+        false
     }
     fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid> {
         typed::<GridParams>(params, |p| p.validate())

@@ -123,7 +123,10 @@ impl Kind for MeshKind {
                 dir.join("povray").join("scene.pov"),
                 mesh::pov::scene(
                     &includes,
-                    &mesh::pov::PovScene::framing(seq.bounds.0.map(|v| v as f32), seq.bounds.1.map(|v| v as f32)),
+                    &mesh::pov::PovScene::framing(
+                        seq.bounds.0.map(|v| v as f32),
+                        seq.bounds.1.map(|v| v as f32),
+                    ),
                 ),
             ));
         }
