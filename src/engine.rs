@@ -116,8 +116,7 @@ impl Graph {
                 }
             }
             // Combine upstream nodes port by port.
-            let mut combos: Vec<(BTreeMap<usize, usize>, Vec<Vec<usize>>)> =
-                vec![(BTreeMap::new(), vec![])];
+            let mut combos: Vec<(Coords, Vec<Vec<usize>>)> = vec![(BTreeMap::new(), vec![])];
             for (port, input) in ports.iter().zip(&stage.inputs) {
                 let ups = &by_stage[input];
                 let mut next = Vec::new();
@@ -269,6 +268,9 @@ impl Graph {
         (0..self.nodes.len()).filter(|&i| need[i]).collect()
     }
 }
+
+/// Axis index → value index: where a node sits in the sweeps.
+type Coords = BTreeMap<usize, usize>;
 
 fn compatible(a: &BTreeMap<usize, usize>, b: &BTreeMap<usize, usize>) -> bool {
     b.iter().all(|(k, v)| a.get(k).is_none_or(|x| x == v))

@@ -696,7 +696,10 @@ fn range_values(p: &Pipeline, k: &str, t: &toml::Table) -> Result<Vec<Value>, Co
         let x = if count == 1 {
             from
         } else {
-            from + (to - from) * i as f64 / (count - 1) as f64
+            // Rounded to 12 significant digits, so that 0.2 + 0.325 reads 0.525 in node ids
+            // and keys rather than 0.5250000000000001.
+            let x = from + (to - from) * i as f64 / (count - 1) as f64;
+            format!("{x:.11e}").parse::<f64>().unwrap_or(x)
         };
         if ints && x.fract() == 0.0 {
             out.push(Value::Integer(x as i64));
@@ -758,7 +761,7 @@ column = { height = { from = 0.2, to = 0.4, count = 3 } }
             ax.values,
             vec![
                 vec![Value::Float(0.2)],
-                vec![Value::Float(0.30000000000000004)],
+                vec![Value::Float(0.3)],
                 vec![Value::Float(0.4)]
             ]
         );

@@ -529,6 +529,7 @@ pub fn to_json(sel: &Selection) -> serde_json::Value {
             "simultaneous_error": sel.metrics.simultaneous_error,
             "simultaneous_time": sel.metrics.simultaneous_time,
             "seam": sel.metrics.seam,
+            "seam_field": sel.metrics.seam_field,
         },
     })
 }

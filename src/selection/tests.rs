@@ -593,7 +593,9 @@ fn metrics_match_hand_values() {
     assert_eq!(m.simultaneous_error, 0.0);
     assert_eq!(m.simultaneous_time, 1.0);
     // Seam: frame 0: 0; frame 1: |1-2| + |1-4| = 4; frame 2: 2.5 + 2.5 = 5 → 9 / (3·1·2).
-    assert!((m.seam - 1.5).abs() < 1e-15);
+    assert!((m.seam_field - 1.5).abs() < 1e-15);
+    // Section seam: |0-0| + |1-2| + |0.5-3| = 3.5 over 3 frames and 1 pair.
+    assert!((m.seam - 3.5 / 3.0).abs() < 1e-15);
     // Slice 1 one frame ahead (shift 1 s; at t = 2 it holds its last frame). Squared errors:
     // t = 0: 1 and 0; t = 1: 0 and 1; t = 2: 0.25 and 1. The tie goes to the earlier t.
     let m = metrics(&inputs, &[0, 1], &[1.0, 2.0], &[0.0, 1.0]);

@@ -113,11 +113,17 @@ pub struct Metrics {
     pub simultaneous_error: f64,
     /// The output instant t (seconds) of `simultaneous_error`; the earliest on a tie.
     pub simultaneous_time: f64,
-    /// Seam measure, metres: the mean over output frames, adjacent slice pairs and grid columns
-    /// of `|h_{d(i)}(a, t + shift_i) - h_{d(i+1)}(a, t + shift_{i+1})|`, the height-field distance
-    /// between neighbouring slices' water surfaces. Interpolation (METHOD.md §5) must bridge this
-    /// difference, so it measures how visible the seams are. 0 with a single slice.
+    /// Seam measure at the cross-section, metres: the mean over output frames and adjacent
+    /// slice pairs of `|h_{d(i)}(s, t + shift_i) - h_{d(i+1)}(s, t + shift_{i+1})|`, how far
+    /// apart neighbouring slices' water surfaces are where the edit is judged (for a column of
+    /// water the distance between their signed distance fields along the section line).
+    /// Interpolation (METHOD.md §5) must bridge this difference. 0 with a single slice.
     pub seam: f64,
+    /// The same over the whole tank: the mean over output frames, adjacent slice pairs and
+    /// grid columns a of `|h_{d(i)}(a, t + shift_i) - h_{d(i+1)}(a, t + shift_{i+1})|`. Time
+    /// alignment matches the slices at the section, not behind it, so this one can grow when
+    /// `seam` falls.
+    pub seam_field: f64,
 }
 
 /// Computes [`Metrics`] for an assignment with its per-slice targets and shifts. Frames for
@@ -157,7 +163,21 @@ pub fn metrics(inputs: &Inputs, assignment: &[usize], targets: &[f64], shifts: &
 
     // Per-frame sums in parallel, added in frame order: the same bits for any thread count.
     let pairs = l.saturating_sub(1);
-    let seam = if pairs == 0 || nt == 0 || nx == 0 {
+    let seam = if pairs == 0 || nt == 0 {
+        0.0
+    } else {
+        let mut sum = 0.0f64;
+        for f in 0..nt {
+            let frames = frames_at(f);
+            for i in 0..pairs {
+                let a = inputs.section_series[assignment[i]][frames[i]];
+                let b = inputs.section_series[assignment[i + 1]][frames[i + 1]];
+                sum += (a - b).abs();
+            }
+        }
+        sum / (nt * pairs) as f64
+    };
+    let seam_field = if pairs == 0 || nt == 0 || nx == 0 {
         0.0
     } else {
         let per_frame: Vec<f64> = (0..nt)
@@ -187,6 +207,7 @@ pub fn metrics(inputs: &Inputs, assignment: &[usize], targets: &[f64], shifts: &
         simultaneous_error,
         simultaneous_time,
         seam,
+        seam_field,
     }
 }
 

@@ -69,8 +69,10 @@ pub struct VariantSummary {
     pub peak_error: f64,
     /// RMS shape error at the best single instant (m).
     pub simultaneous_error: f64,
-    /// Seam measure (m).
+    /// Seam measure at the section (m).
     pub seam: f64,
+    /// Seam measure over the whole tank (m).
+    pub seam_field: f64,
 }
 
 /// Output of `render` and `report`.
@@ -192,6 +194,7 @@ impl Kind for Render {
             peak_error: sel.metrics.peak_error,
             simultaneous_error: sel.metrics.simultaneous_error,
             seam: sel.metrics.seam,
+            seam_field: sel.metrics.seam_field,
         };
         Ok(Output::Images(Box::new(ImageSet {
             files,
@@ -317,12 +320,12 @@ impl Kind for Report {
 
 fn metrics_csv(rows: &[VariantSummary]) -> String {
     let mut s = String::from(
-        "variant,alpha,slices,method,align,objective,peak_error,simultaneous_error,seam\n",
+        "variant,alpha,slices,method,align,objective,peak_error,simultaneous_error,seam,seam_field\n",
     );
     for r in rows {
         let v: Vec<String> = r.coords.iter().map(|(l, v)| format!("{l}={v}")).collect();
         s.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{}\n",
             v.join(" "),
             r.alpha,
             r.slices,
@@ -331,7 +334,8 @@ fn metrics_csv(rows: &[VariantSummary]) -> String {
             r.objective,
             r.peak_error,
             r.simultaneous_error,
-            r.seam
+            r.seam,
+            r.seam_field
         ));
     }
     s
@@ -387,9 +391,10 @@ fn metrics_plot(rows: &[VariantSummary]) -> Image {
     let cells = vec![
         panel("shape error at the peak", &|r| r.peak_error),
         panel("simultaneous shape error", &|r| r.simultaneous_error),
-        panel("seam measure", &|r| r.seam),
+        panel("seam at the section", &|r| r.seam),
+        panel("seam over the tank", &|r| r.seam_field),
     ];
-    render::compose_grid(&cells, 3, &[], &[], "edit quality against alpha")
+    render::compose_grid(&cells, 4, &[], &[], "edit quality against alpha")
 }
 
 /// The paper's Fig. 7 left: the target (red) and the chosen members' heights (blue) against z.
