@@ -788,15 +788,16 @@ pub(crate) fn run(
         let mut cg_sum = 0u64;
         while t < t_frame {
             let remaining = t_frame - t;
-            let mut dt = st.stable_dt(u_max);
-            // Land exactly on the frame; split the last stretch in two equal steps instead of
-            // leaving a sliver.
-            let last = dt >= remaining;
-            if last {
-                dt = remaining;
-            } else if 2.0 * dt > remaining {
-                dt = 0.5 * remaining;
-            }
+            // Land exactly on the frame with equal steps: the remaining interval is split in
+            // the fewest equal steps no longer than the stable step. An uneven step (a sliver
+            // or a half step before each frame) is harmful in MPS: the standard source turns
+            // the compression left by the previous step into pressure through ρ/Δt², so a
+            // sudden shorter step gives a pressure spike (measured +25 % bottom pressure at
+            // every frame of a tank at rest, and motion growing from the disturbance).
+            let dt_stable = st.stable_dt(u_max);
+            let pieces = (remaining / dt_stable * (1.0 - 1e-12)).ceil().max(1.0);
+            let last = pieces <= 1.0;
+            let dt = if last { remaining } else { remaining / pieces };
             step += 1;
             let info = st.step(dt, t, step, &mut tm)?;
             t = if last { t_frame } else { t + dt };
