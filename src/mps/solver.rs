@@ -21,8 +21,9 @@
 //! 5. correction `u' = −Δt/ρ ⟨∇p⟩`, `uⁿ⁺¹ = u* + u'`, `rⁿ⁺¹ = r* + Δt u'`; fluid that left the
 //!    tank is removed.
 //!
-//! Fluid particles are re-sorted by cell every step so neighbours are close in memory; the
-//! output restores the initial order.
+//! Fluid particles are re-sorted by cell every step (after the prediction, before the one
+//! neighbour search of the step) so neighbours are close in memory; the output restores the
+//! initial order.
 
 use std::time::Instant;
 
@@ -112,6 +113,8 @@ struct State {
     n_initial: usize,
     cells: Cells,
     nbr: Neighbours,
+    /// `nbr` holds the current particle indices (false after removal and at the start).
+    list_valid: bool,
     /// Per active row (walls and fluid, index − nd).
     row_v: Vec<[f64; 2]>,
     row_s: Vec<f64>,
@@ -207,6 +210,7 @@ impl State {
             n_initial: nf,
             cells,
             nbr: Neighbours::default(),
+            list_valid: false,
             row_v: Vec::new(),
             row_s: Vec::new(),
             nk: Vec::new(),
@@ -586,6 +590,7 @@ impl State {
         if !self.pos[nb..].par_iter().any(out) {
             return;
         }
+        self.list_valid = false;
         let mut w = nb;
         for k in nb..self.n() {
             if out(&self.pos[k]) {
@@ -607,10 +612,15 @@ impl State {
     /// One full step of length `dt` at time `t` (before the step).
     fn step(&mut self, dt: f64, t: f64, step: u64, tm: &mut Timings) -> Result<StepInfo, MpsError> {
         let t0 = Instant::now();
-        self.sort_fluid();
         self.resize_rows();
         let needs_prediction_list = self.c.nu > 0.0 || self.c.source == Source::Mixed;
-        if needs_prediction_list {
+        // One neighbour search per step: the prediction reuses the list built at the previous
+        // step's predicted positions r*ⁿ⁻¹ (radius re_l = 3.1 l0), with distances taken at rⁿ.
+        // A pair closer than re_l at rⁿ but not listed must have closed in by more than the
+        // margin in one step; the pairs this can miss sit at the radius edge where the
+        // Laplacian weight is ~0, and the number density (re_d = 2.1 l0) misses none unless a
+        // pair approaches by a full l0 in one Courant-limited step.
+        if needs_prediction_list && !self.list_valid {
             self.search();
         }
         tm.neighbour_search += secs(t0);
@@ -631,7 +641,9 @@ impl State {
         }
         tm.explicit += secs(t0);
         let t0 = Instant::now();
+        self.sort_fluid();
         self.search();
+        self.list_valid = true;
         tm.neighbour_search += secs(t0);
         let t0 = Instant::now();
         self.collide(dt);
