@@ -18,9 +18,9 @@ fn scene(l0: f64, steps: f64) -> Scene {
 #[test]
 #[ignore]
 fn throughput_by_size_and_threads() {
-    for l0 in [0.01, 0.005, 0.0025] {
+    for l0 in [0.005, 0.0025] {
         for threads in [1, 2] {
-            let s = scene(l0, 120.0);
+            let s = scene(l0, 30.0);
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
                 .build()

@@ -171,7 +171,8 @@ pub enum Source {
 pub struct Solver {
     /// Courant number `Δt · max(max|u|, sqrt(2 g H)) / l0`, H the top of the initial fluid.
     /// Default 0.2, range [0.01, 0.5]. The step is also limited by `0.2 l0² / ν` (viscous)
-    /// and clipped so output frames land on their exact times.
+    /// and each output interval is split into equal steps no longer than that limit (an
+    /// uneven step before a frame would put a pressure spike into the stored frame).
     pub courant: f64,
     /// Radius for number density and pressure gradient, in l0. Default 2.1, range [1.5, 4].
     pub re_density: f64,
