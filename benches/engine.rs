@@ -64,7 +64,7 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("cache");
     g.measurement_time(Duration::from_secs(8)).sample_size(10);
     g.throughput(Throughput::Bytes(raw.len() as u64));
-    g.bench_function("write_14.7MB_grid", |b| {
+    g.bench_function("write_11.8MB_grid", |b| {
         b.iter_with_setup(
             || tempfile::tempdir().unwrap(),
             |dir| {
@@ -87,7 +87,7 @@ fn bench(c: &mut Criterion) {
         raw.len(),
         e.stored_bytes
     );
-    g.bench_function("read_verify_decode_14.7MB_grid", |b| {
+    g.bench_function("read_verify_decode_11.8MB_grid", |b| {
         b.iter(|| {
             let bytes = store.read_blob(&digest).unwrap();
             black_box(Output::decode(&bytes).unwrap())

@@ -8,7 +8,7 @@ macro_rules! le_vec_codec {
     ($name:ident, $t:ty, $n:expr) => {
         #[doc = concat!("`Vec<", stringify!($t), ">` as one little-endian byte string.")]
         pub mod $name {
-            use serde::{Deserialize, Deserializer, Serializer};
+            use serde::{Deserializer, Serializer};
 
             /// Serializes the vector as a byte string.
             pub fn serialize<S: Serializer>(v: &[$t], s: S) -> Result<S::Ok, S::Error> {
@@ -19,19 +19,38 @@ macro_rules! le_vec_codec {
                 s.serialize_bytes(&bytes)
             }
 
-            /// Deserializes a byte string written by [`serialize`].
+            /// Deserializes a byte string written by [`serialize`], converting straight from
+            /// the decoder's (borrowed, when it can) bytes without an intermediate copy.
             pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<$t>, D::Error> {
-                let bytes = serde_bytes::ByteBuf::deserialize(d)?;
-                if bytes.len() % $n != 0 {
-                    return Err(serde::de::Error::custom(concat!(
-                        "byte length is not a multiple of ",
-                        stringify!($n)
-                    )));
+                struct V;
+                impl<'de> serde::de::Visitor<'de> for V {
+                    type Value = Vec<$t>;
+                    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                        f.write_str("a byte string of little-endian numbers")
+                    }
+                    fn visit_bytes<E: serde::de::Error>(self, b: &[u8]) -> Result<Self::Value, E> {
+                        if b.len() % $n != 0 {
+                            return Err(E::custom(concat!(
+                                "byte length is not a multiple of ",
+                                stringify!($n)
+                            )));
+                        }
+                        Ok(b.chunks_exact($n)
+                            .map(|c| <$t>::from_le_bytes(c.try_into().expect("chunk size")))
+                            .collect())
+                    }
+                    fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                        self,
+                        mut seq: A,
+                    ) -> Result<Self::Value, A::Error> {
+                        let mut b = Vec::new();
+                        while let Some(x) = seq.next_element::<u8>()? {
+                            b.push(x);
+                        }
+                        self.visit_bytes(&b)
+                    }
                 }
-                Ok(bytes
-                    .chunks_exact($n)
-                    .map(|c| <$t>::from_le_bytes(c.try_into().expect("chunk size")))
-                    .collect())
+                d.deserialize_bytes(V)
             }
         }
     };

@@ -467,7 +467,11 @@ fn exports_write_open_formats() {
     env.run_ok(&[]);
     let export = |node: &str, format: &str, out: &str| {
         let o = env.wavedb(&["export", "p.toml", node, "--format", format, "--out", out]);
-        assert!(o.status.success(), "{node} {format}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            o.status.success(),
+            "{node} {format}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
         env.dir.path().join(out)
     };
     let csv = export("simulate[column_height=0.1]", "csv", "x/csv");
@@ -482,26 +486,39 @@ fn exports_write_open_formats() {
     let vtk = export("simulate[column_height=0.1]", "vtk", "x/vtk");
     let pvd = std::fs::read_to_string(vtk.join("particles.pvd")).unwrap();
     assert_eq!(pvd.matches("<DataSet").count(), 7);
-    assert!(std::fs::read_to_string(vtk.join("frame_0003.vtu")).unwrap().contains("<UnstructuredGrid"));
+    assert!(
+        std::fs::read_to_string(vtk.join("frame_0003.vtu"))
+            .unwrap()
+            .contains("<UnstructuredGrid")
+    );
     let json = export("features", "json", "x/features.json");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
     assert_eq!(v["members"].as_array().unwrap().len(), 2);
     assert_eq!(v["D"].as_array().unwrap().len(), 2);
     assert_eq!(v["frames"], 7);
     let sel = export("select[alpha=0.4]", "json", "x/sel.json");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(sel).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(sel).unwrap()).unwrap();
     assert_eq!(v["slices"].as_array().unwrap().len(), 4);
     assert_eq!(v["alpha"], 0.4);
     for key in ["z", "target", "member", "height"] {
         assert!(v["slices"][0].get(key).is_some(), "slices[0].{key}");
     }
     let grid = export("grid[column_height=0.14]", "vtk", "x/grid");
-    assert!(std::fs::read_to_string(grid.join("frame_0000.vti")).unwrap().contains("<ImageData"));
+    assert!(
+        std::fs::read_to_string(grid.join("frame_0000.vti"))
+            .unwrap()
+            .contains("<ImageData")
+    );
     // The mesh collection lists every frame with the simulation's times.
-    let pvd = std::fs::read_to_string(env.dir.path().join("out/tiny/alpha-1/meshes/meshes.pvd")).unwrap();
+    let pvd =
+        std::fs::read_to_string(env.dir.path().join("out/tiny/alpha-1/meshes/meshes.pvd")).unwrap();
     assert_eq!(pvd.matches("<DataSet").count(), 7);
     assert!(pvd.contains("timestep=\"0.24\""), "{pvd}");
-    let bad = env.wavedb(&["export", "p.toml", "features", "--format", "vtk", "--out", "x/y"]);
+    let bad = env.wavedb(&[
+        "export", "p.toml", "features", "--format", "vtk", "--out", "x/y",
+    ]);
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("exports json, csv"));
 }
@@ -513,8 +530,17 @@ fn explain_shows_lineage_and_changes() {
     let out = env.wavedb(&["explain", "p.toml", "select[alpha=0.4]"]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success());
-    assert!(text.contains("status   cached") && text.contains("features  digest "), "{text}");
-    let out = env.wavedb(&["explain", "p.toml", "select[alpha=0.4]", "--set", "stages.select.slices=5"]);
+    assert!(
+        text.contains("status   cached") && text.contains("features  digest "),
+        "{text}"
+    );
+    let out = env.wavedb(&[
+        "explain",
+        "p.toml",
+        "select[alpha=0.4]",
+        "--set",
+        "stages.select.slices=5",
+    ]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("parameter slices changed"), "{text}");
 }
