@@ -235,7 +235,7 @@ pub fn export(c: &Common, id: &str, format: &str, out: &Path) -> Result<Vec<Path
         progress: false,
         only: None,
     };
-    let report = exec::run(&g, &store, &[i], &opts);
+    let (report, output) = exec::run_and_load(&g, &store, i, &opts);
     if let Some(f) = report.nodes.iter().find(|n| n.status == Status::Failed) {
         return Err(AppError::Failed(format!(
             "{}: {}",
@@ -243,59 +243,7 @@ pub fn export(c: &Common, id: &str, format: &str, out: &Path) -> Result<Vec<Path
             f.error.clone().unwrap_or_default()
         )));
     }
-    let digest = report
-        .nodes
-        .last()
-        .and_then(|r| r.digest.clone())
-        .expect("the node succeeded");
-    let raw = if node.ephemeral {
-        None
-    } else {
-        store.read_blob(&digest)
-    };
-    let output = match raw {
-        Some(raw) => crate::stages::Output::decode(&raw).map_err(AppError::Failed)?,
-        None => {
-            // Ephemeral output: compute it directly from its cached inputs.
-            let mut ins = Vec::new();
-            for ups in &node.inputs {
-                let mut v = Vec::new();
-                for &u in ups {
-                    let r = report
-                        .nodes
-                        .iter()
-                        .find(|r| r.id == g.nodes[u].meta.id)
-                        .expect("planned");
-                    let raw = r
-                        .digest
-                        .as_deref()
-                        .and_then(|d| store.read_blob(d))
-                        .ok_or_else(|| {
-                            AppError::Failed(format!(
-                                "input {} is not readable from the cache",
-                                r.id
-                            ))
-                        })?;
-                    v.push(std::sync::Arc::new(
-                        crate::stages::Output::decode(&raw).map_err(AppError::Failed)?,
-                    ));
-                }
-                ins.push(v);
-            }
-            let ctx = crate::stages::Ctx {
-                node: &node.meta,
-                inputs: node
-                    .inputs
-                    .iter()
-                    .map(|u| u.iter().map(|&x| &g.nodes[x].meta).collect())
-                    .collect(),
-                progress: &|_, _| {},
-            };
-            node.kind
-                .run(&ctx, &node.params, &ins)
-                .map_err(|e| AppError::Failed(e.to_string()))?
-        }
-    };
+    let output = output.map_err(AppError::Failed)?;
     let ctx = crate::stages::Ctx {
         node: &node.meta,
         inputs: node

@@ -544,3 +544,38 @@ fn explain_shows_lineage_and_changes() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("parameter slices changed"), "{text}");
 }
+
+#[test]
+fn ephemeral_stage_records_digests_but_stores_no_output() {
+    let env = Env::new(&TINY.replace("kind = \"grid\"", "kind = \"grid\"\nephemeral = true"));
+    let first = env.run_ok(&[]);
+    let stats = env.wavedb(&["cache", "stats", "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&stats.stdout).unwrap();
+    assert_eq!(v["per_kind"]["grid"][0], 2, "two grid entries: {v}");
+    assert_eq!(v["per_kind"]["grid"][2], 0, "no grid bytes stored: {v}");
+    let again = env.run_ok(&[]);
+    assert!(again.iter().all(|n| n.status == "hit"), "{again:?}");
+    // An sdf change needs the grids again: they are recomputed, with the recorded digests.
+    let nodes = env.run_ok(&["--set", "stages.sdf.band=2.5"]);
+    let grid: Vec<_> = nodes.iter().filter(|n| n.stage == "grid").collect();
+    assert!(grid.iter().all(|n| n.status == "ran"), "{grid:?}");
+    let before: Vec<_> = first
+        .iter()
+        .filter(|n| n.stage == "grid")
+        .map(|n| n.digest.clone())
+        .collect();
+    let after: Vec<_> = grid.iter().map(|n| n.digest.clone()).collect();
+    assert_eq!(before, after);
+    let o = env.wavedb(&[
+        "export",
+        "p.toml",
+        "grid[column_height=0.1]",
+        "--format",
+        "vtk",
+        "--out",
+        "g",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(env.dir.path().join("g/density.pvd").is_file());
+    assert_eq!(env.wavedb(&["cache", "verify"]).status.code(), Some(0));
+}

@@ -108,6 +108,30 @@ struct Runner<'a> {
 
 /// Runs what `targets` need. Independent nodes run in parallel on the current rayon pool.
 pub fn run(graph: &Graph, store: &Store, targets: &[usize], opts: &Options) -> RunReport {
+    run_inner(graph, store, targets, opts, None).0
+}
+
+/// Runs what node `i` needs, then returns its output too (read from the store, or recomputed
+/// when it is ephemeral or its blob is damaged). For `wavedb export`.
+pub fn run_and_load(
+    graph: &Graph,
+    store: &Store,
+    i: usize,
+    opts: &Options,
+) -> (RunReport, Result<Arc<Output>, String>) {
+    let (report, out) = run_inner(graph, store, &[i], opts, Some(i));
+    (report, out.expect("requested"))
+}
+
+type Loaded = Option<Result<Arc<Output>, String>>;
+
+fn run_inner(
+    graph: &Graph,
+    store: &Store,
+    targets: &[usize],
+    opts: &Options,
+    load: Option<usize>,
+) -> (RunReport, Loaded) {
     let order = graph.closure(targets);
     let n = graph.nodes.len();
     let mut need = vec![false; n];
@@ -152,17 +176,27 @@ pub fn run(graph: &Graph, store: &Store, targets: &[usize], opts: &Options) -> R
             }
         }
     });
+    let loaded = load.map(|i| {
+        let failed = runner.state.lock().expect("state").digest[i].is_none();
+        if failed {
+            return Err(format!("{} failed", graph.nodes[i].meta.id));
+        }
+        // Keep the output in memory once loaded.
+        runner.state.lock().expect("state").users_left[i] += 1;
+        runner.output(i)
+    });
     let st = runner.state.into_inner().expect("no poisoned state");
     let mut files = st.files;
     files.sort();
     files.dedup();
-    RunReport {
+    let report = RunReport {
         nodes: order
             .iter()
             .map(|&i| st.records[i].clone().expect("every needed node ran"))
             .collect(),
         outputs: files,
-    }
+    };
+    (report, loaded)
 }
 
 impl<'a> Runner<'a> {

@@ -40,8 +40,20 @@ impl Kind for Grid {
             mode: PortMode::Map,
         }]
     }
-    fn writes_files(&self) -> bool {
-        false
+    fn artifacts(
+        &self,
+        ctx: &Ctx,
+        _p: &serde_json::Value,
+        output: &Output,
+    ) -> Result<Vec<Artifact>, StageError> {
+        let Output::Density(d) = output else {
+            return Err(wrong_input("grid"));
+        };
+        let png = super::render::density_preview(&d.fields, &ctx.node.id);
+        Ok(vec![Artifact::new(
+            super::simulate::member_dir(ctx).join("density.png"),
+            png,
+        )])
     }
     fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid> {
         typed::<GridParams>(params, |p| p.validate())

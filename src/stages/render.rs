@@ -529,6 +529,22 @@ pub fn simulation_preview(sim: &crate::mps::Simulation, title: &str) -> Vec<u8> 
     .to_png()
 }
 
+/// The normalised density (eq. 3) of the middle frame.
+pub fn density_preview(f: &Fields, title: &str) -> Vec<u8> {
+    if f.frames() == 0 {
+        return Image::new(64, 64, [255, 255, 255]).to_png();
+    }
+    let t = f.frames() / 2;
+    render::field(
+        &f.grid,
+        f.frame(t),
+        (0.0, 1.2),
+        &format!("{title} t = {:.2} s", f.times[t]),
+        false,
+    )
+    .to_png()
+}
+
 /// The signed distance field of the middle frame.
 pub fn sdf_preview(f: &Fields, title: &str) -> Vec<u8> {
     if f.frames() == 0 {
