@@ -44,17 +44,25 @@ fn alpha_change_reruns_only_select_and_downstream() {
     let ran = env.ran(&["--set", "stages.select.alpha=0.65"]);
     assert_eq!(ran, ["select", "mesh", "render", "report"]);
     // The section, the target and the slice count are edits too.
-    let ran = env.ran(&["--set", "stages.select.section=0.3"]);
-    assert_eq!(
-        ran.iter().filter(|r| r.starts_with("select")).count(),
-        2,
-        "{ran:?}"
-    );
-    assert!(
-        ran.iter()
-            .all(|r| !r.starts_with("simulate") && !r.starts_with("sdf") && r != "features"),
-        "{ran:?}"
-    );
+    for edit in [
+        "stages.select.section=0.3",
+        "stages.select.slices=3",
+        "stages.select.target={ preset = \"flat\", height = 0.08 }",
+    ] {
+        let ran = env.ran(&["--set", edit]);
+        assert_eq!(
+            ran.iter().filter(|r| r.starts_with("select")).count(),
+            2,
+            "{edit}: {ran:?}"
+        );
+        assert!(
+            ran.iter().all(|r| !r.starts_with("simulate")
+                && !r.starts_with("grid")
+                && !r.starts_with("sdf")
+                && r != "features"),
+            "{edit}: {ran:?}"
+        );
+    }
 }
 
 #[test]
