@@ -118,8 +118,77 @@ fn bench(c: &mut Criterion) {
             black_box(wavedb::engine::Graph::build(p).unwrap().nodes.len())
         })
     });
+    // A no-op run: every node of a small complete pipeline cached, files in place. This is the
+    // engine's fixed cost per run (parse, expand, key, look up, check manifests).
+    let dir = tempfile::tempdir().unwrap();
+    let pipeline = dir.path().join("p.toml");
+    std::fs::write(&pipeline, TINY).unwrap();
+    let store = Store::open(&dir.path().join("cache")).unwrap();
+    let opts = wavedb::engine::exec::Options {
+        out_dir: dir.path().join("out"),
+        progress: false,
+        only: None,
+    };
+    let graph = || {
+        wavedb::engine::Graph::build(wavedb::pipeline::Pipeline::load(&pipeline, &[]).unwrap())
+            .unwrap()
+    };
+    let g0 = graph();
+    let cold = wavedb::engine::exec::run(&g0, &store, &g0.sinks(), &opts);
+    assert!(!cold.failed());
+    g.bench_function("noop_run_cached_pipeline", |b| {
+        b.iter(|| {
+            let gr = graph();
+            let r = wavedb::engine::exec::run(&gr, &store, &gr.sinks(), &opts);
+            assert!(r.ran().is_empty());
+            black_box(r.nodes.len())
+        })
+    });
     g.finish();
 }
+
+/// A small complete pipeline (the same shape as `pipelines/quick.toml`).
+const TINY: &str = r#"
+[pipeline]
+name = "bench"
+output = "out"
+[stages.simulate]
+kind = "simulate"
+l0 = 0.02
+duration = 0.24
+frames = 6
+tank = { length = 0.6, height = 0.3 }
+column = { width = 0.12, height = { sweep = [0.1, 0.14, 0.18] } }
+still_water = { depth = 0.04 }
+[stages.grid]
+kind = "grid"
+inputs = ["simulate"]
+[stages.features]
+kind = "features"
+inputs = ["grid"]
+[stages.sdf]
+kind = "sdf"
+inputs = ["grid"]
+[stages.select]
+kind = "select"
+inputs = ["features"]
+section = 0.25
+width = 0.3
+slices = 4
+target = { points = [[0.0, 0.06], [0.3, 0.1]] }
+alpha = { sweep = [1.0, 0.7, 0.4] }
+[stages.mesh]
+kind = "mesh"
+inputs = ["select", "sdf"]
+[stages.render]
+kind = "render"
+inputs = ["mesh", "select"]
+frames = 2
+width = 160
+[stages.report]
+kind = "report"
+inputs = ["render"]
+"#;
 
 criterion_group!(benches, bench);
 criterion_main!(benches);
