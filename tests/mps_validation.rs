@@ -204,6 +204,27 @@ fn hydrostatic_tank_stays_at_rest_with_hydrostatic_pressure() {
 /// Measured (equal steps per frame): standard max 0.284 / rms 0.060 / pressure +0.012,
 /// mixed max 0.380 / rms 0.039 / pressure −0.115 (both pass these loose bounds; the speeds
 /// are above the brief's few percent, a known gap).
+/// The corrected gradient (`solver.gradient_correction`) holds the tank better than the plain
+/// one (the test above): measured max 0.083, rms 0.011, pressure error −0.035 at 0.4 s (the
+/// surface row carries p = 0 at its particle centres, half a spacing below the measured
+/// surface height, which is −l0/2 over ~0.18 m of depth ≈ −0.03 of the reference).
+#[test]
+fn corrected_gradient_holds_the_tank_better() {
+    let mut s = hydrostatic_scene(0.01, 0.4, 0.2, 0.4);
+    s.solver.gradient_correction = true;
+    let h = hydrostatic(&s);
+    eprintln!(
+        "hydrostatic 0.4 s, corrected gradient: max |u|/√(gh) = {:.4}, rms {:.4}, pressure \
+         error {:.4}",
+        h.max_speed_over_wave_speed, h.rms_speed_over_wave_speed, h.pressure_error
+    );
+    assert!(h.max_speed_over_wave_speed < 0.11);
+    assert!(h.rms_speed_over_wave_speed < 0.013);
+    assert!(h.pressure_error.abs() < 0.045);
+    assert_eq!(h.lost, 0);
+    assert_eq!(h.inside_wall, 0);
+}
+
 #[test]
 #[ignore]
 fn hydrostatic_tank_two_seconds() {

@@ -216,6 +216,14 @@ pub struct Solver {
     /// Blow-up threshold: the run fails when a particle is faster than this multiple of
     /// `sqrt(2 g H)`, H the top of the initial fluid. Default 8, range [1.5, 1000].
     pub max_speed_factor: f64,
+    /// Multiply the pressure gradient by the inverse corrective matrix of each particle's
+    /// neighbourhood (Khayyer & Gotoh 2011), so a linear pressure field has the exact
+    /// gradient even at the free surface and along walls. Default false (the plain
+    /// Koshizuka & Oka gradient). Measured at l0 = 0.01 in a 0.4 × 0.2 m tank at rest: max
+    /// speed over √(g h) 0.137 → 0.083 by 0.4 s, rms 0.079 → 0.060 by 2 s (0.026 with
+    /// `source = "mixed"`); but the dam-break front runs further ahead of Martin & Moyce
+    /// (worst error for T ≤ 3: 0.19 → 0.24), hence not the default.
+    pub gradient_correction: bool,
 }
 
 impl Default for Solver {
@@ -236,6 +244,7 @@ impl Default for Solver {
             collision_restitution: 0.2,
             wall_layers: 1,
             max_speed_factor: 8.0,
+            gradient_correction: false,
         }
     }
 }

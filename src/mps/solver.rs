@@ -3,7 +3,9 @@
 //! Operators, with `w` the weight of [`super::kernel::weight`], d = 2 and `r_ij = r_j − r_i`:
 //! - number density `n_i = Σ_j w(|r_ij|, re_d)`;
 //! - gradient `⟨∇p⟩_i = d/n0 Σ_j (p_j − p̂_i) r_ij / |r_ij|² w_ij`, `p̂_i` the neighbourhood
-//!   minimum (keeps every pair repulsive, the classic tensile-instability fix);
+//!   minimum (keeps every pair repulsive, the classic tensile-instability fix), optionally
+//!   multiplied by the inverse corrective matrix `C_i⁻¹`, `C_i = d/n0 Σ_j w_ij r_ij⊗r_ij/|r_ij|²`
+//!   (Khayyer & Gotoh 2011; `solver.gradient_correction`);
 //! - Laplacian `⟨∇²φ⟩_i = 2d/(λ n0) Σ_j (φ_j − φ_i) w(|r_ij|, re_l)`;
 //! - divergence `⟨∇·u⟩_i = d/n0 Σ_j (u_j − u_i)·r_ij / |r_ij|² w_ij` (mixed source only).
 //!
@@ -35,6 +37,10 @@ use super::ppe::{self, CgWork, Matrix};
 use super::scene::{Scene, Source};
 use super::setup::{self, KIND_DUMMY, KIND_WALL};
 use super::{BoundaryParticles, FrameStats, MpsError, ParticleFrame, Simulation};
+
+/// Smallest determinant of the gradient's corrective matrix (1 on a full lattice) at which
+/// it is applied; below it the neighbourhood is too thin or one-sided to invert reliably.
+const CORRECTION_MIN_DET: f64 = 0.2;
 
 /// Space dimension of the operators.
 const DIM: f64 = 2.0;
@@ -92,6 +98,7 @@ struct Consts {
     coll_d: f64,
     restitution: f64,
     courant: f64,
+    corrected: bool,
     u_limit: f64,
     u_ref: f64,
     factor: f64,
@@ -195,6 +202,7 @@ impl State {
                 coll_d: s.collision_distance * l0,
                 restitution: s.collision_restitution,
                 courant: s.courant,
+                corrected: s.gradient_correction,
                 u_limit: s.max_speed_factor * u_ref,
                 u_ref,
                 factor: s.max_speed_factor,
@@ -530,6 +538,7 @@ impl State {
             }
             let pi = pos[i];
             let (mut gx, mut gy) = (0.0, 0.0);
+            let (mut cxx, mut cxy, mut cyy) = (0.0, 0.0, 0.0);
             for &j in cols {
                 let j = j as usize;
                 if j < nd {
@@ -542,10 +551,31 @@ impl State {
                     let w = weight(r2.sqrt(), c.re_d);
                     // Subtracting p̂ keeps every pair repulsive (tried: the momentum-
                     // conserving (p_i + p_j − p̂_i − p̂_j) form and plain p_i + p_j were both
-                    // noisier in the hydrostatic tank).
+                    // noisier in the hydrostatic tank; p̂ = p_i blows up, p̂ = min over
+                    // non-surface neighbours was no better).
                     let f = (p[j] - pmin[i - nd]) / r2 * w;
                     gx += f * dx;
                     gy += f * dy;
+                    let q = w / r2;
+                    cxx += q * dx * dx;
+                    cxy += q * dx * dy;
+                    cyy += q * dy * dy;
+                }
+            }
+            if c.corrected {
+                // Corrective matrix C = (d/n0) Σ w r⊗r/r² (Khayyer & Gotoh 2011): ⟨∇p⟩ =
+                // C⁻¹ (d/n0) Σ …, exact for a linear field on any neighbourhood. It restores
+                // the full support of surface particles (the plain form gives half of ρg on a
+                // flat lattice surface, so the surface row sinks into the next one). On a
+                // full lattice C = I; a near-singular C (a particle with few, collinear
+                // neighbours) keeps the plain form.
+                let k = DIM / c.dens.n0;
+                let (a, b, d) = (k * cxx, k * cxy, k * cyy);
+                let det = a * d - b * b;
+                if det > CORRECTION_MIN_DET {
+                    let (ix, iy) = ((d * gx - b * gy) / det, (-b * gx + a * gy) / det);
+                    gx = ix;
+                    gy = iy;
                 }
             }
             *o = [coef * gx, coef * gy];
