@@ -277,8 +277,15 @@ fn dam_break_front_follows_martin_and_moyce() {
 
 #[test]
 fn one_thread_and_two_threads_give_identical_frames() {
+    for corrected in [false, true] {
+        thread_counts_agree(corrected);
+    }
+}
+
+fn thread_counts_agree(corrected: bool) {
     let mut s = dam_break_scene(0.1, 0.01, 0.1);
     s.frames = 4;
+    s.solver.gradient_correction = corrected;
     let run = |n: usize| {
         rayon::ThreadPoolBuilder::new()
             .num_threads(n)
