@@ -375,9 +375,11 @@ fn extremes_stay_finite() {
 
 #[test]
 fn default_scene_runs_briefly() {
-    let mut s = Scene::default();
-    s.duration = 0.05;
-    s.frames = 3;
+    let s = Scene {
+        duration: 0.05,
+        frames: 3,
+        ..Scene::default()
+    };
     let (sim, tm) = simulate_with_timings(&s, &|_| {}).unwrap();
     assert_eq!(sim.frames.len(), 4);
     assert_eq!(sim.removed, 0);

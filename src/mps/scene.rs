@@ -415,8 +415,10 @@ mod tests {
         let mut s = Scene::default();
         s.column.height = 0.7;
         assert_eq!(invalid_path(&s), "column.height");
-        let mut s = Scene::default();
-        s.frames = 0;
+        let s = Scene {
+            frames: 0,
+            ..Scene::default()
+        };
         assert_eq!(invalid_path(&s), "frames");
         let mut s = Scene::default();
         s.solver.courant = 0.9;
@@ -434,8 +436,10 @@ mod tests {
             points: vec![[0.0, 0.0], [1.0, 0.0]],
         });
         assert_eq!(invalid_path(&s), "walls[0].points");
-        let mut s = Scene::default();
-        s.l0 = 1e-4;
+        let s = Scene {
+            l0: 1e-4,
+            ..Scene::default()
+        };
         assert_eq!(invalid_path(&s), "l0");
         let mut s = Scene::default();
         s.column.width = 0.0;
@@ -445,8 +449,10 @@ mod tests {
         s.column.width = 0.004;
         s.still_water.depth = 0.0;
         assert_eq!(invalid_path(&s), "column");
-        let mut s = Scene::default();
-        s.viscosity = f64::NAN;
+        let s = Scene {
+            viscosity: f64::NAN,
+            ..Scene::default()
+        };
         assert_eq!(invalid_path(&s), "viscosity");
     }
 
