@@ -338,14 +338,12 @@ fn write_html_report(g: &Graph, r: &RunReport, out: &Path) -> std::io::Result<()
         .filter_map(|p| p.strip_prefix(out).ok())
         .map(|p| p.to_string_lossy().into_owned())
         .collect();
-    for sect in ["summary/", ""] {
-        for p in pngs
-            .iter()
-            .filter(|p| p.ends_with(".png") && (sect.is_empty() != p.starts_with(sect)))
-        {
-            if sect.is_empty() && p.contains("/frame_") {
-                continue;
-            }
+    // The summary first, then every other picture except the single preview frames (the
+    // contact sheets show those).
+    let summary = |p: &&String| p.starts_with("summary/");
+    let others = |p: &&String| !p.starts_with("summary/") && !p.contains("/frame_");
+    for pick in [&summary as &dyn Fn(&&String) -> bool, &others] {
+        for p in pngs.iter().filter(|p| p.ends_with(".png")).filter(pick) {
             h.push_str(&format!(
                 "<h3>{0}</h3><a href=\"{0}\"><img src=\"{0}\"></a>",
                 esc(p)

@@ -21,6 +21,15 @@ fn rerun_computes_nothing() {
     ] {
         assert!(ids.contains(&want), "{want} missing from {ids:?}");
     }
+    let report = std::fs::read_to_string(env.dir.path().join("out/tiny/report.html")).unwrap();
+    for want in [
+        "summary/composite.png",
+        "alpha-0.4/selection.png",
+        "max_heights.png",
+        "particles.png",
+    ] {
+        assert!(report.contains(want), "report.html lacks {want}");
+    }
     let second = env.run_ok(&[]);
     assert!(second.iter().all(|n| n.status == "hit"), "{second:?}");
     assert_eq!(digests(&first), digests(&second));
