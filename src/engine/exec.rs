@@ -348,7 +348,9 @@ impl<'a> Runner<'a> {
                     {
                         return Ok((e.digest, Status::Hit, 0.0, e.raw_bytes));
                     }
-                    let (digest, seconds, bytes) = self.compute(i, key, inputs)?;
+                    let (digest, seconds, bytes, out) = self.compute(i, key, inputs)?;
+                    // Kept until its files are written and its dependents are done.
+                    self.state.lock().expect("state").outputs.insert(i, out);
                     return Ok((digest, Status::Ran, seconds, bytes));
                 }
                 None => {
@@ -375,13 +377,13 @@ impl<'a> Runner<'a> {
             .collect()
     }
 
-    /// Runs the kind and stores the output. Returns (digest, seconds, raw bytes).
+    /// Runs the kind and stores the output. Returns (digest, seconds, raw bytes, output).
     fn compute(
         &self,
         i: usize,
         key: &str,
         inputs: &[(u8, Vec<String>)],
-    ) -> Result<(String, f64, u64), String> {
+    ) -> Result<(String, f64, u64, Arc<Output>), String> {
         let node = &self.graph.nodes[i];
         let mut ins = Vec::new();
         for ups in &node.inputs {
@@ -445,11 +447,7 @@ impl<'a> Runner<'a> {
             .put(&mut entry, (!node.ephemeral).then_some(&bytes[..]))
             .map_err(|e| format!("{}: {e}", node.meta.id))?;
         tracing::info!(status = "ran", seconds, bytes = bytes.len(), "computed");
-        let mut st = self.state.lock().expect("state");
-        if st.users_left[i] > 0 {
-            st.outputs.insert(i, Arc::new(out));
-        }
-        Ok((digest, seconds, bytes.len() as u64))
+        Ok((digest, seconds, bytes.len() as u64, Arc::new(out)))
     }
 
     /// The output of a finished node: from memory, from the store, or recomputed (ephemeral
@@ -490,8 +488,7 @@ impl<'a> Runner<'a> {
                         ));
                     }
                 }
-                let users = self.state.lock().expect("state").users_left[u];
-                let (d, seconds, _) = self.compute(u, &key, &inputs)?;
+                let (d, seconds, _, out) = self.compute(u, &key, &inputs)?;
                 if let Some(r) = self.state.lock().expect("state").records[u].as_mut() {
                     r.status = Status::Ran;
                     r.seconds += seconds;
@@ -499,23 +496,7 @@ impl<'a> Runner<'a> {
                 if d != digest {
                     tracing::warn!(node = %node.meta.id, "recomputed output differs from the recorded one (non-deterministic kind?)");
                 }
-                let st = self.state.lock().expect("state");
-                match st.outputs.get(&u) {
-                    Some(o) => o.clone(),
-                    None => {
-                        drop(st);
-                        // compute() kept nothing because no user was left; decode what it stored.
-                        let _ = users;
-                        return self
-                            .store
-                            .read_blob(&d)
-                            .and_then(|raw| Output::decode(&raw).ok())
-                            .map(Arc::new)
-                            .ok_or_else(|| {
-                                format!("{}: output vanished from the cache", node.meta.id)
-                            });
-                    }
-                }
+                out
             }
         };
         let mut st = self.state.lock().expect("state");
