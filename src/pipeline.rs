@@ -5,15 +5,14 @@
 //! definitions in dependency order, each with its parameter table and the sweep [`Axis`]es found
 //! in it. It knows nothing of stage kinds beyond their names; parameter checking against a kind's
 //! schema happens in [`crate::engine`], which reports through [`ConfigError`] with the spans kept
-//! here.
+//! here. A stage table's keys `kind`, `inputs` and `ephemeral` belong to the engine; all others
+//! are the kind's parameters.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Component, Path, PathBuf};
 
 use toml::Value;
 
-/// Keys of a stage table that belong to the engine, not to the kind's parameters.
-pub const ENGINE_KEYS: &[&str] = &["kind", "inputs", "ephemeral"];
 
 /// A bad-input diagnostic: where (file, line, column or `--set` argument), which key, and what
 /// would be valid. The CLI prints it and exits with code 2.
