@@ -226,7 +226,12 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
             }
             if report.failed() {
                 for n in report.nodes.iter().filter(|n| n.status == Status::Failed) {
-                    eprintln!("failed: {}: {}", n.id, n.error.as_deref().unwrap_or(""));
+                    let e = n.error.as_deref().unwrap_or("");
+                    if e.starts_with(n.id.as_str()) {
+                        eprintln!("failed: {e}");
+                    } else {
+                        eprintln!("failed: {}: {e}", n.id);
+                    }
                 }
                 return Ok(1);
             }

@@ -13,11 +13,10 @@ use std::path::{Component, Path, PathBuf};
 
 use toml::Value;
 
-
 /// A bad-input diagnostic: where (file, line, column or `--set` argument), which key, and what
 /// would be valid. The CLI prints it and exits with code 2.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{location}: {key}{sep}{message}", sep = if self.key.is_empty() { "" } else { ": " })]
+#[error("{location}: {}{message}", if self.key.is_empty() || self.location.ends_with(self.key.as_str()) { String::new() } else { format!("{}: ", self.key) })]
 pub struct ConfigError {
     /// `file:line:column`, `file`, or `--set ARG`.
     pub location: String,

@@ -222,7 +222,9 @@ pub fn typed<T: DeserializeOwned + Serialize>(
     let t: T = serde_path_to_error::deserialize(params.clone()).map_err(|e| {
         let path = e.path().to_string();
         let path = if path == "." { String::new() } else { path };
-        Invalid::new(path, e.into_inner().to_string())
+        // serde's message may carry its own "in `key`" lines: the path says that already.
+        let msg = e.into_inner().to_string();
+        Invalid::new(path, msg.lines().next().unwrap_or("").trim().to_string())
     })?;
     validate(&t)?;
     Ok(serde_json::to_value(&t).expect("parameters serialize"))

@@ -135,7 +135,13 @@ impl Kind for Render {
     fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid> {
         typed::<RenderParams>(params, |p| {
             check_range("frames", p.frames as f64, 1.0, 64.0)?;
-            check_range("width", p.width as f64, 64.0, 4096.0)
+            check_range("width", p.width as f64, 64.0, 4096.0)?;
+            match &p.camera {
+                Some(c) => c
+                    .validate()
+                    .map_err(|e| Invalid::new(format!("camera.{}", e.path), e.message)),
+                None => Ok(()),
+            }
         })
     }
     fn run(
