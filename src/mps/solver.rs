@@ -292,6 +292,17 @@ impl State {
         permute!(self.pos, self.tmp2);
         permute!(self.vel, self.tmp2);
         permute!(self.p, self.tmp1);
+        // `nk` (n at rⁿ, the mixed source's density term) is per active row: fluid rows start
+        // at nb − nd. It was computed before this sort and must follow its particles (it
+        // once did not: every particle that changed cell got another's density, a spurious
+        // source each step).
+        let off = nb - self.nd;
+        if self.nk.len() == off + items.len() {
+            self.tmp1.clear();
+            self.tmp1
+                .extend(items.iter().map(|&k| self.nk[off + k as usize]));
+            self.nk[off..].copy_from_slice(&self.tmp1);
+        }
         self.tmpu.clear();
         self.tmpu.extend(items.iter().map(|&k| self.id[k as usize]));
         std::mem::swap(&mut self.id, &mut self.tmpu);
@@ -882,4 +893,82 @@ pub(crate) fn run(
         },
         tm,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 0.2 × 0.1 m tank full of water at l0 = 0.01, at rest.
+    fn still_tank() -> Scene {
+        let mut s = Scene {
+            duration: 0.1,
+            frames: 1,
+            ..Scene::default()
+        };
+        s.tank.length = 0.2;
+        s.tank.height = 0.15;
+        s.column.width = 0.2;
+        s.column.height = 0.1;
+        s.still_water.depth = 0.0;
+        // The mixed source reads n at rⁿ, stored per row before the re-sort.
+        s.solver.source = Source::Mixed;
+        s
+    }
+
+    /// Whether fluid particle `k` (`pos[nb + k]`) is at least `d` away
+    /// from the walls, the floor and the free surface.
+    fn interior(st: &State, k: usize, d: f64, top: f64) -> bool {
+        let p = st.pos[st.nb + k];
+        let len = 0.2;
+        p[0] > d && p[0] < len - d && p[1] > d && p[1] < top - d
+    }
+
+    #[test]
+    fn first_step_starts_from_rest_with_the_lattice_density() {
+        let scene = still_tank();
+        let mut st = State::new(&scene);
+        st.resize_rows();
+        st.search();
+        st.classify();
+        let n0 = st.c.dens.n0;
+        let top = 0.1;
+        let margin = st.c.re_d + 1e-9;
+        // At rest: interior particles have n = n0 exactly (a full lattice neighbourhood).
+        let (nd, nb) = (st.nd, st.nb);
+        let mut checked = 0;
+        for k in 0..st.nf() {
+            if interior(&st, k, margin, top) {
+                let n = st.row_s[nb - nd + k];
+                assert!((n / n0 - 1.0).abs() < 1e-12, "n/n0 = {}", n / n0);
+                assert!(!st.surf[nb - nd + k]);
+                checked += 1;
+            }
+        }
+        assert!(checked > 20, "{checked} interior particles");
+        // The prediction moves every fluid particle by the same −g Δt², so the interior
+        // n* at the predicted positions is still n0 (only rows near the fixed floor change).
+        let dt = st.stable_dt(0.0);
+        st.predict(dt);
+        st.sort_fluid();
+        st.search();
+        st.collide(dt);
+        st.classify();
+        for k in 0..st.nf() {
+            if interior(&st, k, margin + 0.01, top) {
+                let n = st.row_s[nb - nd + k];
+                assert!((n / n0 - 1.0).abs() < 1e-9, "n*/n0 = {}", n / n0);
+            }
+        }
+        // One full step from rest: the pressure cancels gravity's Δt g but for a fraction at
+        // the floor corners (measured: max |u| 0.40 g Δt, 0.004 √(g h), at the bottom
+        // corner particles; it was 1.0 g Δt while the mixed source read the number density
+        // of other particles after the re-sort).
+        let mut st = State::new(&scene);
+        let mut tm = Timings::default();
+        st.step(dt, 0.0, 1, &mut tm).unwrap();
+        let u = st.max_speed().unwrap();
+        eprintln!("first step: max |u| = {:.4} g dt", u / (st.c.g * dt));
+        assert!(u < 0.5 * st.c.g * dt, "max |u| after one step {u}");
+    }
 }
