@@ -118,7 +118,8 @@ pub enum MpsError {
     /// The particles blew up (non-finite values or unphysical speeds).
     #[error(
         "the simulation blew up at t = {time:.6} s (step {step}): {what}; lower solver.courant, \
-         refine l0, or use solver.source = \"mixed\""
+         refine l0, or use solver.source = \"mixed\" and solver.collision_distance = 1 \
+         (the defaults)"
     )]
     BlowUp {
         /// What was seen.

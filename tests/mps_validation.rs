@@ -189,56 +189,67 @@ fn hydrostatic_tank_stays_at_rest_with_hydrostatic_pressure() {
         "hydrostatic 0.4 s: max |u|/√(gh) = {:.4}, rms {:.4}, pressure error {:.4}",
         h.max_speed_over_wave_speed, h.rms_speed_over_wave_speed, h.pressure_error
     );
-    // Measured (standard source, γ = 0.2, equal steps per frame): max 0.137, rms 0.015,
-    // pressure −0.005 (it was +0.24 while the step before each frame was a half step). The
-    // square lattice is not an equilibrium packing for MPS's repulsive pair forces: from the
-    // corners where the surface meets the side walls, particles rearrange towards a denser
-    // packing, which is the motion seen here; the speeds are above the brief's few percent.
-    assert!(h.max_speed_over_wave_speed < 0.2);
-    assert!(h.rms_speed_over_wave_speed < 0.025);
-    assert!(h.pressure_error.abs() < 0.03);
+    // Measured with the defaults (mixed source, corrected gradient, collision distance l0):
+    // max 0.045, rms 0.009, pressure −0.027 (the surface row carries p = 0 at its particle
+    // centres, half a spacing below the measured surface height: −l0/2 over ~0.18 m of
+    // depth ≈ −0.03 of the reference). The former defaults (standard, plain gradient,
+    // collision distance 0.5 l0) gave max 0.137, rms 0.015.
+    assert!(h.max_speed_over_wave_speed < 0.06);
+    assert!(h.rms_speed_over_wave_speed < 0.012);
+    assert!(h.pressure_error.abs() < 0.04);
     assert_eq!(h.lost, 0);
     assert_eq!(h.inside_wall, 0);
 }
 
-/// Measured (equal steps per frame): standard max 0.284 / rms 0.060 / pressure +0.012,
-/// mixed max 0.380 / rms 0.039 / pressure −0.115 (both pass these loose bounds; the speeds
-/// are above the brief's few percent, a known gap).
-/// The corrected gradient (`solver.gradient_correction`) holds the tank better than the plain
-/// one (the test above): measured max 0.083, rms 0.011, pressure error −0.035 at 0.4 s (the
-/// surface row carries p = 0 at its particle centres, half a spacing below the measured
-/// surface height, which is −l0/2 over ~0.18 m of depth ≈ −0.03 of the reference).
+/// The collision distance of one spacing is what holds the tank: at 0.5 l0 (the former
+/// default) the lattice starts collapsing from the corners within 0.4 s. Measured over 0.4 s
+/// (max / rms): 1.0 l0 0.045 / 0.009, 0.5 l0 0.102 / 0.011. (The corrected gradient's gain shows
+/// later: over 1–2 s, plain 0.088 / 0.024 against corrected 0.041 / 0.009; see
+/// `solver.gradient_correction`.)
 #[test]
-fn corrected_gradient_holds_the_tank_better() {
-    let mut s = hydrostatic_scene(0.01, 0.4, 0.2, 0.4);
-    s.solver.gradient_correction = true;
-    let h = hydrostatic(&s);
+fn collisions_at_one_spacing_hold_the_tank_better() {
+    let base = hydrostatic(&hydrostatic_scene(0.01, 0.4, 0.2, 0.4));
+    let mut close = hydrostatic_scene(0.01, 0.4, 0.2, 0.4);
+    close.solver.collision_distance = 0.5;
+    let h = hydrostatic(&close);
     eprintln!(
-        "hydrostatic 0.4 s, corrected gradient: max |u|/√(gh) = {:.4}, rms {:.4}, pressure \
-         error {:.4}",
+        "hydrostatic 0.4 s, collision 0.5 l0: max |u|/√(gh) = {:.4}, rms {:.4}, pressure error \
+         {:.4}",
         h.max_speed_over_wave_speed, h.rms_speed_over_wave_speed, h.pressure_error
     );
-    assert!(h.max_speed_over_wave_speed < 0.11);
-    assert!(h.rms_speed_over_wave_speed < 0.013);
-    assert!(h.pressure_error.abs() < 0.045);
-    assert_eq!(h.lost, 0);
-    assert_eq!(h.inside_wall, 0);
+    assert!(
+        h.max_speed_over_wave_speed > 1.3 * base.max_speed_over_wave_speed,
+        "max {} against {}",
+        h.max_speed_over_wave_speed,
+        base.max_speed_over_wave_speed
+    );
+    assert!(h.rms_speed_over_wave_speed > base.rms_speed_over_wave_speed);
 }
 
+/// The brief's target for 2 s at rest (0.4 × 0.2 m, l0 = 0.01): max < 0.05 and rms < 0.01 of
+/// √(g h), pressure within a few %. Measured with the defaults: max 0.045, rms 0.009 (over the
+/// whole run, the start-up included), pressure −0.025; the standard source: max 0.054, rms
+/// 0.010, pressure −0.026 (and it worsens with a shorter step: about 0.07 / 0.02 at courant
+/// 0.1, where the mixed source keeps its figures).
 #[test]
 #[ignore]
 fn hydrostatic_tank_two_seconds() {
-    for source in [Source::Standard, Source::Mixed] {
-        let mut s = hydrostatic_scene(0.01, 0.6, 0.3, 2.0);
+    for source in [Source::Mixed, Source::Standard] {
+        let mut s = hydrostatic_scene(0.01, 0.4, 0.2, 2.0);
         s.solver.source = source;
         let h = hydrostatic(&s);
         eprintln!(
             "hydrostatic 2 s {source:?}: max |u|/√(gh) = {:.4}, rms {:.4}, pressure error {:.4}",
             h.max_speed_over_wave_speed, h.rms_speed_over_wave_speed, h.pressure_error
         );
-        assert!(h.max_speed_over_wave_speed < 0.4);
-        assert!(h.rms_speed_over_wave_speed < 0.08);
-        assert!(h.pressure_error.abs() < 0.25);
+        if source == Source::Mixed {
+            assert!(h.max_speed_over_wave_speed < 0.05);
+            assert!(h.rms_speed_over_wave_speed < 0.011);
+        } else {
+            assert!(h.max_speed_over_wave_speed < 0.08);
+            assert!(h.rms_speed_over_wave_speed < 0.015);
+        }
+        assert!(h.pressure_error.abs() < 0.04);
         assert_eq!(h.lost, 0);
         assert_eq!(h.inside_wall, 0);
     }
@@ -256,8 +267,9 @@ fn dam_break_front_follows_martin_and_moyce() {
         }
     }
     eprintln!("dam break a = {a}, l0 = a/20: worst front error T ≤ 3: {err:.4}");
-    // Measured (bulk front, ≥ 3 neighbours): +0.088 at T = 0.85, +0.189 at T = 1.21, +0.131
-    // at 1.60, +0.093 at 2.28, +0.043 at 2.95. The simulated surge leads the experiment
+    // Measured with the defaults (bulk front, ≥ 3 neighbours): +0.075 at T = 0.85, +0.155
+    // at T = 1.21, +0.101 at 1.60, +0.075 at 2.28, +0.008 at 2.95 (the former defaults:
+    // +0.088, +0.189, +0.131, +0.093, +0.043). The simulated surge leads the experiment
     // early on (an instantaneous release against a gate pulled by hand) and is within 10 %
     // from T ≈ 2; the brief's 10 % for all T ≤ 3 is not met.
     assert!(err < 0.2, "front error {err}");

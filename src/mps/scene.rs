@@ -190,7 +190,11 @@ pub struct Solver {
     /// lopsided). Default 0.2, range [0, 1]. A particle is on the free surface (Dirichlet
     /// p = 0) when the density test holds and one of these two holds.
     pub surface_asymmetry: f64,
-    /// PPE source term. Default `"standard"`.
+    /// PPE source term. Default `"mixed"`: in the hydrostatic tank (0.4 × 0.2 m, l0 = 0.01,
+    /// with the other defaults) it keeps its figures when the step is halved (courant 0.1:
+    /// worst max speed over √(g h) in 1–2 s 0.039, mean rms 0.008), while `"standard"`,
+    /// whose density term γ (ρ/Δt²)(n* − n0)/n0 pushes harder the shorter the step, goes
+    /// from 0.040 / 0.010 at courant 0.2 to 0.071 / 0.019 at courant 0.1.
     pub source: Source,
     /// Relaxation γ of the density term. Default depends on `source`: 0.2 for `standard`
     /// (the raw number-density source over-corrects: for w = re/r − 1 at re = 2.1 a uniform
@@ -206,7 +210,16 @@ pub struct Solver {
     /// CG iteration limit per step; exceeding it is an error. Default 5000, range [10, 1e7].
     pub cg_max_iterations: u32,
     /// Particles closer than this (in l0) and approaching collide (Koshizuka et al. 1998
-    /// style inelastic collision). Default 0.5, range [0, 1]; 0 switches collisions off.
+    /// style inelastic collision: the approaching normal relative velocity is removed,
+    /// shared equally by two fluid particles, all of it taken by the fluid particle against a
+    /// wall or dummy). Default 1.0, range [0, 1]; 0 switches collisions off. At 1.0 no pair
+    /// keeps closing in below the lattice spacing, which stops the slow collapse of the
+    /// square lattice towards a denser packing that otherwise sets a tank at rest moving.
+    /// Measured at l0 = 0.01 in a 0.4 × 0.2 m tank at rest, worst max speed over √(g h) and
+    /// mean rms speed over 1–2 s (other settings at their defaults): 0.5 → 0.404 / 0.027,
+    /// 1.0 → 0.041 / 0.009 (with the former defaults, standard source and plain gradient:
+    /// 0.239 / 0.072 → 0.088 / 0.024). The dam-break front (Martin & Moyce n² = 2, a/20)
+    /// also improves: worst error for T ≤ 3 0.240 → 0.155 (former defaults 0.189 → 0.129).
     pub collision_distance: f64,
     /// Restitution coefficient of that collision. Default 0.2, range [0, 1].
     pub collision_restitution: f64,
@@ -218,11 +231,13 @@ pub struct Solver {
     pub max_speed_factor: f64,
     /// Multiply the pressure gradient by the inverse corrective matrix of each particle's
     /// neighbourhood (Khayyer & Gotoh 2011), so a linear pressure field has the exact
-    /// gradient even at the free surface and along walls. Default false (the plain
-    /// Koshizuka & Oka gradient). Measured at l0 = 0.01 in a 0.4 × 0.2 m tank at rest: max
-    /// speed over √(g h) 0.137 → 0.083 by 0.4 s, rms 0.079 → 0.060 by 2 s (0.026 with
-    /// `source = "mixed"`); but the dam-break front runs further ahead of Martin & Moyce
-    /// (worst error for T ≤ 3: 0.19 → 0.24), hence not the default.
+    /// gradient even at the free surface and along walls. Default true; false gives the
+    /// plain Koshizuka & Oka gradient, which holds a flat surface row with only about half
+    /// of ρ g. Measured at l0 = 0.01 in a 0.4 × 0.2 m tank at rest, worst max speed over
+    /// √(g h) and mean rms speed over 1–2 s with the other defaults: plain 0.088 / 0.024,
+    /// corrected 0.041 / 0.009 (over the first 0.4 s both are about 0.04 / 0.009: the plain
+    /// gradient's surface rows drift later); the dam-break front (as for `collision_distance`) leads
+    /// Martin & Moyce a little more, worst error 0.136 plain, 0.155 corrected.
     pub gradient_correction: bool,
 }
 
@@ -235,16 +250,16 @@ impl Default for Solver {
             beta: 0.97,
             surface_neighbours: 0.85,
             surface_asymmetry: 0.2,
-            source: Source::Standard,
+            source: Source::Mixed,
             relaxation: None,
             compressibility: 1e-9,
             cg_tolerance: 1e-6,
             cg_max_iterations: 5000,
-            collision_distance: 0.5,
+            collision_distance: 1.0,
             collision_restitution: 0.2,
             wall_layers: 1,
             max_speed_factor: 8.0,
-            gradient_correction: false,
+            gradient_correction: true,
         }
     }
 }
