@@ -6,6 +6,14 @@
 //! compressibility term makes the diagonal strictly dominant. Dot products are sums of
 //! per-chunk partial sums taken in chunk order, so the iterates are bit-identical for any
 //! number of threads.
+//!
+//! Tried and not kept (default scene, l0 = 0.005, 9.7k particles, 400 steps, 1 thread,
+//! release): a block symmetric Gauss–Seidel preconditioner per 256-row chunk (chunk-local, so
+//! still thread-count independent) cut CG from 43.6 to 31.4 iterations a step but made the
+//! solve 2.6× slower (2.54 → 6.52 s: a forward and a backward sweep over the chunk's entries
+//! per iteration, on top of the product); off-diagonal values stored as f32 (8 instead of 12
+//! bytes an entry) made it 10–20 % slower (2.48 → 2.83 s, the matrix is cache-resident at
+//! this size and the conversion costs more than the bandwidth saved).
 
 use rayon::prelude::*;
 
