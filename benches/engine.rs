@@ -147,48 +147,8 @@ fn bench(c: &mut Criterion) {
     g.finish();
 }
 
-/// A small complete pipeline (the same shape as `pipelines/quick.toml`).
-const TINY: &str = r#"
-[pipeline]
-name = "bench"
-output = "out"
-[stages.simulate]
-kind = "simulate"
-l0 = 0.02
-duration = 0.24
-frames = 6
-tank = { length = 0.6, height = 0.3 }
-column = { width = 0.12, height = { sweep = [0.1, 0.14, 0.18] } }
-still_water = { depth = 0.04 }
-[stages.grid]
-kind = "grid"
-inputs = ["simulate"]
-[stages.features]
-kind = "features"
-inputs = ["grid"]
-[stages.sdf]
-kind = "sdf"
-inputs = ["grid"]
-[stages.select]
-kind = "select"
-inputs = ["features"]
-section = 0.25
-width = 0.3
-slices = 4
-target = { points = [[0.0, 0.06], [0.3, 0.1]] }
-alpha = { sweep = [1.0, 0.7, 0.4] }
-[stages.mesh]
-kind = "mesh"
-inputs = ["select", "sdf"]
-[stages.render]
-kind = "render"
-inputs = ["mesh", "select"]
-frames = 2
-width = 160
-[stages.report]
-kind = "report"
-inputs = ["render"]
-"#;
+/// The tests' small complete pipeline.
+const TINY: &str = include_str!("../tests/data/tiny.toml");
 
 criterion_group!(benches, bench);
 criterion_main!(benches);

@@ -386,7 +386,7 @@ fn bad_input_exits_2_and_names_the_place() {
     let cases: &[(&str, &str, &[&str])] = &[
         (
             "alpah = 0.5",
-            "bad.toml:35:1",
+            "bad.toml:36:1",
             &["unknown field `alpah`", "alpha"],
         ),
         ("alpha = \"high\"", "stages.select.alpha", &["invalid type"]),

@@ -6,57 +6,7 @@ use std::path::PathBuf;
 use std::process::Command;
 
 /// A small but complete pipeline: two members of a dam break onto still water, a few frames.
-pub const TINY: &str = r#"
-[pipeline]
-name = "tiny"
-output = "out/tiny"
-
-[stages.simulate]
-kind = "simulate"
-l0 = 0.02
-duration = 0.24
-frames = 6
-tank = { length = 0.6, height = 0.3 }
-column = { width = 0.12, height = { sweep = [0.1, 0.14] } }
-still_water = { depth = 0.04 }
-
-[stages.grid]
-kind = "grid"
-inputs = ["simulate"]
-
-[stages.features]
-kind = "features"
-inputs = ["grid"]
-
-[stages.sdf]
-kind = "sdf"
-inputs = ["grid"]
-band = 3.0
-
-[stages.select]
-kind = "select"
-inputs = ["features"]
-section = 0.25
-width = 0.3
-slices = 4
-target = { points = [[0.0, 0.06], [0.3, 0.1]] }
-alpha = { sweep = [1.0, 0.4] }
-
-[stages.mesh]
-kind = "mesh"
-inputs = ["select", "sdf"]
-z_cells = 2
-
-[stages.render]
-kind = "render"
-inputs = ["mesh", "select"]
-frames = 2
-width = 160
-
-[stages.report]
-kind = "report"
-inputs = ["render"]
-"#;
+pub const TINY: &str = include_str!("../data/tiny.toml");
 
 /// One row of `run --json`.
 #[derive(Debug, Clone, serde::Deserialize)]
