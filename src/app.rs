@@ -246,11 +246,7 @@ pub fn export(c: &Common, id: &str, format: &str, out: &Path) -> Result<Vec<Path
     let output = output.map_err(AppError::Failed)?;
     let ctx = crate::stages::Ctx {
         node: &node.meta,
-        inputs: node
-            .inputs
-            .iter()
-            .map(|u| u.iter().map(|&x| &g.nodes[x].meta).collect())
-            .collect(),
+        inputs: g.input_metas(i),
         progress: &|_, _| {},
     };
     let arts = node

@@ -190,6 +190,13 @@ impl Store {
         }
     }
 
+    /// The action entry for `key` when its output can be had: the blob is present, or the
+    /// entry is ephemeral (recomputed on demand).
+    pub fn lookup_usable(&self, key: &str) -> Option<ActionEntry> {
+        self.lookup(key)
+            .filter(|e| !e.stored || self.has_blob(&e.digest))
+    }
+
     /// Marks an entry as used now (its file's modification time), for least-recently-used gc.
     pub fn touch(&self, key: &str) {
         if let Ok(f) = fs::File::options().append(true).open(self.action_path(key)) {

@@ -237,6 +237,15 @@ impl Graph {
         self.nodes.iter().position(|n| n.meta.id == id)
     }
 
+    /// The metadata of node `i`'s inputs, per port (what a kind's `Ctx` shows).
+    pub fn input_metas(&self, i: usize) -> Vec<Vec<&NodeMeta>> {
+        self.nodes[i]
+            .inputs
+            .iter()
+            .map(|ups| ups.iter().map(|&u| &self.nodes[u].meta).collect())
+            .collect()
+    }
+
     /// Nodes of stage `stage`.
     pub fn stage_nodes(&self, stage: &str) -> Vec<usize> {
         (0..self.nodes.len())

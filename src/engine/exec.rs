@@ -244,30 +244,19 @@ impl<'a> Runner<'a> {
         let span = tracing::info_span!("node", id = %node.meta.id, kind = node.kind.name());
         let _enter = span.enter();
         // Input digests, or the first failed input.
-        let mut inputs = Vec::new();
-        {
-            let st = self.state.lock().expect("state");
-            for (p, ups) in node.inputs.iter().enumerate() {
-                let mut ds = Vec::new();
-                for &u in ups {
-                    match &st.digest[u] {
-                        Some(d) => ds.push(d.clone()),
-                        None => {
-                            let msg = format!("input {} failed", self.graph.nodes[u].meta.id);
-                            drop(st);
-                            tracing::error!("{msg}");
-                            self.record(i, None, None, Status::Failed, 0.0, 0, Some(msg));
-                            self.release_inputs(i);
-                            return;
-                        }
-                    }
-                }
-                inputs.push((node.kind.ports()[p].mode.tag(), ds));
+        let found = input_digests(node, &self.state.lock().expect("state").digest);
+        let inputs = match found {
+            Ok(inputs) => inputs,
+            Err(u) => {
+                let msg = format!("input {} failed", self.graph.nodes[u].meta.id);
+                tracing::error!("{msg}");
+                self.record(i, None, None, Status::Failed, 0.0, 0, Some(msg));
+                self.release_inputs(i);
+                return;
             }
-        }
+        };
         let key = node_key(node.kind.name(), node.kind.version(), &node.params, &inputs);
-        let usable = |e: &ActionEntry| !e.stored || self.store.has_blob(&e.digest);
-        let result = match self.store.lookup(&key).filter(usable) {
+        let result = match self.store.lookup_usable(&key) {
             Some(e) => {
                 self.store.touch(&key);
                 tracing::info!(status = "hit", "cached");
@@ -341,11 +330,7 @@ impl<'a> Runner<'a> {
         loop {
             match self.store.try_lock(key).map_err(|e| e.to_string())? {
                 Some(_guard) => {
-                    if let Some(e) = self
-                        .store
-                        .lookup(key)
-                        .filter(|e| !e.stored || self.store.has_blob(&e.digest))
-                    {
+                    if let Some(e) = self.store.lookup_usable(key) {
                         return Ok((e.digest, Status::Hit, 0.0, e.raw_bytes));
                     }
                     let (digest, seconds, bytes, out) = self.compute(i, key, inputs)?;
@@ -356,11 +341,7 @@ impl<'a> Runner<'a> {
                 None => {
                     std::thread::sleep(wait);
                     wait = (wait * 2).min(Duration::from_millis(500));
-                    if let Some(e) = self
-                        .store
-                        .lookup(key)
-                        .filter(|e| !e.stored || self.store.has_blob(&e.digest))
-                    {
+                    if let Some(e) = self.store.lookup_usable(key) {
                         tracing::info!("computed by another process");
                         return Ok((e.digest, Status::Hit, 0.0, e.raw_bytes));
                     }
@@ -370,11 +351,7 @@ impl<'a> Runner<'a> {
     }
 
     fn ctx_inputs(&self, i: usize) -> Vec<Vec<&'a super::NodeMeta>> {
-        self.graph.nodes[i]
-            .inputs
-            .iter()
-            .map(|ups| ups.iter().map(|&u| &self.graph.nodes[u].meta).collect())
-            .collect()
+        self.graph.input_metas(i)
     }
 
     /// Runs the kind and stores the output. Returns (digest, seconds, raw bytes, output).
@@ -476,18 +453,8 @@ impl<'a> Runner<'a> {
             Some(o) => Arc::new(o),
             None => {
                 tracing::info!(node = %node.meta.id, "recomputing an output that is not stored");
-                let mut inputs = Vec::new();
-                {
-                    let st = self.state.lock().expect("state");
-                    for (p, ups) in node.inputs.iter().enumerate() {
-                        let ds: Option<Vec<String>> =
-                            ups.iter().map(|&x| st.digest[x].clone()).collect();
-                        inputs.push((
-                            node.kind.ports()[p].mode.tag(),
-                            ds.ok_or("internal: input digest missing")?,
-                        ));
-                    }
-                }
+                let found = input_digests(node, &self.state.lock().expect("state").digest);
+                let inputs = found.map_err(|_| "internal: input digest missing".to_string())?;
                 let (d, seconds, _, out) = self.compute(u, &key, &inputs)?;
                 if let Some(r) = self.state.lock().expect("state").records[u].as_mut() {
                     r.status = Status::Ran;
@@ -602,6 +569,25 @@ fn panic_text(p: &Box<dyn std::any::Any + Send>) -> String {
         .unwrap_or_else(|| "panic".into())
 }
 
+/// The output digests of a node's inputs, per port with the port's mode tag (what the node
+/// key hashes), or the first input that has no digest (failed, or not computed yet).
+fn input_digests(
+    node: &super::Node,
+    digest: &[Option<String>],
+) -> Result<Vec<(u8, Vec<String>)>, usize> {
+    node.inputs
+        .iter()
+        .zip(node.kind.ports())
+        .map(|(ups, port)| {
+            let ds = ups
+                .iter()
+                .map(|&u| digest[u].clone().ok_or(u))
+                .collect::<Result<Vec<_>, _>>()?;
+            Ok((port.mode.tag(), ds))
+        })
+        .collect()
+}
+
 /// One row of `wavedb plan`.
 #[derive(Debug, Clone, Serialize)]
 pub struct PlanRow {
@@ -627,18 +613,7 @@ pub fn plan(graph: &Graph, store: &Store, targets: &[usize]) -> Vec<PlanRow> {
     let mut rows = Vec::new();
     for &i in &order {
         let node = &graph.nodes[i];
-        let mut inputs = Vec::new();
-        let mut missing = None;
-        for (p, ups) in node.inputs.iter().enumerate() {
-            let mut ds = Vec::new();
-            for &u in ups {
-                match &digest[u] {
-                    Some(d) => ds.push(d.clone()),
-                    None => missing = missing.or(Some(u)),
-                }
-            }
-            inputs.push((node.kind.ports()[p].mode.tag(), ds));
-        }
+        let found = input_digests(node, &digest);
         let row = |key: Option<String>, status: &str, reason: String| PlanRow {
             id: node.meta.id.clone(),
             stage: node.meta.stage.clone(),
@@ -647,14 +622,17 @@ pub fn plan(graph: &Graph, store: &Store, targets: &[usize]) -> Vec<PlanRow> {
             status: status.into(),
             reason,
         };
-        if let Some(u) = missing {
-            rows.push(row(
-                None,
-                "run",
-                format!("input {} will be computed", graph.nodes[u].meta.id),
-            ));
-            continue;
-        }
+        let inputs = match found {
+            Ok(inputs) => inputs,
+            Err(u) => {
+                rows.push(row(
+                    None,
+                    "run",
+                    format!("input {} will be computed", graph.nodes[u].meta.id),
+                ));
+                continue;
+            }
+        };
         let key = node_key(node.kind.name(), node.kind.version(), &node.params, &inputs);
         match store.lookup(&key) {
             Some(e) if !e.stored || store.has_blob(&e.digest) => {
