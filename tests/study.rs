@@ -144,8 +144,9 @@ fn a_metric_for_another_kind_is_refused_before_anything_runs() {
 }
 
 #[test]
-fn a_sweep_that_is_not_a_resolution_fails_the_compare_node_only() {
-    // Spacing zipped with viscosity: the variants differ in `l0+viscosity`, not a number.
+fn a_sweep_that_is_not_a_resolution_is_refused_before_anything_runs() {
+    // Spacing zipped with viscosity: the variants differ in `z`, a pair of values and not a
+    // number.
     let zipped = STUDY.replace(
         "l0 = { sweep = [0.02, 0.014], role = \"variant\" }",
         "l0 = { sweep = [0.02, 0.014], role = \"variant\", zip = \"z\" }\nviscosity = { sweep = [1e-6, 2e-6], zip = \"z\" }",
@@ -153,12 +154,21 @@ fn a_sweep_that_is_not_a_resolution_fails_the_compare_node_only() {
     assert_ne!(zipped, STUDY);
     let env = Env::new(&zipped);
     let o = env.wavedb(&["run", "p.toml", "--json"]);
-    assert_eq!(o.status.code(), Some(1));
-    let nodes = common::parse_nodes(&o.stdout);
-    let status = |id: &str| nodes.iter().find(|n| n.id == id).unwrap().status.clone();
-    assert_eq!(status("heights"), "failed");
-    assert_eq!(status("section"), "failed");
-    assert_eq!(status("dambreak_front"), "ran");
+    assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("not a number"), "{err}");
+    assert!(err.contains("p.toml:"), "{err}");
+    assert!(
+        err.contains("stages.heights.inputs") || err.contains("stages.section.inputs"),
+        "{err}"
+    );
+    assert!(err.contains("`z`") && err.contains("not a number"), "{err}");
+    assert!(
+        o.stdout.is_empty(),
+        "nothing ran: {}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    assert!(
+        !env.dir.path().join("cache").exists(),
+        "a refused pipeline touched the cache"
+    );
 }

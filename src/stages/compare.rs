@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use super::facts::{Conflict, PlanCtx, SceneFacts, agreed};
 use super::{Artifact, Ctx, Facts, Kind, Output, Port, PortMode, StageError, params_of, typed};
+use crate::engine::NodeMeta;
 use crate::params::{Invalid, check_range};
 use crate::render::{Chart, Series, Style, line_chart};
 use crate::study::compare::{self, Experiment, FrontSettings};
@@ -203,6 +204,26 @@ fn martin_moyce_fits(p: &CompareParams, s: &SceneFacts) -> Result<(), Conflict> 
     Ok(())
 }
 
+/// The variants must be told apart by numbers, with a finest one among them: the rule
+/// [`table::parameters`] and [`table::finest`] apply when the node runs, checked on the
+/// variants' sweep coordinates, which the plan knows.
+fn resolution_sweep(variants: &[&NodeMeta]) -> Result<(), Conflict> {
+    if variants.is_empty() {
+        return Ok(());
+    }
+    let coords: Vec<Vec<(String, String)>> = variants.iter().map(|m| m.coords.clone()).collect();
+    let refuse = |e: CompareError| {
+        Conflict::new(
+            "inputs",
+            format!("cannot compare the nodes of `{}`: {e}", variants[0].stage),
+            vec![],
+        )
+    };
+    let (parameters, values) = table::parameters(&coords).map_err(refuse)?;
+    table::finest(&values).ok_or_else(|| refuse(CompareError::NoFinest(parameters.join(", "))))?;
+    Ok(())
+}
+
 /// The `compare` kind.
 pub struct Compare;
 
@@ -246,19 +267,21 @@ impl Kind for Compare {
         }
     }
     /// Checks the parameters against every variant's scene and grid, by the rules the node
-    /// applies when it runs: the variants' frames agree (`front`, `section`), their member
+    /// applies when it runs: the variants differ in numbers with a finest variant among them
+    /// (a resolution sweep), the variants' frames agree (`front`, `section`), their member
     /// counts agree (`heights`), the section lies on every grid (`section`), the `level` lies
     /// below the tank's walls (`front`); with the Martin & Moyce experiment, the simulations ran with this `gravity`, on a dry bed (below
     /// `level`), with a column twice as tall as wide, for at least `t_max`.
     fn facts(
         &self,
-        _ctx: &PlanCtx,
+        ctx: &PlanCtx,
         params: &serde_json::Value,
         inputs: &[Vec<&Facts>],
     ) -> Result<Facts, Conflict> {
         let Ok(p) = params_of::<CompareParams>(params) else {
             return Ok(Facts::default());
         };
+        resolution_sweep(&ctx.inputs[0])?;
         let variants = &inputs[0];
         if p.metric != Metric::Heights {
             agreed(
