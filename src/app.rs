@@ -53,10 +53,16 @@ pub struct Common {
     pub cache_dir: PathBuf,
 }
 
-/// Loads the pipeline and expands its graph.
+/// Loads the pipeline and expands its graph, for nodes that run on this machine.
 pub fn load(c: &Common) -> Result<Graph, AppError> {
     let p = Pipeline::load(&c.pipeline, &c.sets)?;
     Ok(Graph::build(p)?)
+}
+
+/// [`load`] for nodes that run elsewhere, on machines whose memory is not known here.
+pub fn load_for_cluster(c: &Common) -> Result<Graph, AppError> {
+    let p = Pipeline::load(&c.pipeline, &c.sets)?;
+    Ok(Graph::build_for(p, None)?)
 }
 
 /// The nodes of the target stages (default: every sink).

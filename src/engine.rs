@@ -68,8 +68,15 @@ pub struct Graph {
 
 impl Graph {
     /// Expands and validates every node of `pipeline`. Every parameter of every variant is
-    /// checked here, before anything runs.
+    /// checked here, before anything runs; nodes are to run on this machine, so none may need
+    /// more than its memory ([`facts::machine_memory`]).
     pub fn build(pipeline: Pipeline) -> Result<Graph, ConfigError> {
+        Graph::build_for(pipeline, crate::stages::facts::machine_memory())
+    }
+
+    /// [`Graph::build`] for nodes that run on machines with `memory` bytes each; `None` where
+    /// that is not known here (a cluster's nodes, which check their own when they run).
+    pub fn build_for(pipeline: Pipeline, memory: Option<f64>) -> Result<Graph, ConfigError> {
         let mut axes: Vec<Axis> = Vec::new();
         let mut nodes: Vec<Node> = Vec::new();
         let mut by_stage: BTreeMap<String, Vec<usize>> = BTreeMap::new();
@@ -259,6 +266,7 @@ impl Graph {
                     .collect();
                 let ctx = PlanCtx {
                     node: &n.meta,
+                    memory,
                     inputs: n
                         .inputs
                         .iter()

@@ -346,7 +346,8 @@ pub fn submit(
     opts: &SubmitOptions,
     sched: &mut dyn Scheduler,
 ) -> Result<SubmitReport, AppError> {
-    let g = app::load(c)?;
+    // The jobs' machines are not this one: each job checks its node against its own memory.
+    let g = app::load_for_cluster(c)?;
     let tg = app::targets(&g, &opts.targets)?;
     let store = Store::open(&c.cache_dir)?;
     // The queue before the cache: a job that finishes in between is then seen as cached, not

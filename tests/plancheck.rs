@@ -6,6 +6,10 @@
 //! `wavedb plan`, `run` and `submit` must each refuse such a file with exit code 2 before
 //! anything runs, naming the file, the line and the key, and write nothing: no cache, no
 //! output directory, and an existing cache and output stay byte for byte as they were.
+//!
+//! A file whose header says `# submit: accepted` conflicts with this machine's memory, not
+//! with another stage: `submit` accepts it, since its jobs run on other machines, which check
+//! their own memory when each job starts.
 
 mod common;
 
@@ -21,6 +25,8 @@ struct Case {
     key: String,
     says: String,
     line: usize,
+    /// `submit` accepts the file (a check against this machine's memory).
+    submit_accepted: bool,
 }
 
 fn cases() -> Vec<Case> {
@@ -49,6 +55,7 @@ fn cases() -> Vec<Case> {
                 .collect();
             assert_eq!(marked.len(), 1, "{}: mark one line", p.display());
             Case {
+                submit_accepted: text.lines().any(|l| l == "# submit: accepted"),
                 name: p.file_name().unwrap().to_string_lossy().into_owned(),
                 key: header("key"),
                 says: header("says"),
@@ -71,6 +78,16 @@ fn commands(file: &str) -> Vec<Vec<String>> {
     ]
 }
 
+impl Case {
+    /// The [`commands`] that must refuse the case, run on `file`.
+    fn refusing(&self, file: &str) -> Vec<Vec<String>> {
+        commands(file)
+            .into_iter()
+            .filter(|a| !(self.submit_accepted && a[0] == "submit"))
+            .collect()
+    }
+}
+
 /// Every file, every command: exit code 2, a message naming `file:line:`, the key and the
 /// phrase; nothing created in the working directory but the file itself.
 #[test]
@@ -80,7 +97,15 @@ fn every_conflict_is_refused_at_plan_time() {
     for c in &cases {
         let env = Env::new("");
         std::fs::write(env.dir.path().join(&c.name), &c.text).unwrap();
-        for args in commands(&c.name) {
+        if c.submit_accepted {
+            let args = ["submit", &c.name, "--scheduler", "slurm", "--dry-run"];
+            let out = env.wavedb(&args);
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(0), "{} {args:?}: {err}", c.name);
+            // It opens the cache to see what is done; nothing else is written.
+            std::fs::remove_dir_all(env.dir.path().join("cache")).unwrap();
+        }
+        for args in c.refusing(&c.name) {
             let args: Vec<&str> = args.iter().map(String::as_str).collect();
             let out = env.wavedb(&args);
             let err = String::from_utf8_lossy(&out.stderr);
@@ -145,7 +170,7 @@ fn a_refused_pipeline_leaves_an_existing_cache_and_output_untouched() {
             "output = \"out/tiny\"",
         );
         std::fs::write(env.dir.path().join("p.toml"), &text).unwrap();
-        for args in commands("p.toml") {
+        for args in c.refusing("p.toml") {
             let args: Vec<&str> = args.iter().map(String::as_str).collect();
             let out = env.wavedb(&args);
             assert_eq!(out.status.code(), Some(2), "{} {args:?}", c.name);

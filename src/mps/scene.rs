@@ -311,6 +311,11 @@ impl Solver {
 }
 
 impl Scene {
+    /// Number of fluid particles the scene starts with: the fluid sites of its lattice.
+    pub fn fluid_particles(&self) -> usize {
+        super::setup::fluid_count(self)
+    }
+
     /// Checks every value's range and the scene's consistency (fluid inside the tank, at least
     /// one fluid particle, bounded particle count). Key paths are relative to the stage table.
     pub fn validate(&self) -> Result<(), Invalid> {

@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use super::facts::{Conflict, GridFacts, PlanCtx, agreed};
+use super::facts::{Conflict, GridFacts, PlanCtx, agreed, fits_memory};
 use super::{
     Artifact, Ctx, Facts, Kind, NoParams, Output, Port, PortMode, StageError, params_of, typed,
 };
@@ -80,6 +80,17 @@ impl Kind for Grid {
                 vec![scene.source("tank"), scene.source("l0")],
             ));
         }
+        fits_memory(
+            (grid.len() * scene.frames * 4) as f64,
+            ctx.memory,
+            "cell",
+            &format!(
+                "the density of {} × {} samples (4 bytes each) over {} frames",
+                grid.nx, grid.ny, scene.frames
+            ),
+            "set a larger cell (the samples are cell × l0 apart), or store fewer frames",
+            vec![scene.source("l0"), scene.source("frames")],
+        )?;
         Ok(Facts {
             scene: Some(scene.clone()),
             grid: Some(GridFacts {
@@ -260,12 +271,30 @@ impl Kind for Features {
     /// builder would when the node runs.
     fn facts(
         &self,
-        _ctx: &PlanCtx,
+        ctx: &PlanCtx,
         _params: &serde_json::Value,
         inputs: &[Vec<&Facts>],
     ) -> Result<Facts, Conflict> {
         let members = &inputs[0];
         let grid = members_agree(members)?;
+        // The database is built from every member's density at once.
+        if let (Some(g), Some(scene)) = (grid, members.first().and_then(|f| f.scene.as_ref())) {
+            fits_memory(
+                (members.len() * g.grid.len() * scene.frames * 4) as f64,
+                ctx.memory,
+                "inputs",
+                &format!(
+                    "the densities of {} members, each {} × {} samples (4 bytes each) over {} \
+                     frames",
+                    members.len(),
+                    g.grid.nx,
+                    g.grid.ny,
+                    scene.frames
+                ),
+                "set a larger grid cell, store fewer frames, or sweep fewer members",
+                vec![g.source(), scene.source("frames")],
+            )?;
+        }
         Ok(Facts {
             scene: members.first().and_then(|f| f.scene.clone()),
             grid: grid.cloned(),

@@ -144,10 +144,53 @@ impl Conflict {
     }
 }
 
+/// Bytes of physical memory of this machine (`MemTotal` in `/proc/meminfo`), read once; `None`
+/// where that is unknown, and then no node is refused for its size.
+pub fn machine_memory() -> Option<f64> {
+    static MEMORY: std::sync::OnceLock<Option<f64>> = std::sync::OnceLock::new();
+    *MEMORY.get_or_init(|| {
+        let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+        let line = text.lines().find(|l| l.starts_with("MemTotal:"))?;
+        let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+        Some(kib * 1024.0)
+    })
+}
+
+/// Refuses a node that must hold at least `need` bytes at once (`what` says of what) on a
+/// machine with `memory` bytes: it could not finish (the kernel would end the process while
+/// it runs, after the nodes before it may have taken hours). `advice` says what to change.
+/// The estimate is a lower bound, so nothing that could fit is refused; `memory = None`
+/// refuses nothing.
+pub fn fits_memory(
+    need: f64,
+    memory: Option<f64>,
+    path: &str,
+    what: &str,
+    advice: &str,
+    upstream: Vec<Source>,
+) -> Result<(), Conflict> {
+    match memory {
+        Some(m) if need > m => Err(Conflict::new(
+            path,
+            format!(
+                "{what} would hold at least {:.1} GB in memory at once, more than this machine \
+                 has ({:.1} GB): {advice}",
+                need / 1e9,
+                m / 1e9
+            ),
+            upstream,
+        )),
+        _ => Ok(()),
+    }
+}
+
 /// What a kind sees of the node it derives facts for.
 pub struct PlanCtx<'a> {
     /// The node.
     pub node: &'a NodeMeta,
+    /// Memory of the machine the node will run on, bytes, for [`fits_memory`]; `None` where
+    /// that is not known when planning.
+    pub memory: Option<f64>,
     /// The upstream nodes per port.
     pub inputs: Vec<Vec<&'a NodeMeta>>,
 }
@@ -200,5 +243,43 @@ mod tests {
         assert_eq!(r, Ok(Some(1)));
         let r = agreed(&refs[..1], |f| f.members.as_ref(), |a, b| a == b);
         assert_eq!(r, Ok(None));
+    }
+
+    #[test]
+    fn a_node_is_refused_only_when_it_cannot_fit_in_memory() {
+        let up = vec![Source {
+            node: "wave".into(),
+            key: "stages.wave.frames".into(),
+        }];
+        let fits = |need: f64, memory: Option<f64>| {
+            fits_memory(
+                need,
+                memory,
+                "cell",
+                "the grid",
+                "use a larger cell",
+                up.clone(),
+            )
+        };
+        assert_eq!(fits(8e9, Some(16e9)), Ok(()));
+        assert_eq!(fits(16e9, Some(16e9)), Ok(()));
+        // Unknown memory refuses nothing.
+        assert_eq!(fits(1e15, None), Ok(()));
+        let c = fits(20e9, Some(16e9)).unwrap_err();
+        assert_eq!(c.path, "cell");
+        assert_eq!(c.upstream, up);
+        assert_eq!(
+            c.message,
+            "the grid would hold at least 20.0 GB in memory at once, more than this machine \
+             has (16.0 GB): use a larger cell"
+        );
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn this_machines_memory_is_read() {
+        let m = machine_memory().expect("/proc/meminfo gives MemTotal");
+        // Between 256 MB and 64 TB: a real machine's, in bytes rather than KiB.
+        assert!(m > 256e6 && m < 64e12, "{m}");
     }
 }

@@ -2,7 +2,7 @@
 
 use std::sync::Arc;
 
-use super::facts::SceneFacts;
+use super::facts::{SceneFacts, fits_memory};
 use super::{
     Artifact, Conflict, Ctx, Facts, Kind, Output, PlanCtx, Port, StageError, params_of, typed,
 };
@@ -39,6 +39,18 @@ impl Kind for Simulate {
         let Ok(scene) = params_of::<Scene>(params) else {
             return Ok(Facts::default());
         };
+        // The output holds every stored frame of the fluid: x, y, vx, vy and p in f32.
+        let (fluid, frames) = (scene.fluid_particles(), scene.frames as usize + 1);
+        fits_memory(
+            (fluid * frames * 20) as f64,
+            ctx.memory,
+            "frames",
+            &format!(
+                "the {frames} stored frames of {fluid} fluid particles (20 bytes each a frame)"
+            ),
+            "store fewer frames, or use a larger l0 or less water",
+            vec![],
+        )?;
         Ok(Facts {
             scene: Some(scene_facts(ctx, &scene)),
             ..Facts::default()
@@ -156,6 +168,7 @@ mod tests {
         };
         let ctx = PlanCtx {
             node: &meta,
+            memory: None,
             inputs: vec![],
         };
         for (len, hei, l0) in [(0.3, 0.12, 0.02), (0.307, 0.113, 0.02), (0.13, 0.125, 0.03)] {

@@ -69,11 +69,15 @@ fn facts(k: &str, toml: &str, inputs: &[Vec<Facts>]) -> Result<Facts, Conflict> 
     let node = meta(k);
     let ctx = PlanCtx {
         node: &node,
+        memory: Some(MEMORY),
         inputs: metas.iter().map(|p| p.iter().collect()).collect(),
     };
     let refs: Vec<Vec<&Facts>> = inputs.iter().map(|p| p.iter().collect()).collect();
     kind.facts(&ctx, &params, &refs)
 }
+
+/// Memory of the machine these checks plan for, bytes.
+const MEMORY: f64 = 16e9;
 
 fn keys(c: &Conflict) -> Vec<&str> {
     c.upstream.iter().map(|s| s.key.as_str()).collect()
@@ -106,6 +110,56 @@ fn grid_refuses_a_cell_too_coarse_for_the_tank() {
         facts("grid", "cell = 20.0", &[vec![Facts::default()]]),
         Ok(Facts::default())
     );
+}
+
+#[test]
+fn nodes_that_cannot_fit_in_memory_are_refused() {
+    // The tiny scene's grid at cell 0.05 (0.001 m): 601 × 301 samples, 4 bytes each, so
+    // 0.72 MB a frame: 8001 frames are 5.8 GB a member, 100001 frames 72 GB.
+    let frames = |n: usize| {
+        let mut s = scene("simulate");
+        s.frames = n;
+        s
+    };
+    let with = |n: usize| Facts {
+        scene: Some(frames(n)),
+        ..Facts::default()
+    };
+    assert!(facts("grid", "cell = 0.05", &[vec![with(8001)]]).is_ok());
+    let c = facts("grid", "cell = 0.05", &[vec![with(100_001)]]).unwrap_err();
+    assert_eq!(c.path, "cell");
+    assert!(
+        c.message.starts_with(
+            "the density of 601 × 301 samples (4 bytes each) over 100001 frames \
+                 would hold at least 72.4 GB"
+        ),
+        "{}",
+        c.message
+    );
+    assert_eq!(keys(&c), ["stages.simulate.l0", "stages.simulate.frames"]);
+    // The database holds every member's density: two fit in 16 GB, three do not.
+    let member = || db(frames(8001), 0.05);
+    assert!(facts("features", "", &[vec![member(), member()]]).is_ok());
+    let c = facts("features", "", &[vec![member(), member(), member()]]).unwrap_err();
+    assert_eq!(c.path, "inputs");
+    assert!(
+        c.message.contains("3 members") && c.message.contains("17.4 GB"),
+        "{}",
+        c.message
+    );
+    // A simulation stores its fluid in every frame: 0.12 × 0.14 m at l0 = 0.02 is 42
+    // particles, 20 bytes each a frame; 100000 frames are 84 MB, but at l0 = 0.0005 (67,200
+    // particles) 134 GB.
+    let sim = |l0: f64| {
+        format!(
+            "l0 = {l0}\nframes = 100000\nduration = 1.0\ntank = {{ length = 0.6, height = 0.3 }}\n\
+             column = {{ width = 0.12, height = 0.14 }}\nstill_water = {{ depth = 0.0 }}"
+        )
+    };
+    assert!(facts("simulate", &sim(0.02), &[]).is_ok());
+    let c = facts("simulate", &sim(0.0005), &[]).unwrap_err();
+    assert_eq!(c.path, "frames");
+    assert!(c.message.contains("67200 fluid particles"), "{}", c.message);
 }
 
 #[test]
