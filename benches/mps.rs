@@ -6,7 +6,9 @@
 //! cache-capacity step from asymptotic growth, and `MPS_TABLE_MIN=32e3` drops the smaller
 //! sizes), both PCG preconditioners (`MPS_TABLE_PC=jacobi` or `multigrid` for one), 1 and 2
 //! threads (`MPS_TABLE_THREADS=1` or `2` for one; a rayon pool per run), the run with the median
-//! time per step among `MPS_TABLE_RUNS` runs (default 3): particle-steps per second, time per
+//! time per step among `MPS_TABLE_RUNS` rounds (default 3; a round runs every configuration
+//! once, sizes in turn, and each growth exponent is the median of those taken within a round,
+//! which cancels a slow drift of a shared machine's speed): particle-steps per second, time per
 //! step and per phase (the multigrid setup is part of the solve and also shown alone), CG
 //! iterations per step, multigrid levels and working memory per particle, then the growth of
 //! the cost per step with N. Steady-state figures: each configuration runs `WARM` steps and
@@ -93,47 +95,47 @@ fn run(s: &Scene, threads: usize) -> Timings {
         .install(|| simulate_with_timings(s, &|_| {}).unwrap().1)
 }
 
-/// The run with the median time per step (its phases then add up to its total).
-fn measure(pc: Preconditioner, l0: f64, measured: f64, threads: usize, runs: usize) -> Row {
+/// One run of a configuration: the difference of a `WARM`-step run and a `WARM + measured` one.
+fn measure(pc: Preconditioner, l0: f64, measured: f64, threads: usize) -> Row {
     let (short, long) = (
         scene_with(l0, WARM, pc),
         scene_with(l0, WARM + measured, pc),
     );
-    let mut rows: Vec<Row> = (0..runs)
-        .map(|_| {
-            let a = run(&short, threads);
-            let b = run(&long, threads);
-            let steps = (b.steps - a.steps) as f64;
-            let d = |x: f64, y: f64| (y - x) / steps;
-            let search = d(a.neighbour_search, b.neighbour_search);
-            let explicit = d(a.explicit, b.explicit);
-            let assembly = d(a.ppe_assembly, b.ppe_assembly);
-            let solve = d(a.solve, b.solve);
-            let setup = d(a.preconditioner_setup, b.preconditioner_setup);
-            let update = d(a.update, b.update);
-            let step_s = search + explicit + assembly + solve + update + d(a.output, b.output);
-            let ps = (b.particle_steps - a.particle_steps) as f64;
-            Row {
-                pc,
-                particles: b.particles,
-                threads,
-                steps,
-                step_s,
-                search,
-                explicit,
-                assembly,
-                solve,
-                setup,
-                update,
-                cg: (b.cg_iterations - a.cg_iterations) as f64 / steps,
-                levels: b.multigrid_levels,
-                bytes: b.working_bytes as f64 / b.particles as f64,
-                rate: ps / (step_s * steps),
-            }
-        })
-        .collect();
-    rows.sort_by(|x, y| x.step_s.total_cmp(&y.step_s));
-    rows.swap_remove(rows.len() / 2)
+    let a = run(&short, threads);
+    let b = run(&long, threads);
+    let steps = (b.steps - a.steps) as f64;
+    let d = |x: f64, y: f64| (y - x) / steps;
+    let search = d(a.neighbour_search, b.neighbour_search);
+    let explicit = d(a.explicit, b.explicit);
+    let assembly = d(a.ppe_assembly, b.ppe_assembly);
+    let solve = d(a.solve, b.solve);
+    let setup = d(a.preconditioner_setup, b.preconditioner_setup);
+    let update = d(a.update, b.update);
+    let step_s = search + explicit + assembly + solve + update + d(a.output, b.output);
+    let ps = (b.particle_steps - a.particle_steps) as f64;
+    Row {
+        pc,
+        particles: b.particles,
+        threads,
+        steps,
+        step_s,
+        search,
+        explicit,
+        assembly,
+        solve,
+        setup,
+        update,
+        cg: (b.cg_iterations - a.cg_iterations) as f64 / steps,
+        levels: b.multigrid_levels,
+        bytes: b.working_bytes as f64 / b.particles as f64,
+        rate: ps / (step_s * steps),
+    }
+}
+
+/// Median of `xs` (the upper one of an even count).
+fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    xs[xs.len() / 2]
 }
 
 fn load() -> String {
@@ -149,7 +151,7 @@ fn table() {
         .unwrap_or(3)
         .max(1);
     println!(
-        "MPS throughput, default scene, steps {WARM}..{} ({} from 128k on; median of {runs} runs); \
+        "MPS throughput, default scene, steps {WARM}..{} ({} from 128k on; median of {runs} rounds); \
          load average before: {}",
         WARM + measured(0.0),
         WARM + measured(1e6),
@@ -180,73 +182,98 @@ fn table() {
         .iter()
         .flat_map(|&p| threads.iter().map(move |&t| (p, t)))
         .collect();
-    let mut rows = Vec::new();
-    for n in [2e3, 8e3, 32e3, 128e3, 512e3]
+    // Every round measures every configuration once, sizes in turn, so that a drift of the
+    // shared host's speed over the minutes a table takes touches all sizes alike; the growth
+    // exponents below are taken within each round and their median reported.
+    let cells: Vec<(f64, Preconditioner, usize)> = [2e3, 8e3, 32e3, 128e3, 512e3]
         .into_iter()
         .filter(|&n| n >= min && n <= max)
-    {
-        let l0 = spacing_for(n);
-        for &(pc, threads) in &configs {
-            let r = measure(pc, l0, measured(n), threads, runs);
-            let pct = |x: f64| format!("{:.0}%", 100.0 * x / r.step_s);
-            let name = match r.pc {
-                Preconditioner::Jacobi => "jacobi",
-                Preconditioner::Multigrid => "multigrid",
-            };
-            println!(
-                "| {name} | {} | {} | {:.2} M | {:.2} | {} | {} | {} | {} ({}) | {} | {:.1} | {} | \
-                 {:.0} |",
-                r.particles,
-                r.threads,
-                r.rate / 1e6,
-                r.step_s * 1e3,
-                pct(r.search),
-                pct(r.explicit),
-                pct(r.assembly),
-                pct(r.solve),
-                pct(r.setup),
-                pct(r.update),
-                r.cg,
-                r.levels,
-                r.bytes
-            );
+        .flat_map(|n| configs.iter().map(move |&(p, t)| (n, p, t)))
+        .collect();
+    let mut samples: Vec<Vec<Row>> = cells.iter().map(|_| Vec::new()).collect();
+    for round in 0..runs {
+        eprintln!("round {} of {runs}", round + 1);
+        for (k, &(n, pc, threads)) in cells.iter().enumerate() {
+            let r = measure(pc, spacing_for(n), measured(n), threads);
             assert!(r.steps >= measured(n) - 1.0, "{} steps measured", r.steps);
-            rows.push(r);
+            samples[k].push(r);
         }
+    }
+    for runs in &samples {
+        // The run with the median time per step, so that its phases add up to its total.
+        let step = median(runs.iter().map(|r| r.step_s).collect());
+        let r = runs
+            .iter()
+            .find(|r| r.step_s == step)
+            .expect("the median is a sample");
+        let pct = |x: f64| format!("{:.0}%", 100.0 * x / r.step_s);
+        let name = match r.pc {
+            Preconditioner::Jacobi => "jacobi",
+            Preconditioner::Multigrid => "multigrid",
+        };
+        println!(
+            "| {name} | {} | {} | {:.2} M | {:.2} | {} | {} | {} | {} ({}) | {} | {:.1} | {} | \
+             {:.0} |",
+            r.particles,
+            r.threads,
+            r.rate / 1e6,
+            r.step_s * 1e3,
+            pct(r.search),
+            pct(r.explicit),
+            pct(r.assembly),
+            pct(r.solve),
+            pct(r.setup),
+            pct(r.update),
+            r.cg,
+            r.levels,
+            r.bytes
+        );
     }
     println!("load average after: {}", load());
     println!(
-        "growth of the time per step with N (exponent p of N^p between sizes; N log N ≈ 1.1):"
+        "growth of the time per step with N (exponent p of N^p between sizes, median over the \
+         rounds (range); N log N ≈ 1.1):"
     );
     for &(pc, threads) in &configs {
-        let t: Vec<&Row> = rows
+        let t: Vec<&Vec<Row>> = cells
             .iter()
-            .filter(|r| r.threads == threads && r.pc == pc)
+            .zip(&samples)
+            .filter(|((_, p, th), _)| *th == threads && *p == pc)
+            .map(|(_, s)| s)
             .collect();
         if t.len() < 2 {
             continue;
         }
+        let exponent = |a: &Row, b: &Row| {
+            (b.step_s / a.step_s).ln() / (b.particles as f64 / a.particles as f64).ln()
+        };
         let exps: Vec<String> = t
             .windows(2)
             .map(|w| {
-                let p = (w[1].step_s / w[0].step_s).ln()
-                    / (w[1].particles as f64 / w[0].particles as f64).ln();
-                format!("{p:.2}")
+                let e: Vec<f64> = w[0].iter().zip(w[1]).map(|(a, b)| exponent(a, b)).collect();
+                let (lo, hi) = (
+                    e.iter().copied().fold(f64::INFINITY, f64::min),
+                    e.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                );
+                format!("{:.2} ({lo:.2}–{hi:.2})", median(e.clone()))
             })
             .collect();
-        let (first, last) = (t[0], t[t.len() - 1]);
-        let per_ps = |r: &Row| r.step_s / r.particles as f64;
+        let (first, last) = (&t[0][0], &t[t.len() - 1][0]);
+        let per_ps =
+            |s: &Vec<Row>| median(s.iter().map(|r| r.step_s).collect()) / s[0].particles as f64;
+        let (p0, p1) = (per_ps(t[0]), per_ps(t[t.len() - 1]));
+        let cg = |s: &Vec<Row>| median(s.iter().map(|r| r.cg).collect());
         let nlogn = (last.particles as f64).ln() / (first.particles as f64).ln();
         println!(
             "  {pc:?}, {threads} thread(s): {}; cost per particle-step {:.0} → {:.0} ns ({:.2}×; \
              log N grows {:.2}×); CG it/step {:.1} → {:.1}",
             exps.join(", "),
-            per_ps(first) * 1e9,
-            per_ps(last) * 1e9,
-            per_ps(last) / per_ps(first),
+            p0 * 1e9,
+            p1 * 1e9,
+            p1 / p0,
             nlogn,
-            first.cg,
-            last.cg
+            cg(t[0]),
+            cg(t[t.len() - 1])
         );
     }
 }
