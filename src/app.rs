@@ -10,6 +10,7 @@ use crate::cache::{CacheError, Store};
 use crate::engine::Graph;
 use crate::engine::exec::{self, Options, RunReport, Status};
 use crate::pipeline::{ConfigError, Pipeline};
+use crate::stages::facts::MemoryLimit;
 
 /// A command's failure.
 #[derive(Debug, thiserror::Error)]
@@ -59,10 +60,20 @@ pub fn load(c: &Common) -> Result<Graph, AppError> {
     Ok(Graph::build(p)?)
 }
 
-/// [`load`] for nodes that run elsewhere, on machines whose memory is not known here.
-pub fn load_for_cluster(c: &Common) -> Result<Graph, AppError> {
+/// [`load`] for nodes that run as cluster jobs, each allowed the memory its stage's job asks
+/// for (`memory(stage)`).
+pub fn load_for_jobs(
+    c: &Common,
+    memory: impl Fn(&Pipeline, &str) -> Result<Option<MemoryLimit>, ConfigError>,
+) -> Result<Graph, AppError> {
     let p = Pipeline::load(&c.pipeline, &c.sets)?;
-    Ok(Graph::build_for(p, None)?)
+    let mut limits = std::collections::BTreeMap::new();
+    for s in &p.stages {
+        limits.insert(s.name.clone(), memory(&p, &s.name)?);
+    }
+    Ok(Graph::build_for(p, &|stage| {
+        limits.get(stage).cloned().flatten()
+    })?)
 }
 
 /// The nodes of the target stages (default: every sink).

@@ -21,6 +21,7 @@ pub mod key;
 use std::collections::BTreeMap;
 
 use crate::pipeline::{Axis, ConfigError, Pipeline, Role, path_string, set_at};
+use crate::stages::facts::MemoryLimit;
 use crate::stages::{self, Conflict, Facts, Kind, PlanCtx, PortMode};
 
 /// What a node is, for kinds and reports.
@@ -69,14 +70,17 @@ pub struct Graph {
 impl Graph {
     /// Expands and validates every node of `pipeline`. Every parameter of every variant is
     /// checked here, before anything runs; nodes are to run on this machine, so none may need
-    /// more than its memory ([`facts::machine_memory`]).
+    /// more than its memory.
     pub fn build(pipeline: Pipeline) -> Result<Graph, ConfigError> {
-        Graph::build_for(pipeline, crate::stages::facts::machine_memory())
+        let here = MemoryLimit::this_machine();
+        Graph::build_for(pipeline, &|_| here.clone())
     }
 
-    /// [`Graph::build`] for nodes that run on machines with `memory` bytes each; `None` where
-    /// that is not known here (a cluster's nodes, which check their own when they run).
-    pub fn build_for(pipeline: Pipeline, memory: Option<f64>) -> Result<Graph, ConfigError> {
+    /// [`Graph::build`] for nodes that may use `memory(stage)` each (a cluster job's request).
+    pub fn build_for(
+        pipeline: Pipeline,
+        memory: &dyn Fn(&str) -> Option<MemoryLimit>,
+    ) -> Result<Graph, ConfigError> {
         let mut axes: Vec<Axis> = Vec::new();
         let mut nodes: Vec<Node> = Vec::new();
         let mut by_stage: BTreeMap<String, Vec<usize>> = BTreeMap::new();
@@ -266,7 +270,7 @@ impl Graph {
                     .collect();
                 let ctx = PlanCtx {
                     node: &n.meta,
-                    memory,
+                    memory: memory(&stage.name),
                     inputs: n
                         .inputs
                         .iter()

@@ -39,6 +39,7 @@ use crate::cache::Store;
 use crate::engine::key::{KEY_FORMAT, hash_value};
 use crate::engine::{Graph, exec, sanitize};
 use crate::pipeline::{ConfigError, Pipeline, StageDef};
+use crate::stages::facts::{MemoryLimit, Source};
 
 /// Seconds a task waits for its inputs to appear in the cache. A shared file system may show
 /// a file written on another host only after its attribute cache expires (NFS: up to a minute
@@ -134,6 +135,19 @@ fn memory(v: &toml::Value) -> Option<String> {
         }
         _ => None,
     }
+}
+
+/// Bytes of a memory size as [`memory`] writes it (`512M`, `4G`; Slurm's units are powers of
+/// 1024).
+fn memory_bytes(s: &str) -> f64 {
+    let (num, unit) = s.split_at(s.len() - 1);
+    let scale = match unit {
+        "K" => 1024f64,
+        "M" => 1024f64.powi(2),
+        "G" => 1024f64.powi(3),
+        _ => 1024f64.powi(4),
+    };
+    num.parse::<f64>().unwrap_or(0.0) * scale
 }
 
 /// Accepts Slurm's time formats: `M`, `M:S`, `H:M:S`, `D-H`, `D-H:M`, `D-H:M:S`.
@@ -346,8 +360,18 @@ pub fn submit(
     opts: &SubmitOptions,
     sched: &mut dyn Scheduler,
 ) -> Result<SubmitReport, AppError> {
-    // The jobs' machines are not this one: each job checks its node against its own memory.
-    let g = app::load_for_cluster(c)?;
+    // A job may use the memory it asks for, not this machine's.
+    let g = app::load_for_jobs(c, |p, stage| {
+        let def = p.stage(stage).expect("a stage of the pipeline");
+        let r = stage_resources(p, def)?;
+        Ok(Some(MemoryLimit {
+            bytes: memory_bytes(&r.memory),
+            request: Some(Source {
+                node: stage.to_string(),
+                key: format!("stages.{stage}.resources.memory"),
+            }),
+        }))
+    })?;
     let tg = app::targets(&g, &opts.targets)?;
     let store = Store::open(&c.cache_dir)?;
     // The queue before the cache: a job that finishes in between is then seen as cached, not
@@ -768,6 +792,18 @@ mod tests {
         assert!(f.script.contains(
             "#SBATCH --dependency=afterok:<job of grid[column_height=0.1]>:<job of grid[column_height=0.14]>\n"
         ));
+    }
+
+    #[test]
+    fn memory_requests_are_read_in_slurms_units() {
+        let v = |t: &str| memory(&t.parse::<toml::Table>().unwrap()["m"]).unwrap();
+        assert_eq!(memory_bytes(&v("m = 512")), 512.0 * 1048576.0);
+        assert_eq!(memory_bytes(&v("m = \"64k\"")), 65536.0);
+        assert_eq!(memory_bytes(&v("m = \"2G\"")), 2147483648.0);
+        assert_eq!(memory_bytes(&v("m = \"1T\"")), 1099511627776.0);
+        for kind in ["simulate", "grid", "features", "mesh", "other"] {
+            assert!(memory_bytes(&default_resources(kind).memory) >= 512.0 * 1048576.0);
+        }
     }
 
     #[test]

@@ -6,10 +6,6 @@
 //! `wavedb plan`, `run` and `submit` must each refuse such a file with exit code 2 before
 //! anything runs, naming the file, the line and the key, and write nothing: no cache, no
 //! output directory, and an existing cache and output stay byte for byte as they were.
-//!
-//! A file whose header says `# submit: accepted` conflicts with this machine's memory, not
-//! with another stage: `submit` accepts it, since its jobs run on other machines, which check
-//! their own memory when each job starts.
 
 mod common;
 
@@ -25,8 +21,6 @@ struct Case {
     key: String,
     says: String,
     line: usize,
-    /// `submit` accepts the file (a check against this machine's memory).
-    submit_accepted: bool,
 }
 
 fn cases() -> Vec<Case> {
@@ -55,7 +49,6 @@ fn cases() -> Vec<Case> {
                 .collect();
             assert_eq!(marked.len(), 1, "{}: mark one line", p.display());
             Case {
-                submit_accepted: text.lines().any(|l| l == "# submit: accepted"),
                 name: p.file_name().unwrap().to_string_lossy().into_owned(),
                 key: header("key"),
                 says: header("says"),
@@ -78,16 +71,6 @@ fn commands(file: &str) -> Vec<Vec<String>> {
     ]
 }
 
-impl Case {
-    /// The [`commands`] that must refuse the case, run on `file`.
-    fn refusing(&self, file: &str) -> Vec<Vec<String>> {
-        commands(file)
-            .into_iter()
-            .filter(|a| !(self.submit_accepted && a[0] == "submit"))
-            .collect()
-    }
-}
-
 /// Every file, every command: exit code 2, a message naming `file:line:`, the key and the
 /// phrase; nothing created in the working directory but the file itself.
 #[test]
@@ -97,15 +80,7 @@ fn every_conflict_is_refused_at_plan_time() {
     for c in &cases {
         let env = Env::new("");
         std::fs::write(env.dir.path().join(&c.name), &c.text).unwrap();
-        if c.submit_accepted {
-            let args = ["submit", &c.name, "--scheduler", "slurm", "--dry-run"];
-            let out = env.wavedb(&args);
-            let err = String::from_utf8_lossy(&out.stderr);
-            assert_eq!(out.status.code(), Some(0), "{} {args:?}: {err}", c.name);
-            // It opens the cache to see what is done; nothing else is written.
-            std::fs::remove_dir_all(env.dir.path().join("cache")).unwrap();
-        }
-        for args in c.refusing(&c.name) {
+        for args in commands(&c.name) {
             let args: Vec<&str> = args.iter().map(String::as_str).collect();
             let out = env.wavedb(&args);
             let err = String::from_utf8_lossy(&out.stderr);
@@ -170,7 +145,7 @@ fn a_refused_pipeline_leaves_an_existing_cache_and_output_untouched() {
             "output = \"out/tiny\"",
         );
         std::fs::write(env.dir.path().join("p.toml"), &text).unwrap();
-        for args in c.refusing("p.toml") {
+        for args in commands("p.toml") {
             let args: Vec<&str> = args.iter().map(String::as_str).collect();
             let out = env.wavedb(&args);
             assert_eq!(out.status.code(), Some(2), "{} {args:?}", c.name);
@@ -210,4 +185,59 @@ fn a_conflicting_override_is_located_at_its_set_argument() {
         assert!(err.contains(&format!("--set {key}")), "{set}: {err}");
     }
     assert!(!env.dir.path().join("cache").exists());
+}
+
+/// A node that fits this machine but not the memory its cluster job asks for: `plan` accepts
+/// it, `submit` refuses it (exit 2, nothing written but the cache directory it opens) at the
+/// key to change and at the job's request; asking for enough memory makes `submit` accept it.
+#[test]
+fn submit_refuses_a_job_that_asks_for_too_little_memory() {
+    // 601 × 301 samples over 2001 frames, 4 bytes each: 1.45 GB, more than the grid job's
+    // default request (1G, 1.07 GB).
+    let text = |resources: &str| {
+        format!(
+            "[pipeline]\nname = \"jobs\"\noutput = \"out/jobs\"\n\n[stages.wave]\nkind = \
+             \"simulate\"\nl0 = 0.02\nduration = 1.0\nframes = 2000\ntank = {{ length = 0.6, \
+             height = 0.3 }}\ncolumn = {{ width = 0.12, height = 0.14 }}\n\n[stages.grid]\nkind \
+             = \"grid\"\ninputs = [\"wave\"]\ncell = 0.05\n{resources}"
+        )
+    };
+    let env = Env::new(&text(""));
+    let plan = env.wavedb(&["plan", "p.toml"]);
+    assert_eq!(
+        plan.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&plan.stderr)
+    );
+    let submit = ["submit", "p.toml", "--scheduler", "slurm", "--dry-run"];
+    let out = env.wavedb(&submit);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        out.stdout.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    for want in [
+        "p.toml:16:1: stages.grid.cell",
+        "at least 1.4 GB",
+        "more than its job asks for (1.1 GB)",
+        "`stages.grid.resources.memory` of `grid` is not set in the file, so its default applies",
+    ] {
+        assert!(err.contains(want), "wanted {want:?} in: {err}");
+    }
+    assert!(!env.dir.path().join("out").exists());
+    std::fs::write(
+        env.dir.path().join("p.toml"),
+        text("resources = { memory = \"2G\" }\n"),
+    )
+    .unwrap();
+    let out = env.wavedb(&submit);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }

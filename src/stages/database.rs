@@ -82,7 +82,7 @@ impl Kind for Grid {
         }
         fits_memory(
             (grid.len() * scene.frames * 4) as f64,
-            ctx.memory,
+            ctx.memory.as_ref(),
             "cell",
             &format!(
                 "the density of {} × {} samples (4 bytes each) over {} frames",
@@ -281,7 +281,7 @@ impl Kind for Features {
         if let (Some(g), Some(scene)) = (grid, members.first().and_then(|f| f.scene.as_ref())) {
             fits_memory(
                 (members.len() * g.grid.len() * scene.frames * 4) as f64,
-                ctx.memory,
+                ctx.memory.as_ref(),
                 "inputs",
                 &format!(
                     "the densities of {} members, each {} × {} samples (4 bytes each) over {} \

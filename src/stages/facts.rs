@@ -156,41 +156,67 @@ pub fn machine_memory() -> Option<f64> {
     })
 }
 
-/// Refuses a node that must hold at least `need` bytes at once (`what` says of what) on a
-/// machine with `memory` bytes: it could not finish (the kernel would end the process while
-/// it runs, after the nodes before it may have taken hours). `advice` says what to change.
-/// The estimate is a lower bound, so nothing that could fit is refused; `memory = None`
-/// refuses nothing.
+/// The memory a node may use when it runs: this machine's, or what its cluster job asks for.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MemoryLimit {
+    /// Bytes.
+    pub bytes: f64,
+    /// `None` for this machine's memory; for a cluster job, the node and the full key of its
+    /// memory request (`stages.<stage>.resources.memory`).
+    pub request: Option<Source>,
+}
+
+impl MemoryLimit {
+    /// This machine's memory, if known.
+    pub fn this_machine() -> Option<MemoryLimit> {
+        machine_memory().map(|bytes| MemoryLimit {
+            bytes,
+            request: None,
+        })
+    }
+}
+
+/// Refuses a node that must hold at least `need` bytes at once (`what` says of what) where it
+/// may use only `limit`: it could not finish (the kernel or the cluster would end it while it
+/// runs, after the nodes before it may have taken hours). `advice` says what to change. The
+/// estimate is a lower bound, so nothing that could fit is refused; no limit refuses nothing.
 pub fn fits_memory(
     need: f64,
-    memory: Option<f64>,
+    limit: Option<&MemoryLimit>,
     path: &str,
     what: &str,
     advice: &str,
-    upstream: Vec<Source>,
+    mut upstream: Vec<Source>,
 ) -> Result<(), Conflict> {
-    match memory {
-        Some(m) if need > m => Err(Conflict::new(
-            path,
-            format!(
-                "{what} would hold at least {:.1} GB in memory at once, more than this machine \
-                 has ({:.1} GB): {advice}",
-                need / 1e9,
-                m / 1e9
-            ),
-            upstream,
-        )),
-        _ => Ok(()),
-    }
+    let Some(limit) = limit.filter(|l| need > l.bytes) else {
+        return Ok(());
+    };
+    let (gb, have) = (need / 1e9, limit.bytes / 1e9);
+    let message = match &limit.request {
+        None => format!(
+            "{what} would hold at least {gb:.1} GB in memory at once, more than this machine has \
+             ({have:.1} GB): {advice}"
+        ),
+        Some(r) => {
+            let message = format!(
+                "{what} would hold at least {gb:.1} GB in memory at once, more than its job asks \
+                 for ({have:.1} GB): {advice}, or ask for more with `{}`",
+                r.key
+            );
+            upstream.push(r.clone());
+            message
+        }
+    };
+    Err(Conflict::new(path, message, upstream))
 }
 
 /// What a kind sees of the node it derives facts for.
 pub struct PlanCtx<'a> {
     /// The node.
     pub node: &'a NodeMeta,
-    /// Memory of the machine the node will run on, bytes, for [`fits_memory`]; `None` where
-    /// that is not known when planning.
-    pub memory: Option<f64>,
+    /// The memory the node may use when it runs, for [`fits_memory`]; `None` where that is
+    /// not known when planning.
+    pub memory: Option<MemoryLimit>,
     /// The upstream nodes per port.
     pub inputs: Vec<Vec<&'a NodeMeta>>,
 }
@@ -251,21 +277,25 @@ mod tests {
             node: "wave".into(),
             key: "stages.wave.frames".into(),
         }];
-        let fits = |need: f64, memory: Option<f64>| {
+        let machine = |bytes: f64| MemoryLimit {
+            bytes,
+            request: None,
+        };
+        let fits = |need: f64, limit: Option<&MemoryLimit>| {
             fits_memory(
                 need,
-                memory,
+                limit,
                 "cell",
                 "the grid",
                 "use a larger cell",
                 up.clone(),
             )
         };
-        assert_eq!(fits(8e9, Some(16e9)), Ok(()));
-        assert_eq!(fits(16e9, Some(16e9)), Ok(()));
+        assert_eq!(fits(8e9, Some(&machine(16e9))), Ok(()));
+        assert_eq!(fits(16e9, Some(&machine(16e9))), Ok(()));
         // Unknown memory refuses nothing.
         assert_eq!(fits(1e15, None), Ok(()));
-        let c = fits(20e9, Some(16e9)).unwrap_err();
+        let c = fits(20e9, Some(&machine(16e9))).unwrap_err();
         assert_eq!(c.path, "cell");
         assert_eq!(c.upstream, up);
         assert_eq!(
@@ -273,6 +303,22 @@ mod tests {
             "the grid would hold at least 20.0 GB in memory at once, more than this machine \
              has (16.0 GB): use a larger cell"
         );
+        // A cluster job's request: the message says so and points at the request too.
+        let request = Source {
+            node: "grid".into(),
+            key: "stages.grid.resources.memory".into(),
+        };
+        let job = MemoryLimit {
+            bytes: 2e9,
+            request: Some(request.clone()),
+        };
+        let c = fits(3e9, Some(&job)).unwrap_err();
+        assert_eq!(
+            c.message,
+            "the grid would hold at least 3.0 GB in memory at once, more than its job asks for \
+             (2.0 GB): use a larger cell, or ask for more with `stages.grid.resources.memory`"
+        );
+        assert_eq!(c.upstream, [up[0].clone(), request]);
     }
 
     #[cfg(target_os = "linux")]

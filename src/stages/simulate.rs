@@ -43,7 +43,7 @@ impl Kind for Simulate {
         let (fluid, frames) = (scene.fluid_particles(), scene.frames as usize + 1);
         fits_memory(
             (fluid * frames * 20) as f64,
-            ctx.memory,
+            ctx.memory.as_ref(),
             "frames",
             &format!(
                 "the {frames} stored frames of {fluid} fluid particles (20 bytes each a frame)"

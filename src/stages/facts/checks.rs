@@ -69,7 +69,10 @@ fn facts(k: &str, toml: &str, inputs: &[Vec<Facts>]) -> Result<Facts, Conflict> 
     let node = meta(k);
     let ctx = PlanCtx {
         node: &node,
-        memory: Some(MEMORY),
+        memory: Some(MemoryLimit {
+            bytes: MEMORY,
+            request: None,
+        }),
         inputs: metas.iter().map(|p| p.iter().collect()).collect(),
     };
     let refs: Vec<Vec<&Facts>> = inputs.iter().map(|p| p.iter().collect()).collect();
