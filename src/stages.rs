@@ -216,6 +216,13 @@ pub trait Kind: Sync {
     fn writes_files(&self) -> bool {
         true
     }
+    /// Version of the code that draws the kind's files from its output (its pictures' lettering
+    /// and layout, say), apart from [`Kind::version`]: bumping it rewrites the files of every
+    /// existing output directory from the cached outputs, which are neither recomputed nor
+    /// given new keys. Output directories written before a kind had one hold version 0.
+    fn files_version(&self) -> u32 {
+        0
+    }
     /// Files written into the output directory for this output.
     fn artifacts(
         &self,

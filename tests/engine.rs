@@ -836,3 +836,48 @@ fn failed_file_writing_leaves_no_finished_claim() {
     assert_eq!(objs, 0);
     assert_eq!(mesh_files(&dir).len(), 7);
 }
+
+/// Files drawn by older code (a manifest of `files_version` 0, as directories written before
+/// the simulate kind's pictures changed hold) are drawn again from the cached output: nothing
+/// is computed, the picture is the one a fresh directory gets, and other nodes' files stay.
+#[test]
+fn files_drawn_by_older_code_are_drawn_again_without_recomputing() {
+    let env = Env::new(TINY);
+    env.run_ok(&[]);
+    let out = env.dir.path().join("out/tiny");
+    let manifests: Vec<std::path::PathBuf> = std::fs::read_dir(out.join(".wavedb"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    let sim = manifests
+        .iter()
+        .find(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("simulate")
+        })
+        .expect("a simulate node's manifest");
+    let mut m: serde_json::Value = serde_json::from_slice(&std::fs::read(sim).unwrap()).unwrap();
+    assert_eq!(m["files_version"], 1, "{m}");
+    let png = out.join(m["files"][0].as_str().unwrap());
+    assert!(png.to_string_lossy().ends_with("particles.png"), "{png:?}");
+    let drawn = std::fs::read(&png).unwrap();
+    let ply = out.join("alpha-1/meshes/frame_0003.ply");
+    let ply_time = std::fs::metadata(&ply).unwrap().modified().unwrap();
+
+    // What an older version left: no files version, and its own picture.
+    m.as_object_mut().unwrap().remove("files_version");
+    std::fs::write(sim, serde_json::to_vec(&m).unwrap()).unwrap();
+    std::fs::write(&png, b"an older picture").unwrap();
+
+    let ran = env.ran(&[]);
+    assert!(ran.is_empty(), "{ran:?}");
+    assert_eq!(std::fs::read(&png).unwrap(), drawn);
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(sim).unwrap()).unwrap();
+    assert_eq!(m["files_version"], 1, "{m}");
+    assert_eq!(
+        std::fs::metadata(&ply).unwrap().modified().unwrap(),
+        ply_time
+    );
+}

@@ -612,6 +612,7 @@ impl<'a> Runner<'a> {
         let m = self.read_manifest(i)?;
         let files: Vec<PathBuf> = m.files.iter().map(|f| self.opts.out_dir.join(f)).collect();
         let current = m.key == key
+            && m.files_version == self.graph.nodes[i].kind.files_version()
             && files.iter().all(|f| f.is_file())
             && !m.missing.iter().any(|p| on_path(&p.program));
         current.then(|| (files, m.missing.into_iter().map(|p| p.notice).collect()))
@@ -657,6 +658,7 @@ impl<'a> Runner<'a> {
                 }
                 save(&Manifest {
                     key: key.to_string(),
+                    files_version: self.graph.nodes[i].kind.files_version(),
                     files: rel.clone(),
                     missing,
                 })?;
@@ -829,9 +831,16 @@ impl ArtifactSink for FileSink<'_> {
 #[derive(serde::Serialize, serde::Deserialize, Default)]
 struct Manifest {
     key: String,
+    /// [`crate::stages::Kind::files_version`] of the code that wrote the files.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    files_version: u32,
     files: Vec<String>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     missing: Vec<Missing>,
+}
+
+fn is_zero(v: &u32) -> bool {
+    *v == 0
 }
 
 /// An optional program a node's files were written without, and the notice it gave.

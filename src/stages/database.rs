@@ -35,6 +35,11 @@ impl Kind for Grid {
         // heights (so such outputs cached by version 1 are not reused).
         2
     }
+    fn files_version(&self) -> u32 {
+        // 1: the pictures' lowercase `l` and digit `1` unlike each other, legends placed off
+        // the data.
+        1
+    }
     fn ports(&self) -> &'static [Port] {
         &[Port {
             name: "simulation",
@@ -256,6 +261,11 @@ impl Kind for Features {
     fn version(&self) -> u32 {
         1
     }
+    fn files_version(&self) -> u32 {
+        // 1: the pictures' lowercase `l` and digit `1` unlike each other, legends placed off
+        // the data.
+        1
+    }
     fn ports(&self) -> &'static [Port] {
         &[Port {
             name: "grids",
@@ -372,6 +382,11 @@ impl Kind for Sdf {
         "sdf"
     }
     fn version(&self) -> u32 {
+        1
+    }
+    fn files_version(&self) -> u32 {
+        // 1: the pictures' lowercase `l` and digit `1` unlike each other, legends placed off
+        // the data.
         1
     }
     fn ports(&self) -> &'static [Port] {

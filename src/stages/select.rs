@@ -18,6 +18,11 @@ impl Kind for Select {
     fn version(&self) -> u32 {
         1
     }
+    fn files_version(&self) -> u32 {
+        // 1: the pictures' lowercase `l` and digit `1` unlike each other, legends placed off
+        // the data.
+        1
+    }
     fn ports(&self) -> &'static [Port] {
         &[Port {
             name: "database",

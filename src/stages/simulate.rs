@@ -23,6 +23,11 @@ impl Kind for Simulate {
         // frames differ within it).
         4 // 4: PPE couplings stored in f32 (the frames differ within the tolerance).
     }
+    fn files_version(&self) -> u32 {
+        // 1: the pictures' lowercase `l` and digit `1` unlike each other, legends placed off
+        // the data.
+        1
+    }
     fn ports(&self) -> &'static [Port] {
         &[]
     }
