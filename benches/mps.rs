@@ -2,10 +2,11 @@
 //!
 //! `cargo bench --bench mps` runs the criterion benchmark (a few dozen steps at two spacings).
 //! `cargo bench --bench mps -- --table` instead prints the throughput table: about 2k, 8k, 32k
-//! and 128k particles (fluid + wall + dummy; `MPS_TABLE_MAX=512e3` adds a 512k row, to tell a
-//! cache-capacity step from asymptotic growth, and `MPS_TABLE_MIN=32e3` drops the smaller
-//! sizes), both PCG preconditioners (`MPS_TABLE_PC=jacobi` or `multigrid` for one), 1 and 2
-//! threads (`MPS_TABLE_THREADS=1` or `2` for one; a rayon pool per run), the run with the median
+//! and 128k particles (fluid + wall + dummy; `MPS_TABLE_MAX=512e3` adds a 512k row and
+//! `MPS_TABLE_MAX=1024e3` a 1M row too, to tell a cache-capacity step from asymptotic growth,
+//! and `MPS_TABLE_MIN=32e3` drops the smaller sizes), both PCG preconditioners
+//! (`MPS_TABLE_PC=jacobi` or `multigrid` for one), 1 and 2 threads (`MPS_TABLE_THREADS=1` or
+//! `2` for one; a rayon pool per run), the run with the median
 //! time per step among `MPS_TABLE_RUNS` rounds (default 3; a round runs every configuration
 //! once, sizes in turn, and each growth exponent is the median of those taken within a round,
 //! which cancels a slow drift of a shared machine's speed): particle-steps per second, time per
@@ -185,7 +186,7 @@ fn table() {
     // Every round measures every configuration once, sizes in turn, so that a drift of the
     // shared host's speed over the minutes a table takes touches all sizes alike; the growth
     // exponents below are taken within each round and their median reported.
-    let cells: Vec<(f64, Preconditioner, usize)> = [2e3, 8e3, 32e3, 128e3, 512e3]
+    let cells: Vec<(f64, Preconditioner, usize)> = [2e3, 8e3, 32e3, 128e3, 512e3, 1024e3]
         .into_iter()
         .filter(|&n| n >= min && n <= max)
         .flat_map(|n| configs.iter().map(move |&(p, t)| (n, p, t)))
