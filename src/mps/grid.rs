@@ -127,11 +127,6 @@ pub(crate) struct RowChunk<T> {
     pub offs: Vec<u32>,
     pub cols: Vec<u32>,
     pub vals: Vec<T>,
-    /// `cols` as 16-bit offsets from `base`, after [`RowChunk::narrow`] found them all within
-    /// 65,535 of the smallest; empty otherwise, and always after a rebuild, so it is never
-    /// stale.
-    pub narrow: Vec<u16>,
-    pub base: u32,
 }
 
 impl<T> RowChunk<T> {
@@ -140,32 +135,6 @@ impl<T> RowChunk<T> {
         self.offs.push(0);
         self.cols.clear();
         self.vals.clear();
-        self.narrow.clear();
-    }
-
-    /// Fills [`RowChunk::narrow`] when the chunk's columns span at most 65,535: with rows
-    /// numbered by cell a chunk's neighbours lie close together, except next to the walls,
-    /// whose rows come first. A reader of `narrow` streams 6 instead of 8 bytes an f32 entry.
-    pub fn narrow(&mut self) {
-        self.narrow.clear();
-        let Some(&first) = self.cols.first() else {
-            return;
-        };
-        let (lo, hi) = self
-            .cols
-            .iter()
-            .fold((first, first), |(lo, hi), &c| (lo.min(c), hi.max(c)));
-        if hi - lo <= u32::from(u16::MAX) {
-            self.base = lo;
-            self.narrow
-                .extend(self.cols.iter().map(|&c| (c - lo) as u16));
-        }
-    }
-
-    /// True when [`RowChunk::narrow`] holds the chunk's columns.
-    #[inline]
-    pub fn is_narrow(&self) -> bool {
-        !self.cols.is_empty() && self.narrow.len() == self.cols.len()
     }
 
     /// Closes the current row.
@@ -183,10 +152,7 @@ impl<T> RowChunk<T> {
 
     /// Bytes held.
     pub fn bytes(&self) -> usize {
-        self.offs.capacity() * 4
-            + self.cols.capacity() * 4
-            + self.vals.capacity() * size_of::<T>()
-            + self.narrow.capacity() * 2
+        self.offs.capacity() * 4 + self.cols.capacity() * 4 + self.vals.capacity() * size_of::<T>()
     }
 }
 
@@ -231,11 +197,6 @@ impl<T: Send + Sync + Default + Clone> Rows<T> {
     /// Bytes held.
     pub fn bytes(&self) -> usize {
         self.chunks.iter().map(RowChunk::bytes).sum()
-    }
-
-    /// [`RowChunk::narrow`] on every chunk, in parallel.
-    pub fn narrow(&mut self) {
-        self.chunks.par_iter_mut().for_each(RowChunk::narrow);
     }
 }
 

@@ -19,7 +19,12 @@
 //! 128k particles (1 thread) the product's share of the CPU samples grew from 26 % at 32k to
 //! 36 %, a capacity step (at 32k its time per row is the latency of the row's chain of adds,
 //! at 128k it is the matrix streamed from memory), and f32 cut the product's samples by 15 %
-//! there while 32k stayed within the noise (see README "MPS throughput"). Warm-starting from the
+//! there while 32k stayed within the noise (see README "MPS throughput"). Reading a chunk's
+//! columns as 16-bit offsets from its smallest (6 instead of 8 bytes an entry in the product;
+//! 82% of the chunks qualified at 128k, 89% at 512k, the others next to the walls, whose rows
+//! come first) changed the whole benchmark process by ×0.97 at 128k on 2 threads, ×0.98 on 1
+//! and ×1.00 at 512k on 2 (medians of 5–8 alternating pairs), for 11% more working memory (the
+//! 32-bit columns stay for the other readers): not kept. Warm-starting from the
 //! unclipped last solution instead of the clipped pressure changed nothing (default scene,
 //! l0 = 0.005, first 0.6 s: 121–138 iterations a step either way), and the linear
 //! extrapolation 2pⁿ − pⁿ⁻¹ added 3 %: the step-to-step change of the pressure is dominated
@@ -103,47 +108,26 @@ fn ordered_sum(parts: Vec<f64>) -> f64 {
     parts.into_iter().fold(0.0, |a, b| a + b)
 }
 
-/// `y = A x`, returning `x · y`. A chunk whose columns were narrowed
-/// ([`super::grid::RowChunk::narrow`]) is read through its 16-bit columns; the sums are the
-/// same, term for term.
-pub(crate) fn apply<V: Value>(a: &Matrix<V>, x: &[f64], y: &mut [f64]) -> f64 {
-    /// Rows of one chunk, columns `col(k)` for entry k.
-    #[inline(always)]
-    fn rows<V: Value, C: Copy>(
-        a: &Matrix<V>,
-        ch: &super::grid::RowChunk<V>,
-        cols: &[C],
-        x: &[f64],
-        xc: &[f64],
-        col: impl Fn(C) -> usize,
-        base: usize,
-        yc: &mut [f64],
-    ) -> f64 {
-        let mut dot = 0.0;
-        for (r, yr) in yc.iter_mut().enumerate() {
-            let i = base + r;
-            let (s0, s1) = (ch.offs[r] as usize, ch.offs[r + 1] as usize);
-            let mut s = a.diag[i] * x[i];
-            for (&c, &v) in cols[s0..s1].iter().zip(&ch.vals[s0..s1]) {
-                s -= v.into() * xc[col(c)];
-            }
-            *yr = s;
-            dot += x[i] * s;
-        }
-        dot
-    }
+/// `y = A x`, returning `x · y`.
+fn apply<V: Value>(a: &Matrix<V>, x: &[f64], y: &mut [f64]) -> f64 {
     let parts: Vec<f64> = y
         .par_chunks_mut(CHUNK)
         .zip(a.off.chunks.par_iter())
         .enumerate()
         .map(|(k, (yc, ch))| {
             let base = k * CHUNK;
-            if ch.is_narrow() {
-                let xc = &x[ch.base as usize..];
-                rows(a, ch, &ch.narrow, x, xc, |c: u16| c as usize, base, yc)
-            } else {
-                rows(a, ch, &ch.cols, x, x, |c: u32| c as usize, base, yc)
+            let mut dot = 0.0;
+            for (r, yr) in yc.iter_mut().enumerate() {
+                let i = base + r;
+                let (cols, vals) = ch.row(r);
+                let mut s = a.diag[i] * x[i];
+                for (&c, &v) in cols.iter().zip(vals) {
+                    s -= v.into() * x[c as usize];
+                }
+                *yr = s;
+                dot += x[i] * s;
             }
+            dot
         })
         .collect();
     ordered_sum(parts)
@@ -378,50 +362,6 @@ mod tests {
             }
         });
         a
-    }
-
-    /// 140k rows: the chunks of the first and last rows, coupled to each other, span more than
-    /// 16 bits and keep their 32-bit columns; the others are narrowed. The product is the same
-    /// bit for bit either way.
-    #[test]
-    fn narrowed_and_wide_chunks_give_the_same_product() {
-        let m = 140_000;
-        let mut a = Matrix {
-            diag: vec![3.0; m],
-            ..Matrix::default()
-        };
-        a.off.build(0, m, &mut vec![(); m], |i, ch, _| {
-            for j in [i.wrapping_sub(1), i + 1] {
-                if j < m {
-                    ch.cols.push(j as u32);
-                    ch.vals.push(1.0 + 1e-3 * (i % 7) as f32);
-                }
-            }
-            if i == 0 || i == m - 1 {
-                ch.cols.push((m - 1 - i) as u32);
-                ch.vals.push(0.5);
-            }
-        });
-        let x: Vec<f64> = (0..m).map(|i| ((i as f64) * 0.37).sin()).collect();
-        let (mut wide, mut narrow) = (vec![0.0; m], vec![0.0; m]);
-        let d_wide = apply(&a, &x, &mut wide);
-        a.off.narrow();
-        let n = a.off.chunks.len();
-        let is: Vec<bool> = a.off.chunks.iter().map(|c| c.is_narrow()).collect();
-        assert!(
-            !is[0] && !is[n - 1] && is[1..n - 1].iter().all(|&b| b),
-            "{is:?}"
-        );
-        let d_narrow = apply(&a, &x, &mut narrow);
-        assert_eq!(d_wide.to_bits(), d_narrow.to_bits());
-        assert!(
-            wide.iter()
-                .zip(&narrow)
-                .all(|(u, v)| u.to_bits() == v.to_bits())
-        );
-        // A rebuild clears the narrowed columns, so they are never stale.
-        a.off.build(0, m, &mut vec![(); m], |_, _, _| {});
-        assert!(a.off.chunks.iter().all(|c| c.narrow.is_empty()));
     }
 
     #[test]

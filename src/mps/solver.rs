@@ -538,7 +538,6 @@ impl State {
             self.rhs[r] = b;
             self.x[r] = x0;
         }
-        self.mat.off.narrow();
     }
 
     /// Step 5: pressure-gradient correction of the fluid.
@@ -1115,33 +1114,6 @@ mod tests {
         }
         st.prepare(dt, &mut tm);
         (st, dt)
-    }
-
-    /// The solver's assembled systems are narrowed (`RowChunk::narrow`: fewer than 65,536
-    /// rows, so every chunk qualifies), and their product is the 32-bit one, bit for bit (the
-    /// wide chunks of larger systems: `ppe::tests::narrowed_and_wide_chunks_give_the_same_
-    /// product`).
-    #[test]
-    fn narrowed_columns_give_the_same_product() {
-        let (mut st, _) = prepared_after_release(0.005, Preconditioner::Multigrid);
-        let chunks = &st.mat.off.chunks;
-        assert!(chunks.iter().all(|c| c.is_narrow() || c.cols.is_empty()));
-        let m = st.mat.diag.len();
-        let x: Vec<f64> = (0..m)
-            .map(|i| ((i * 7919) % 1000) as f64 * 1e-3 - 0.5)
-            .collect();
-        let (mut y16, mut y32) = (vec![0.0; m], vec![0.0; m]);
-        let d16 = ppe::apply(&st.mat, &x, &mut y16);
-        for ch in &mut st.mat.off.chunks {
-            ch.narrow.clear();
-        }
-        let d32 = ppe::apply(&st.mat, &x, &mut y32);
-        assert_eq!(d16.to_bits(), d32.to_bits());
-        assert!(
-            y16.iter()
-                .zip(&y32)
-                .all(|(a, b)| a.to_bits() == b.to_bits())
-        );
     }
 
     /// The stored f32 couplings (see `ppe::Matrix`) against the same system in f64, on real
