@@ -60,6 +60,13 @@ pub fn load(c: &Common) -> Result<Graph, AppError> {
     Ok(Graph::build(p)?)
 }
 
+/// [`load`] for commands that compute nothing (`explain`, `cache gc`): no node is refused
+/// for the memory it would need, so a cache filled on a larger machine can be read here.
+pub fn load_to_read(c: &Common) -> Result<Graph, AppError> {
+    let p = Pipeline::load(&c.pipeline, &c.sets)?;
+    Ok(Graph::build_for(p, &|_| None)?)
+}
+
 /// [`load`] for nodes that run as cluster jobs, each allowed the memory its stage's job asks
 /// for (`memory(stage)`).
 pub fn load_for_jobs(
@@ -226,7 +233,7 @@ pub fn plan(c: &Common, stages: &[String]) -> Result<Vec<exec::PlanRow>, AppErro
 
 /// `wavedb explain`: a node's parameters, inputs and what differs from the last stored run.
 pub fn explain(c: &Common, id: &str) -> Result<String, AppError> {
-    let g = load(c)?;
+    let g = load_to_read(c)?;
     let i = find_node(&g, id)?;
     let store = Store::open(&c.cache_dir)?;
     let rows = exec::plan(&g, &store, &[i]);
@@ -364,7 +371,7 @@ pub fn gc(
     } else {
         let mut keep = BTreeSet::new();
         for p in pipelines {
-            let g = load(&Common {
+            let g = load_to_read(&Common {
                 pipeline: p.clone(),
                 sets: sets.to_vec(),
                 cache_dir: cache_dir.to_path_buf(),

@@ -241,3 +241,33 @@ fn submit_refuses_a_job_that_asks_for_too_little_memory() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// Commands that compute nothing read a pipeline whatever memory its nodes would need: a
+/// cache filled on a larger machine can be explained and collected on a smaller one.
+#[test]
+fn reading_commands_accept_a_pipeline_too_large_for_this_machine() {
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/conflicts/grid-past-memory.toml"),
+    )
+    .unwrap();
+    let env = Env::new(&text);
+    assert_eq!(env.wavedb(&["plan", "p.toml"]).status.code(), Some(2));
+    let out = env.wavedb(&["explain", "p.toml", "grid"]);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("grid"));
+    // A cache to collect: the tiny pipeline's, none of which the large pipeline keeps.
+    std::fs::write(env.dir.path().join("tiny.toml"), TINY).unwrap();
+    assert_eq!(env.wavedb(&["run", "tiny.toml"]).status.code(), Some(0));
+    let out = env.wavedb(&["cache", "gc", "--pipeline", "p.toml"]);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
