@@ -133,10 +133,22 @@ fn measure(pc: Preconditioner, l0: f64, measured: f64, threads: usize) -> Row {
     }
 }
 
-/// Median of `xs` (the upper one of an even count).
+/// The middle sample of `xs` (the upper middle one of an even count): a row is one run, so
+/// that its phases add up to its total.
 fn median(mut xs: Vec<f64>) -> f64 {
     xs.sort_by(f64::total_cmp);
     xs[xs.len() / 2]
+}
+
+/// Median of `xs`, the mean of the two middle values of an even count.
+fn median_value(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    let n = xs.len();
+    if n % 2 == 1 {
+        xs[n / 2]
+    } else {
+        0.5 * (xs[n / 2 - 1] + xs[n / 2])
+    }
 }
 
 fn load() -> String {
@@ -256,7 +268,7 @@ fn table() {
                     e.iter().copied().fold(f64::INFINITY, f64::min),
                     e.iter().copied().fold(f64::NEG_INFINITY, f64::max),
                 );
-                format!("{:.2} ({lo:.2}–{hi:.2})", median(e.clone()))
+                format!("{:.2} ({lo:.2}–{hi:.2})", median_value(e.clone()))
             })
             .collect();
         let (first, last) = (&t[0][0], &t[t.len() - 1][0]);

@@ -60,27 +60,30 @@ pub fn load(c: &Common) -> Result<Graph, AppError> {
     Ok(Graph::build(p)?)
 }
 
-/// [`load`] for commands that compute nothing (`explain`, `cache gc`): no node is refused
-/// for the memory it would need, so a cache filled on a larger machine can be read here.
-pub fn load_to_read(c: &Common) -> Result<Graph, AppError> {
-    let p = Pipeline::load(&c.pipeline, &c.sets)?;
-    Ok(Graph::build_for(p, &|_| None)?)
+/// The nodes a run of `targets` would compute: those of their closure that the cache (if there
+/// is one yet) does not hold. Creates nothing.
+pub fn to_compute(c: &Common, g: &Graph, targets: &[usize]) -> Vec<usize> {
+    let Ok(store) = Store::open_existing(&c.cache_dir) else {
+        return g.closure(targets);
+    };
+    let index: std::collections::HashMap<&str, usize> = g
+        .nodes
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (n.meta.id.as_str(), i))
+        .collect();
+    exec::plan(g, &store, targets)
+        .iter()
+        .filter(|r| r.status != "cached")
+        .filter_map(|r| index.get(r.id.as_str()).copied())
+        .collect()
 }
 
-/// [`load`] for nodes that run as cluster jobs, each allowed the memory its stage's job asks
-/// for (`memory(stage)`).
-pub fn load_for_jobs(
-    c: &Common,
-    memory: impl Fn(&Pipeline, &str) -> Result<Option<MemoryLimit>, ConfigError>,
-) -> Result<Graph, AppError> {
-    let p = Pipeline::load(&c.pipeline, &c.sets)?;
-    let mut limits = std::collections::BTreeMap::new();
-    for s in &p.stages {
-        limits.insert(s.name.clone(), memory(&p, &s.name)?);
-    }
-    Ok(Graph::build_for(p, &|stage| {
-        limits.get(stage).cloned().flatten()
-    })?)
+/// Refuses, before anything is written, to compute nodes of `targets` that could not fit in
+/// this machine's memory. Cached nodes and nodes outside the targets' closure are not checked.
+fn fits_here(c: &Common, g: &Graph, targets: &[usize]) -> Result<(), AppError> {
+    let here = MemoryLimit::this_machine();
+    Ok(g.check_memory(&to_compute(c, g, targets), &|_| here.clone())?)
 }
 
 /// The nodes of the target stages (default: every sink).
@@ -149,6 +152,12 @@ pub fn run(
         }
         None => (targets(&g, stages)?, None),
     };
+    // `--node` computes that node only (its inputs come from the cache).
+    match only {
+        Some(i) if to_compute(c, &g, &[i]).contains(&i) => fits_here(c, &g, &[i])?,
+        Some(_) => {}
+        None => fits_here(c, &g, &tg)?,
+    }
     let store = Store::open(&c.cache_dir)?;
     if let Some(i) = only {
         check_node(&g, &store, i, check)?;
@@ -224,6 +233,7 @@ fn check_node(g: &Graph, store: &Store, i: usize, check: &NodeCheck) -> Result<(
 pub fn plan(c: &Common, stages: &[String]) -> Result<Vec<exec::PlanRow>, AppError> {
     let g = load(c)?;
     let tg = targets(&g, stages)?;
+    fits_here(c, &g, &tg)?;
     let store = match Store::open_existing(&c.cache_dir) {
         Ok(s) => s,
         Err(_) => Store::open(&c.cache_dir)?,
@@ -233,7 +243,7 @@ pub fn plan(c: &Common, stages: &[String]) -> Result<Vec<exec::PlanRow>, AppErro
 
 /// `wavedb explain`: a node's parameters, inputs and what differs from the last stored run.
 pub fn explain(c: &Common, id: &str) -> Result<String, AppError> {
-    let g = load_to_read(c)?;
+    let g = load(c)?;
     let i = find_node(&g, id)?;
     let store = Store::open(&c.cache_dir)?;
     let rows = exec::plan(&g, &store, &[i]);
@@ -323,6 +333,7 @@ pub fn export(c: &Common, id: &str, format: &str, out: &Path) -> Result<Vec<Path
             }
         )));
     }
+    fits_here(c, &g, &[i])?;
     let store = Store::open(&c.cache_dir)?;
     let opts = Options {
         out_dir: g.pipeline.output.clone(),
@@ -371,7 +382,7 @@ pub fn gc(
     } else {
         let mut keep = BTreeSet::new();
         for p in pipelines {
-            let g = load_to_read(&Common {
+            let g = load(&Common {
                 pipeline: p.clone(),
                 sets: sets.to_vec(),
                 cache_dir: cache_dir.to_path_buf(),

@@ -21,7 +21,7 @@ pub mod key;
 use std::collections::BTreeMap;
 
 use crate::pipeline::{Axis, ConfigError, Pipeline, Role, path_string, set_at};
-use crate::stages::facts::MemoryLimit;
+use crate::stages::facts::{MemoryLimit, MemoryNeed, fits_memory};
 use crate::stages::{self, Conflict, Facts, Kind, PlanCtx, PortMode};
 
 /// What a node is, for kinds and reports.
@@ -54,6 +54,8 @@ pub struct Node {
     pub ephemeral: bool,
     /// What plan time knows of its output ([`Kind::facts`]); never part of the key.
     pub facts: Facts,
+    /// What the node must hold in memory while it computes, from its kind's facts.
+    pub memory: Option<MemoryNeed>,
     coords: BTreeMap<usize, usize>,
 }
 
@@ -69,18 +71,9 @@ pub struct Graph {
 
 impl Graph {
     /// Expands and validates every node of `pipeline`. Every parameter of every variant is
-    /// checked here, before anything runs; nodes are to run on this machine, so none may need
-    /// more than its memory.
+    /// checked here, before anything runs (the memory the nodes need is checked by
+    /// [`Graph::check_memory`], for the nodes a command will compute).
     pub fn build(pipeline: Pipeline) -> Result<Graph, ConfigError> {
-        let here = MemoryLimit::this_machine();
-        Graph::build_for(pipeline, &|_| here.clone())
-    }
-
-    /// [`Graph::build`] for nodes that may use `memory(stage)` each (a cluster job's request).
-    pub fn build_for(
-        pipeline: Pipeline,
-        memory: &dyn Fn(&str) -> Option<MemoryLimit>,
-    ) -> Result<Graph, ConfigError> {
         let mut axes: Vec<Axis> = Vec::new();
         let mut nodes: Vec<Node> = Vec::new();
         let mut by_stage: BTreeMap<String, Vec<usize>> = BTreeMap::new();
@@ -255,6 +248,7 @@ impl Graph {
                         inputs: ins.clone(),
                         ephemeral: stage.ephemeral || kind.ephemeral(),
                         facts: Facts::default(),
+                        memory: None,
                         coords: c,
                     });
                 }
@@ -270,17 +264,17 @@ impl Graph {
                     .collect();
                 let ctx = PlanCtx {
                     node: &n.meta,
-                    memory: memory(&stage.name),
                     inputs: n
                         .inputs
                         .iter()
                         .map(|ups| ups.iter().map(|&u| &nodes[u].meta).collect())
                         .collect(),
                 };
-                let facts = n
+                let mut facts = n
                     .kind
                     .facts(&ctx, &n.params, &inputs)
                     .map_err(|c| conflict_error(&pipeline, &key, &n.meta.id, c))?;
+                nodes[i].memory = facts.memory.take();
                 nodes[i].facts = facts;
             }
             by_stage.insert(stage.name.clone(), ids);
@@ -304,6 +298,29 @@ impl Graph {
             .iter()
             .map(|ups| ups.iter().map(|&u| &self.nodes[u].meta).collect())
             .collect()
+    }
+
+    /// Refuses the first of `nodes` (those a command will compute) whose memory need exceeds
+    /// `limit(node)`: this machine's memory, or the node's job request. The diagnostic is
+    /// located like a cross-stage conflict's, at the key to change.
+    pub fn check_memory(
+        &self,
+        nodes: &[usize],
+        limit: &dyn Fn(&Node) -> Option<MemoryLimit>,
+    ) -> Result<(), ConfigError> {
+        for &i in nodes {
+            let n = &self.nodes[i];
+            let Some(need) = &n.memory else { continue };
+            fits_memory(need, limit(n).as_ref()).map_err(|c| {
+                conflict_error(
+                    &self.pipeline,
+                    &format!("stages.{}", n.meta.stage),
+                    &n.meta.id,
+                    c,
+                )
+            })?;
+        }
+        Ok(())
     }
 
     /// Nodes of stage `stage`.

@@ -360,19 +360,25 @@ pub fn submit(
     opts: &SubmitOptions,
     sched: &mut dyn Scheduler,
 ) -> Result<SubmitReport, AppError> {
-    // A job may use the memory it asks for, not this machine's.
-    let g = app::load_for_jobs(c, |p, stage| {
-        let def = p.stage(stage).expect("a stage of the pipeline");
-        let r = stage_resources(p, def)?;
-        Ok(Some(MemoryLimit {
-            bytes: memory_bytes(&r.memory),
-            request: Some(Source {
-                node: stage.to_string(),
-                key: format!("stages.{stage}.resources.memory"),
-            }),
-        }))
-    })?;
+    let g = app::load(c)?;
     let tg = app::targets(&g, &opts.targets)?;
+    // Each job to submit may use the memory it asks for, not this machine's.
+    let mut limits: BTreeMap<&str, f64> = BTreeMap::new();
+    for s in &g.pipeline.stages {
+        limits.insert(
+            &s.name,
+            memory_bytes(&stage_resources(&g.pipeline, s)?.memory),
+        );
+    }
+    g.check_memory(&app::to_compute(c, &g, &tg), &|n| {
+        Some(MemoryLimit {
+            bytes: limits[n.meta.stage.as_str()],
+            request: Some(Source {
+                node: n.meta.id.clone(),
+                key: format!("stages.{}.resources.memory", n.meta.stage),
+            }),
+        })
+    })?;
     let store = Store::open(&c.cache_dir)?;
     // The queue before the cache: a job that finishes in between is then seen as cached, not
     // missed by both and submitted twice.

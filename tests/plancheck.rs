@@ -188,8 +188,8 @@ fn a_conflicting_override_is_located_at_its_set_argument() {
 }
 
 /// A node that fits this machine but not the memory its cluster job asks for: `plan` accepts
-/// it, `submit` refuses it (exit 2, nothing written but the cache directory it opens) at the
-/// key to change and at the job's request; asking for enough memory makes `submit` accept it.
+/// it, `submit` refuses it (exit 2, nothing written) at the key to change and at the job's
+/// request; asking for enough memory makes `submit` accept it.
 #[test]
 fn submit_refuses_a_job_that_asks_for_too_little_memory() {
     // 601 × 301 samples over 2001 frames, 4 bytes each: 1.45 GB, more than the grid job's
@@ -227,6 +227,7 @@ fn submit_refuses_a_job_that_asks_for_too_little_memory() {
     ] {
         assert!(err.contains(want), "wanted {want:?} in: {err}");
     }
+    // (`plan` above opened the cache; `submit` wrote no job script or output directory.)
     assert!(!env.dir.path().join("out").exists());
     std::fs::write(
         env.dir.path().join("p.toml"),
@@ -242,7 +243,8 @@ fn submit_refuses_a_job_that_asks_for_too_little_memory() {
     );
 }
 
-/// Commands that compute nothing read a pipeline whatever memory its nodes would need: a
+/// Only the nodes a command would compute are checked for memory: a target upstream of the
+/// node that cannot fit is planned, and commands that compute nothing read the pipeline, so a
 /// cache filled on a larger machine can be explained and collected on a smaller one.
 #[test]
 fn reading_commands_accept_a_pipeline_too_large_for_this_machine() {
@@ -252,6 +254,9 @@ fn reading_commands_accept_a_pipeline_too_large_for_this_machine() {
     .unwrap();
     let env = Env::new(&text);
     assert_eq!(env.wavedb(&["plan", "p.toml"]).status.code(), Some(2));
+    // Only the nodes a command would compute are checked: the simulation alone fits.
+    let out = env.wavedb(&["plan", "p.toml", "--target", "wave"]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
     let out = env.wavedb(&["explain", "p.toml", "grid"]);
     assert_eq!(
         out.status.code(),

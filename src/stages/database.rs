@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use super::facts::{Conflict, GridFacts, PlanCtx, agreed, fits_memory};
+use super::facts::{Conflict, GridFacts, MemoryNeed, PlanCtx, agreed};
 use super::{
     Artifact, Ctx, Facts, Kind, NoParams, Output, Port, PortMode, StageError, params_of, typed,
 };
@@ -85,18 +85,19 @@ impl Kind for Grid {
                 vec![scene.source("tank"), scene.source("l0")],
             ));
         }
-        fits_memory(
-            (grid.len() * scene.frames * 4) as f64,
-            ctx.memory.as_ref(),
-            "cell",
-            &format!(
+        let memory = MemoryNeed {
+            bytes: grid.len() as f64 * scene.frames as f64 * 4.0,
+            path: "cell".into(),
+            what: format!(
                 "the density of {} × {} samples (4 bytes each) over {} frames",
                 grid.nx, grid.ny, scene.frames
             ),
-            "set a larger cell (the samples are cell × l0 apart), or store fewer frames",
-            vec![scene.source("l0"), scene.source("frames")],
-        )?;
+            advice: "set a larger cell (the samples are cell × l0 apart), or store fewer frames"
+                .into(),
+            upstream: vec![scene.source("l0"), scene.source("frames")],
+        };
         Ok(Facts {
+            memory: Some(memory),
             scene: Some(scene.clone()),
             grid: Some(GridFacts {
                 node: ctx.node.id.clone(),
@@ -281,31 +282,29 @@ impl Kind for Features {
     /// builder would when the node runs.
     fn facts(
         &self,
-        ctx: &PlanCtx,
+        _ctx: &PlanCtx,
         _params: &serde_json::Value,
         inputs: &[Vec<&Facts>],
     ) -> Result<Facts, Conflict> {
         let members = &inputs[0];
         let grid = members_agree(members)?;
         // The database is built from every member's density at once.
-        if let (Some(g), Some(scene)) = (grid, members.first().and_then(|f| f.scene.as_ref())) {
-            fits_memory(
-                (members.len() * g.grid.len() * scene.frames * 4) as f64,
-                ctx.memory.as_ref(),
-                "inputs",
-                &format!(
-                    "the densities of {} members, each {} × {} samples (4 bytes each) over {} \
-                     frames",
-                    members.len(),
-                    g.grid.nx,
-                    g.grid.ny,
-                    scene.frames
-                ),
-                "set a larger grid cell, store fewer frames, or sweep fewer members",
-                vec![g.source(), scene.source("frames")],
-            )?;
-        }
+        let scene = members.first().and_then(|f| f.scene.as_ref());
+        let memory = grid.zip(scene).map(|(g, scene)| MemoryNeed {
+            bytes: members.len() as f64 * g.grid.len() as f64 * scene.frames as f64 * 4.0,
+            path: "inputs".into(),
+            what: format!(
+                "the densities of {} members, each {} × {} samples (4 bytes each) over {} frames",
+                members.len(),
+                g.grid.nx,
+                g.grid.ny,
+                scene.frames
+            ),
+            advice: "set a larger grid cell, store fewer frames, or sweep fewer members".into(),
+            upstream: vec![g.source(), scene.source("frames")],
+        });
         Ok(Facts {
+            memory,
             scene: members.first().and_then(|f| f.scene.clone()),
             grid: grid.cloned(),
             members: Some(members.len()),
@@ -406,7 +405,24 @@ impl Kind for Sdf {
         _params: &serde_json::Value,
         inputs: &[Vec<&Facts>],
     ) -> Result<Facts, Conflict> {
-        Ok(inputs[0].first().map(|f| (*f).clone()).unwrap_or_default())
+        let mut f = inputs[0].first().map(|f| (*f).clone()).unwrap_or_default();
+        // The member's density is read and its distance field written, both held at once.
+        f.memory = f
+            .grid
+            .as_ref()
+            .zip(f.scene.as_ref())
+            .map(|(g, s)| MemoryNeed {
+                bytes: 2.0 * g.grid.len() as f64 * s.frames as f64 * 4.0,
+                path: "inputs".into(),
+                what: format!(
+                    "the density and the distance field of {} × {} samples (4 bytes each) over {} \
+                 frames",
+                    g.grid.nx, g.grid.ny, s.frames
+                ),
+                advice: "set a larger grid cell, or store fewer frames".into(),
+                upstream: vec![g.source(), s.source("frames")],
+            });
+        Ok(f)
     }
     fn run(
         &self,

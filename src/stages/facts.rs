@@ -120,6 +120,25 @@ pub struct Facts {
     pub members: Option<usize>,
     /// What a `mesh` node keeps.
     pub meshes: Option<MeshFacts>,
+    /// The memory the node itself needs while it computes (the engine takes it out of the
+    /// node's facts, so it never passes downstream).
+    pub memory: Option<MemoryNeed>,
+}
+
+/// What a node must hold in memory at once while it computes, as a kind derives it at plan
+/// time: a lower bound, with what to say when it does not fit (see [`fits_memory`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MemoryNeed {
+    /// Bytes, at least.
+    pub bytes: f64,
+    /// The key inside the stage to change.
+    pub path: String,
+    /// Of what, for the message (`the density of 601 × 301 samples ...`).
+    pub what: String,
+    /// What to change.
+    pub advice: String,
+    /// The upstream values it depends on.
+    pub upstream: Vec<Source>,
 }
 
 /// A parameter that contradicts an upstream node's parameters.
@@ -180,15 +199,16 @@ impl MemoryLimit {
 /// may use only `limit`: it could not finish (the kernel or the cluster would end it while it
 /// runs, after the nodes before it may have taken hours). `advice` says what to change. The
 /// estimate is a lower bound, so nothing that could fit is refused; no limit refuses nothing.
-pub fn fits_memory(
-    need: f64,
-    limit: Option<&MemoryLimit>,
-    path: &str,
-    what: &str,
-    advice: &str,
-    mut upstream: Vec<Source>,
-) -> Result<(), Conflict> {
-    let Some(limit) = limit.filter(|l| need > l.bytes) else {
+pub fn fits_memory(need: &MemoryNeed, limit: Option<&MemoryLimit>) -> Result<(), Conflict> {
+    let MemoryNeed {
+        bytes: need,
+        path,
+        what,
+        advice,
+        upstream,
+    } = need;
+    let mut upstream = upstream.clone();
+    let Some(limit) = limit.filter(|l| *need > l.bytes) else {
         return Ok(());
     };
     let (gb, have) = (need / 1e9, limit.bytes / 1e9);
@@ -214,9 +234,6 @@ pub fn fits_memory(
 pub struct PlanCtx<'a> {
     /// The node.
     pub node: &'a NodeMeta,
-    /// The memory the node may use when it runs, for [`fits_memory`]; `None` where that is
-    /// not known when planning.
-    pub memory: Option<MemoryLimit>,
     /// The upstream nodes per port.
     pub inputs: Vec<Vec<&'a NodeMeta>>,
 }
@@ -281,15 +298,15 @@ mod tests {
             bytes,
             request: None,
         };
-        let fits = |need: f64, limit: Option<&MemoryLimit>| {
-            fits_memory(
-                need,
-                limit,
-                "cell",
-                "the grid",
-                "use a larger cell",
-                up.clone(),
-            )
+        let fits = |bytes: f64, limit: Option<&MemoryLimit>| {
+            let need = MemoryNeed {
+                bytes,
+                path: "cell".into(),
+                what: "the grid".into(),
+                advice: "use a larger cell".into(),
+                upstream: up.clone(),
+            };
+            fits_memory(&need, limit)
         };
         assert_eq!(fits(8e9, Some(&machine(16e9))), Ok(()));
         assert_eq!(fits(16e9, Some(&machine(16e9))), Ok(()));

@@ -2,7 +2,7 @@
 
 use std::sync::Arc;
 
-use super::facts::{SceneFacts, fits_memory};
+use super::facts::{MemoryNeed, SceneFacts};
 use super::{
     Artifact, Conflict, Ctx, Facts, Kind, Output, PlanCtx, Port, StageError, params_of, typed,
 };
@@ -46,18 +46,18 @@ impl Kind for Simulate {
         };
         // The output holds every stored frame of the fluid: x, y, vx, vy and p in f32.
         let (fluid, frames) = (scene.fluid_particles(), scene.frames as usize + 1);
-        fits_memory(
-            (fluid * frames * 20) as f64,
-            ctx.memory.as_ref(),
-            "frames",
-            &format!(
+        let need = MemoryNeed {
+            bytes: (fluid * frames) as f64 * 20.0,
+            path: "frames".into(),
+            what: format!(
                 "the {frames} stored frames of {fluid} fluid particles (20 bytes each a frame)"
             ),
-            "store fewer frames, or use a larger l0 or less water",
-            vec![],
-        )?;
+            advice: "store fewer frames, or use a larger l0 or less water".into(),
+            upstream: vec![],
+        };
         Ok(Facts {
             scene: Some(scene_facts(ctx, &scene)),
+            memory: Some(need),
             ..Facts::default()
         })
     }
@@ -173,7 +173,6 @@ mod tests {
         };
         let ctx = PlanCtx {
             node: &meta,
-            memory: None,
             inputs: vec![],
         };
         for (len, hei, l0) in [(0.3, 0.12, 0.02), (0.307, 0.113, 0.02), (0.13, 0.125, 0.03)] {

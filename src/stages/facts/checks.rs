@@ -54,6 +54,7 @@ fn db(s: SceneFacts, cell: f64) -> Facts {
         grid: Some(grid),
         members: Some(2),
         meshes: None,
+        memory: None,
     }
 }
 
@@ -69,10 +70,6 @@ fn facts(k: &str, toml: &str, inputs: &[Vec<Facts>]) -> Result<Facts, Conflict> 
     let node = meta(k);
     let ctx = PlanCtx {
         node: &node,
-        memory: Some(MemoryLimit {
-            bytes: MEMORY,
-            request: None,
-        }),
         inputs: metas.iter().map(|p| p.iter().collect()).collect(),
     };
     let refs: Vec<Vec<&Facts>> = inputs.iter().map(|p| p.iter().collect()).collect();
@@ -115,6 +112,15 @@ fn grid_refuses_a_cell_too_coarse_for_the_tank() {
     );
 }
 
+/// Each kind's memory need, checked against a machine of [`MEMORY`] bytes.
+fn fits(f: &Facts) -> Result<(), Conflict> {
+    let limit = MemoryLimit {
+        bytes: MEMORY,
+        request: None,
+    };
+    fits_memory(f.memory.as_ref().expect("a memory need"), Some(&limit))
+}
+
 #[test]
 fn nodes_that_cannot_fit_in_memory_are_refused() {
     // The tiny scene's grid at cell 0.05 (0.001 m): 601 × 301 samples, 4 bytes each, so
@@ -128,22 +134,30 @@ fn nodes_that_cannot_fit_in_memory_are_refused() {
         scene: Some(frames(n)),
         ..Facts::default()
     };
-    assert!(facts("grid", "cell = 0.05", &[vec![with(8001)]]).is_ok());
-    let c = facts("grid", "cell = 0.05", &[vec![with(100_001)]]).unwrap_err();
+    let grid = |n: usize| facts("grid", "cell = 0.05", &[vec![with(n)]]).unwrap();
+    assert!(fits(&grid(8001)).is_ok());
+    let c = fits(&grid(100_001)).unwrap_err();
     assert_eq!(c.path, "cell");
     assert!(
         c.message.starts_with(
-            "the density of 601 × 301 samples (4 bytes each) over 100001 frames \
-                 would hold at least 72.4 GB"
+            "the density of 601 × 301 samples (4 bytes each) over 100001 frames would hold at \
+             least 72.4 GB"
         ),
         "{}",
         c.message
     );
     assert_eq!(keys(&c), ["stages.simulate.l0", "stages.simulate.frames"]);
+    // A distance field is computed from the member's density, both held at once: 20001
+    // frames fit 16 GB as a density (14.5 GB) but not with the field beside it (28.9 GB).
+    assert!(fits(&grid(20_001)).is_ok());
+    let c = fits(&facts("sdf", "", &[vec![grid(20_001)]]).unwrap()).unwrap_err();
+    assert_eq!(c.path, "inputs");
+    assert!(c.message.contains("28.9 GB"), "{}", c.message);
     // The database holds every member's density: two fit in 16 GB, three do not.
     let member = || db(frames(8001), 0.05);
-    assert!(facts("features", "", &[vec![member(), member()]]).is_ok());
-    let c = facts("features", "", &[vec![member(), member(), member()]]).unwrap_err();
+    assert!(fits(&facts("features", "", &[vec![member(), member()]]).unwrap()).is_ok());
+    let c =
+        fits(&facts("features", "", &[vec![member(), member(), member()]]).unwrap()).unwrap_err();
     assert_eq!(c.path, "inputs");
     assert!(
         c.message.contains("3 members") && c.message.contains("17.4 GB"),
@@ -154,13 +168,14 @@ fn nodes_that_cannot_fit_in_memory_are_refused() {
     // particles, 20 bytes each a frame; 100000 frames are 84 MB, but at l0 = 0.0005 (67,200
     // particles) 134 GB.
     let sim = |l0: f64| {
-        format!(
+        let toml = format!(
             "l0 = {l0}\nframes = 100000\nduration = 1.0\ntank = {{ length = 0.6, height = 0.3 }}\n\
              column = {{ width = 0.12, height = 0.14 }}\nstill_water = {{ depth = 0.0 }}"
-        )
+        );
+        facts("simulate", &toml, &[]).unwrap()
     };
-    assert!(facts("simulate", &sim(0.02), &[]).is_ok());
-    let c = facts("simulate", &sim(0.0005), &[]).unwrap_err();
+    assert!(fits(&sim(0.02)).is_ok());
+    let c = fits(&sim(0.0005)).unwrap_err();
     assert_eq!(c.path, "frames");
     assert!(c.message.contains("67200 fluid particles"), "{}", c.message);
 }
