@@ -256,7 +256,12 @@ fn reading_commands_accept_a_pipeline_too_large_for_this_machine() {
     assert_eq!(env.wavedb(&["plan", "p.toml"]).status.code(), Some(2));
     // Only the nodes a command would compute are checked: the simulation alone fits.
     let out = env.wavedb(&["plan", "p.toml", "--target", "wave"]);
-    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let out = env.wavedb(&["explain", "p.toml", "grid"]);
     assert_eq!(
         out.status.code(),
