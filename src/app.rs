@@ -60,10 +60,16 @@ pub fn load(c: &Common) -> Result<Graph, AppError> {
     Ok(Graph::build(p)?)
 }
 
-/// The nodes a run of `targets` would compute: those of their closure that the cache (if there
-/// is one yet) does not hold. Creates nothing.
-pub fn to_compute(c: &Common, g: &Graph, targets: &[usize]) -> Vec<usize> {
-    let Ok(store) = Store::open_existing(&c.cache_dir) else {
+/// The plan of `targets` against the cache, when there is one yet (opening nothing for
+/// writing); `None` without a cache, where every node of their closure must run.
+fn planned(c: &Common, g: &Graph, targets: &[usize]) -> Option<Vec<exec::PlanRow>> {
+    let store = Store::open_existing(&c.cache_dir).ok()?;
+    Some(exec::plan(g, &store, targets))
+}
+
+/// The nodes that plan `rows` of `targets` (see [`planned`]) must compute.
+fn computed_of(g: &Graph, targets: &[usize], rows: Option<&[exec::PlanRow]>) -> Vec<usize> {
+    let Some(rows) = rows else {
         return g.closure(targets);
     };
     let index: std::collections::HashMap<&str, usize> = g
@@ -72,18 +78,23 @@ pub fn to_compute(c: &Common, g: &Graph, targets: &[usize]) -> Vec<usize> {
         .enumerate()
         .map(|(i, n)| (n.meta.id.as_str(), i))
         .collect();
-    exec::plan(g, &store, targets)
-        .iter()
+    rows.iter()
         .filter(|r| r.status != "cached")
         .filter_map(|r| index.get(r.id.as_str()).copied())
         .collect()
 }
 
-/// Refuses, before anything is written, to compute nodes of `targets` that could not fit in
-/// this machine's memory. Cached nodes and nodes outside the targets' closure are not checked.
-fn fits_here(c: &Common, g: &Graph, targets: &[usize]) -> Result<(), AppError> {
+/// The nodes a run of `targets` would compute: those of their closure that the cache (if there
+/// is one yet) does not hold. Creates nothing.
+pub fn to_compute(c: &Common, g: &Graph, targets: &[usize]) -> Vec<usize> {
+    computed_of(g, targets, planned(c, g, targets).as_deref())
+}
+
+/// Refuses, before anything is written, to compute `nodes` (see [`to_compute`]) when one could
+/// not fit in this machine's memory.
+fn fits_here(g: &Graph, nodes: &[usize]) -> Result<(), AppError> {
     let here = MemoryLimit::this_machine();
-    Ok(g.check_memory(&to_compute(c, g, targets), &|_| here.clone())?)
+    Ok(g.check_memory(nodes, &|_| here.clone())?)
 }
 
 /// The nodes of the target stages (default: every sink).
@@ -153,11 +164,14 @@ pub fn run(
         None => (targets(&g, stages)?, None),
     };
     // `--node` computes that node only (its inputs come from the cache).
-    match only {
-        Some(i) if to_compute(c, &g, &[i]).contains(&i) => fits_here(c, &g, &[i])?,
-        Some(_) => {}
-        None => fits_here(c, &g, &tg)?,
-    }
+    let computed = match only {
+        Some(i) => to_compute(c, &g, &[i])
+            .into_iter()
+            .filter(|&n| n == i)
+            .collect(),
+        None => to_compute(c, &g, &tg),
+    };
+    fits_here(&g, &computed)?;
     let store = Store::open(&c.cache_dir)?;
     if let Some(i) = only {
         check_node(&g, &store, i, check)?;
@@ -233,12 +247,12 @@ fn check_node(g: &Graph, store: &Store, i: usize, check: &NodeCheck) -> Result<(
 pub fn plan(c: &Common, stages: &[String]) -> Result<Vec<exec::PlanRow>, AppError> {
     let g = load(c)?;
     let tg = targets(&g, stages)?;
-    fits_here(c, &g, &tg)?;
-    let store = match Store::open_existing(&c.cache_dir) {
-        Ok(s) => s,
-        Err(_) => Store::open(&c.cache_dir)?,
-    };
-    Ok(exec::plan(&g, &store, &tg))
+    let rows = planned(c, &g, &tg);
+    fits_here(&g, &computed_of(&g, &tg, rows.as_deref()))?;
+    match rows {
+        Some(rows) => Ok(rows),
+        None => Ok(exec::plan(&g, &Store::open(&c.cache_dir)?, &tg)),
+    }
 }
 
 /// `wavedb explain`: a node's parameters, inputs and what differs from the last stored run.
@@ -333,7 +347,7 @@ pub fn export(c: &Common, id: &str, format: &str, out: &Path) -> Result<Vec<Path
             }
         )));
     }
-    fits_here(c, &g, &[i])?;
+    fits_here(&g, &to_compute(c, &g, &[i]))?;
     let store = Store::open(&c.cache_dir)?;
     let opts = Options {
         out_dir: g.pipeline.output.clone(),

@@ -362,17 +362,15 @@ pub fn submit(
 ) -> Result<SubmitReport, AppError> {
     let g = app::load(c)?;
     let tg = app::targets(&g, &opts.targets)?;
-    // Each job to submit may use the memory it asks for, not this machine's.
-    let mut limits: BTreeMap<&str, f64> = BTreeMap::new();
+    // Every stage's resources are checked before anything is submitted.
+    let mut resources: BTreeMap<&str, Resources> = BTreeMap::new();
     for s in &g.pipeline.stages {
-        limits.insert(
-            &s.name,
-            memory_bytes(&stage_resources(&g.pipeline, s)?.memory),
-        );
+        resources.insert(&s.name, stage_resources(&g.pipeline, s)?);
     }
+    // Each job to submit may use the memory it asks for, not this machine's.
     g.check_memory(&app::to_compute(c, &g, &tg), &|n| {
         Some(MemoryLimit {
-            bytes: limits[n.meta.stage.as_str()],
+            bytes: memory_bytes(&resources[n.meta.stage.as_str()].memory),
             request: Some(Source {
                 node: n.meta.id.clone(),
                 key: format!("stages.{}.resources.memory", n.meta.stage),
@@ -418,12 +416,6 @@ pub fn submit(
     directive_safe("the log directory", &log_dir.to_string_lossy())?;
     if let Some(p) = &opts.partition {
         directive_safe("the partition", p)?;
-    }
-
-    // Every stage's resources are checked before anything is submitted.
-    let mut resources: BTreeMap<&str, Resources> = BTreeMap::new();
-    for s in &g.pipeline.stages {
-        resources.insert(&s.name, stage_resources(&g.pipeline, s)?);
     }
 
     if !opts.dry_run {

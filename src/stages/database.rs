@@ -23,6 +23,28 @@ pub struct Density {
     pub fields: Fields,
 }
 
+/// The memory of `copies` f32 fields on `grid` over `frames` frames, held at once; `of` begins
+/// the message's description of them (`the density of` 601 × 301 samples ...).
+fn fields_need(
+    (copies, of): (usize, &str),
+    grid: &field::Grid2,
+    frames: usize,
+    path: &str,
+    advice: &str,
+    upstream: Vec<super::facts::Source>,
+) -> MemoryNeed {
+    MemoryNeed {
+        bytes: copies as f64 * grid.len() as f64 * frames as f64 * 4.0,
+        path: path.into(),
+        what: format!(
+            "{of} {} × {} samples (4 bytes each) over {frames} frames",
+            grid.nx, grid.ny
+        ),
+        advice: advice.into(),
+        upstream,
+    }
+}
+
 /// The `grid` kind.
 pub struct Grid;
 
@@ -85,17 +107,14 @@ impl Kind for Grid {
                 vec![scene.source("tank"), scene.source("l0")],
             ));
         }
-        let memory = MemoryNeed {
-            bytes: grid.len() as f64 * scene.frames as f64 * 4.0,
-            path: "cell".into(),
-            what: format!(
-                "the density of {} × {} samples (4 bytes each) over {} frames",
-                grid.nx, grid.ny, scene.frames
-            ),
-            advice: "set a larger cell (the samples are cell × l0 apart), or store fewer frames"
-                .into(),
-            upstream: vec![scene.source("l0"), scene.source("frames")],
-        };
+        let memory = fields_need(
+            (1, "the density of"),
+            &grid,
+            scene.frames,
+            "cell",
+            "set a larger cell (the samples are cell × l0 apart), or store fewer frames",
+            vec![scene.source("l0"), scene.source("frames")],
+        );
         Ok(Facts {
             memory: Some(memory),
             scene: Some(scene.clone()),
@@ -290,18 +309,16 @@ impl Kind for Features {
         let grid = members_agree(members)?;
         // The database is built from every member's density at once.
         let scene = members.first().and_then(|f| f.scene.as_ref());
-        let memory = grid.zip(scene).map(|(g, scene)| MemoryNeed {
-            bytes: members.len() as f64 * g.grid.len() as f64 * scene.frames as f64 * 4.0,
-            path: "inputs".into(),
-            what: format!(
-                "the densities of {} members, each {} × {} samples (4 bytes each) over {} frames",
-                members.len(),
-                g.grid.nx,
-                g.grid.ny,
-                scene.frames
-            ),
-            advice: "set a larger grid cell, store fewer frames, or sweep fewer members".into(),
-            upstream: vec![g.source(), scene.source("frames")],
+        let memory = grid.zip(scene).map(|(g, scene)| {
+            let n = members.len();
+            fields_need(
+                (n, &format!("the densities of {n} members, each")),
+                &g.grid,
+                scene.frames,
+                "inputs",
+                "set a larger grid cell, store fewer frames, or sweep fewer members",
+                vec![g.source(), scene.source("frames")],
+            )
         });
         Ok(Facts {
             memory,
@@ -407,21 +424,16 @@ impl Kind for Sdf {
     ) -> Result<Facts, Conflict> {
         let mut f = inputs[0].first().map(|f| (*f).clone()).unwrap_or_default();
         // The member's density is read and its distance field written, both held at once.
-        f.memory = f
-            .grid
-            .as_ref()
-            .zip(f.scene.as_ref())
-            .map(|(g, s)| MemoryNeed {
-                bytes: 2.0 * g.grid.len() as f64 * s.frames as f64 * 4.0,
-                path: "inputs".into(),
-                what: format!(
-                    "the density and the distance field of {} × {} samples (4 bytes each) over {} \
-                 frames",
-                    g.grid.nx, g.grid.ny, s.frames
-                ),
-                advice: "set a larger grid cell, or store fewer frames".into(),
-                upstream: vec![g.source(), s.source("frames")],
-            });
+        f.memory = f.grid.as_ref().zip(f.scene.as_ref()).map(|(g, s)| {
+            fields_need(
+                (2, "the density and the distance field of"),
+                &g.grid,
+                s.frames,
+                "inputs",
+                "set a larger grid cell, or store fewer frames",
+                vec![g.source(), s.source("frames")],
+            )
+        });
         Ok(f)
     }
     fn run(
