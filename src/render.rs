@@ -21,6 +21,12 @@ pub mod shade;
 #[cfg(test)]
 mod gallery;
 
+/// Version of the drawing shared by every picture (lettering, legends, layout), for the
+/// [`crate::stages::Kind::files_version`] of kinds whose files are pictures of a stored
+/// output: bumping it redraws their files in existing output directories.
+/// 1: a lowercase `l` and a digit `1` unlike each other; legends placed off the data.
+pub const DRAWING_VERSION: u32 = 1;
+
 pub use plot::{heatmap, line_chart};
 pub use preview::{field, particles};
 pub use shade::{Camera, shade_mesh};

@@ -58,9 +58,7 @@ impl Kind for Grid {
         2
     }
     fn files_version(&self) -> u32 {
-        // 1: the pictures' lowercase `l` and digit `1` unlike each other, legends placed off
-        // the data.
-        1
+        crate::render::DRAWING_VERSION
     }
     fn ports(&self) -> &'static [Port] {
         &[Port {
@@ -282,9 +280,7 @@ impl Kind for Features {
         1
     }
     fn files_version(&self) -> u32 {
-        // 1: the pictures' lowercase `l` and digit `1` unlike each other, legends placed off
-        // the data.
-        1
+        crate::render::DRAWING_VERSION
     }
     fn ports(&self) -> &'static [Port] {
         &[Port {
@@ -401,9 +397,7 @@ impl Kind for Sdf {
         1
     }
     fn files_version(&self) -> u32 {
-        // 1: the pictures' lowercase `l` and digit `1` unlike each other, legends placed off
-        // the data.
-        1
+        crate::render::DRAWING_VERSION
     }
     fn ports(&self) -> &'static [Port] {
         &[Port {

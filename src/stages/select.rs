@@ -19,9 +19,7 @@ impl Kind for Select {
         1
     }
     fn files_version(&self) -> u32 {
-        // 1: the pictures' lowercase `l` and digit `1` unlike each other, legends placed off
-        // the data.
-        1
+        crate::render::DRAWING_VERSION
     }
     fn ports(&self) -> &'static [Port] {
         &[Port {

@@ -24,9 +24,7 @@ impl Kind for Simulate {
         4 // 4: PPE couplings stored in f32 (the frames differ within the tolerance).
     }
     fn files_version(&self) -> u32 {
-        // 1: the pictures' lowercase `l` and digit `1` unlike each other, legends placed off
-        // the data.
-        1
+        crate::render::DRAWING_VERSION
     }
     fn ports(&self) -> &'static [Port] {
         &[]
