@@ -133,7 +133,9 @@ impl Kind for Grid {
         let p: GridParams = params_of(params)?;
         let sim = inputs[0][0].simulation()?;
         let grid = field::grid::tank_grid(sim.tank, sim.l0, &p);
-        check_resolves(&grid, sim.tank, sim.l0, &p, &ctx.node.stage)?;
+        if let Some(msg) = too_coarse(&grid, sim.tank, sim.l0, &p, &ctx.node.stage) {
+            return Err(StageError(msg));
+        }
         let frames: Vec<(f64, &[f32], &[f32])> = sim
             .frames
             .iter()
@@ -160,24 +162,11 @@ impl Kind for Grid {
     }
 }
 
-/// Refuses a grid too coarse for its tank: with a single sample along an axis there is no
-/// cell for the iso crossing, so every height would be the grid bottom and no surface could be
-/// found (a silently empty database). The cell range alone cannot catch this, since it is
-/// relative to l0 and the sample count depends on the tank too.
-fn check_resolves(
-    grid: &field::Grid2,
-    tank: [f64; 2],
-    l0: f64,
-    p: &GridParams,
-    stage: &str,
-) -> Result<(), StageError> {
-    match too_coarse(grid, tank, l0, p, stage) {
-        None => Ok(()),
-        Some(msg) => Err(StageError(msg)),
-    }
-}
-
-/// The message of [`check_resolves`] (checked at plan time too), `None` when the grid resolves.
+/// Why a grid is too coarse for its tank, `None` when it resolves it (checked at plan time and
+/// when the node runs): with a single sample along an axis there is no cell for the iso
+/// crossing, so every height would be the grid bottom and no surface could be found (a
+/// silently empty database). The cell range alone cannot catch this, since it is relative to
+/// l0 and the sample count depends on the tank too.
 fn too_coarse(
     grid: &field::Grid2,
     tank: [f64; 2],
