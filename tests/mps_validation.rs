@@ -739,3 +739,55 @@ fn long_run_at_rest_stays_bounded() {
     assert_eq!(h.lost, 0);
     assert!(h.max_speed_over_wave_speed < 0.5);
 }
+
+/// The solver stops CG at a relative residual of 1e-6, warm-started from the last step's
+/// pressure; other MPS codes solve to machine precision from zero. The default tolerance gives
+/// the front of a far tighter solve (1e-12, the tightest the settings allow): the same worst
+/// error against Martin & Moyce, and the same front within a particle spacing.
+///
+/// Measured at a/20: CG 18.7 iterations a step at 1e-6 and 36.9 at 1e-12; Z equal to 4 digits
+/// for T ≤ 2.28 (1.3398, 1.6618, 2.0844) but 2.8926 / 2.8901 at 2.28 and 3.7414 / 3.6934 at
+/// 2.95 (0.96 l0: the bulk front moves in steps of about l0, and which particle leads is
+/// decided by rounding-level differences); worst error 0.1516 at both. A sweep of the
+/// tolerance (1e-3 to 1e-12, at a/10, a/20 and a/40) gave the same worst error to 4 digits
+/// from 1e-6 down at every spacing (0.1079, 0.1516, 0.1915) and within 0.007 at every
+/// tolerance; the late front moved by up to 1.15 l0 (a/40 at 1e-4), and by 0.28 l0 even
+/// between 1e-10 and 1e-12 at a/40. The early lead is not a solver-tolerance artefact.
+#[test]
+fn dam_break_front_at_the_default_tolerance_is_that_of_a_tight_solve() {
+    let a = 0.1;
+    let l0 = a / 20.0;
+    let t_max = 3.0 / (2.0 * G / a).sqrt();
+    let run = |tol: f64| {
+        let mut s = dam_break_scene(a, l0, t_max * 1.05);
+        s.solver.cg_tolerance = tol;
+        simulate(&s, &|_| {}).unwrap()
+    };
+    let (default, tight) = (run(1e-6), run(1e-12));
+    let cg = |s: &Simulation| {
+        let steps: u32 = s.stats.iter().map(|f| f.steps).sum();
+        s.stats
+            .iter()
+            .map(|f| f.cg_iterations_mean * f.steps as f64)
+            .sum::<f64>()
+            / steps as f64
+    };
+    let (cg_default, cg_tight) = (cg(&default), cg(&tight));
+    eprintln!("CG iterations a step: {cg_default:.1} at 1e-6, {cg_tight:.1} at 1e-12");
+    // The tight solve is a different solve: it takes about twice the iterations.
+    assert!(
+        cg_tight > 1.5 * cg_default,
+        "CG iterations {cg_tight} at 1e-12 against {cg_default} at 1e-6"
+    );
+    for (t, z) in martin_moyce().into_iter().filter(|&(t, _)| t <= 3.0) {
+        let (zd, zt) = (front_at(&default, a, t), front_at(&tight, a, t));
+        eprintln!("T {t:.3}: Z {zd:.4} at 1e-6, {zt:.4} at 1e-12, reference {z:.3}");
+        assert!(
+            (zd - zt).abs() * a < 1.5 * l0,
+            "at T = {t}: Z {zd} at 1e-6 against {zt} at 1e-12"
+        );
+    }
+    let (ed, et) = (front_error(&default, a, 3.0), front_error(&tight, a, 3.0));
+    eprintln!("worst error against Martin & Moyce, T ≤ 3: {ed:.4} at 1e-6, {et:.4} at 1e-12");
+    assert!((ed - et).abs() < 0.005, "worst errors {ed} and {et}");
+}
