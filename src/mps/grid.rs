@@ -83,9 +83,11 @@ impl Cells {
         self.cell_of = cell_of;
     }
 
-    /// Calls `f(j)` for every particle index j in the 3 × 3 cells around `p`.
+    /// Calls `f(run)` for each row of the 3 × 3 cells around `p`, bottom to top: `run` lists
+    /// the particle indices of the row's (up to) three cells, left to right (each cell's in
+    /// ascending order).
     #[inline]
-    pub fn for_each_candidate(&self, p: [f64; 2], mut f: impl FnMut(usize)) {
+    pub fn for_each_candidate_run(&self, p: [f64; 2], mut f: impl FnMut(&[u32])) {
         let (cx, cy) = self.coords(p);
         let x0 = cx.saturating_sub(1);
         let x1 = (cx + 1).min(self.nx - 1);
@@ -93,9 +95,7 @@ impl Cells {
             // The three cells of a row are contiguous in `items`.
             let a = self.start[y * self.nx + x0] as usize;
             let b = self.start[y * self.nx + x1 + 1] as usize;
-            for &j in &self.items[a..b] {
-                f(j as usize);
-            }
+            f(&self.items[a..b]);
         }
     }
 }
@@ -235,14 +235,21 @@ pub(crate) fn neighbours(
     let rows = pos.len() - first;
     out.build(first, rows, &mut vec![(); rows], |i, ch, _| {
         let pi = pos[i];
-        cells.for_each_candidate(pi, |j| {
-            let dx = pos[j][0] - pi[0];
-            let dy = pos[j][1] - pi[1];
-            if dx * dx + dy * dy < r2 && j != i {
-                ch.cols.push(j as u32);
-                ch.vals.push(());
+        cells.for_each_candidate_run(pi, |run| {
+            // Branch-free compaction: every candidate is written, and the end advances past
+            // it only if it is a neighbour. Inside a disordered fluid the test is a coin toss
+            // for a branch predictor; the kept order is that of the candidates.
+            let mut end = ch.cols.len();
+            ch.cols.resize(end + run.len(), 0);
+            for &j in run {
+                let dx = pos[j as usize][0] - pi[0];
+                let dy = pos[j as usize][1] - pi[1];
+                ch.cols[end] = j;
+                end += usize::from((dx * dx + dy * dy < r2) & (j as usize != i));
             }
+            ch.cols.truncate(end);
         });
+        ch.vals.resize(ch.cols.len(), ());
     });
 }
 
