@@ -6,15 +6,26 @@
 //! `MPS_TABLE_MAX=1024e3` a 1M row too, to tell a cache-capacity step from asymptotic growth,
 //! and `MPS_TABLE_MIN=32e3` drops the smaller sizes), both PCG preconditioners
 //! (`MPS_TABLE_PC=jacobi` or `multigrid` for one), 1 and 2 threads (`MPS_TABLE_THREADS=1` or
-//! `2` for one; a rayon pool per run), the run with the median
-//! time per step among `MPS_TABLE_RUNS` rounds (default 3; a round runs every configuration
-//! once, sizes in turn, and each growth exponent is the median of those taken within a round,
-//! which cancels a slow drift of a shared machine's speed): particle-steps per second, time per
-//! step and per phase (the multigrid setup is part of the solve and also shown alone), CG
-//! iterations per step, multigrid levels and working memory per particle, then the growth of
-//! the cost per step with N. Steady-state figures: each configuration runs `WARM` steps and
-//! `WARM + MEASURED` steps and the table reports the difference, so the first solves (CG from a
-//! zero pressure field) and the setup are not counted.
+//! `2` for one; a rayon pool per run), CG to the default tolerance (`MPS_TABLE_TOL` for
+//! another), the run with the median time per step among `MPS_TABLE_RUNS` rounds (default 3; a
+//! round runs every configuration once, sizes in turn, and each growth exponent is the median
+//! of those taken within a round, which cancels a slow drift of a shared machine's speed):
+//! particle-steps per second, time per step and per phase (the multigrid setup is part of the
+//! solve and also shown alone), CG iterations per step, multigrid levels and working memory per
+//! particle, then the growth of the cost per step with N. Steady-state figures: each
+//! configuration runs `WARM` steps and `WARM + MEASURED` steps and the table reports the
+//! difference, so the first solves (CG from a zero pressure field) and the setup are not
+//! counted.
+//!
+//! `cargo bench --bench mps -- --dambreak` prints figures to set beside other MPS codes'
+//! (measured on a dam break on this machine class, solving to machine precision): the Martin
+//! & Moyce dam break of `pipelines/dambreak.toml` (a 0.1 × 0.2 m column in a 0.6 m tank) at
+//! about 4.8k and 16k particles (the sizes of those figures) and 32k, each run whole from the
+//! release to T = t √(2g/a) = 3 (the first solves and every setup counted, the 30 output
+//! frames not), at the default CG tolerance and at 1e-12, the tightest the settings allow, on
+//! 1 and 2 threads (`MPS_TABLE_THREADS` for one; `MPS_TABLE_MIN` and `MPS_TABLE_MAX` pick
+//! sizes): the run with the median rate of `MPS_TABLE_RUNS` rounds (default 3), with the
+//! share of each phase in it.
 
 use criterion::{Criterion, criterion_group};
 use wavedb::mps::{Preconditioner, Scene, Timings, simulate_with_timings};
@@ -36,6 +47,7 @@ fn scene_with(l0: f64, steps: f64, pc: Preconditioner) -> Scene {
         ..Scene::default()
     };
     s.solver.preconditioner = pc;
+    s.solver.cg_tolerance = table_tolerance();
     s.duration = steps * s.solver.courant * l0 / u_ref();
     s.frames = 1;
     s
@@ -157,6 +169,25 @@ fn load() -> String {
         .unwrap_or_else(|_| "unknown".into())
 }
 
+/// The table's CG tolerance: `MPS_TABLE_TOL`, else the default.
+fn table_tolerance() -> f64 {
+    std::env::var("MPS_TABLE_TOL")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(Scene::default().solver.cg_tolerance)
+}
+
+/// The thread counts to measure: `MPS_TABLE_THREADS` (1 or 2), else both.
+fn table_threads() -> Vec<usize> {
+    match std::env::var("MPS_TABLE_THREADS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
+        Some(t) if t > 0 => vec![t],
+        _ => vec![1, 2],
+    }
+}
+
 fn table() {
     let runs: usize = std::env::var("MPS_TABLE_RUNS")
         .ok()
@@ -164,10 +195,11 @@ fn table() {
         .unwrap_or(3)
         .max(1);
     println!(
-        "MPS throughput, default scene, steps {WARM}..{} ({} from 128k on; median of {runs} rounds); \
-         load average before: {}",
+        "MPS throughput, default scene, steps {WARM}..{} ({} from 128k on; median of {runs} rounds), \
+         CG tolerance {:e}; load average before: {}",
         WARM + measured(0.0),
         WARM + measured(1e6),
+        table_tolerance(),
         load()
     );
     let pcs: Vec<Preconditioner> = match std::env::var("MPS_TABLE_PC").as_deref() {
@@ -187,10 +219,7 @@ fn table() {
             .unwrap_or(default)
     };
     let (min, max) = (env("MPS_TABLE_MIN", 0.0), env("MPS_TABLE_MAX", 128e3));
-    let threads: Vec<usize> = match env("MPS_TABLE_THREADS", 0.0) as usize {
-        0 => vec![1, 2],
-        t => vec![t],
-    };
+    let threads = table_threads();
     let configs: Vec<(Preconditioner, usize)> = pcs
         .iter()
         .flat_map(|&p| threads.iter().map(move |&t| (p, t)))
@@ -290,9 +319,105 @@ fn table() {
     }
 }
 
+/// Spacing for about `n` particles in the dam break of [`dambreak_scene`]: fluid 0.02 m² /
+/// l0², boundary (1 wall + 3 dummy layers along 1.1 m of walls) ≈ 4.4 m / l0.
+fn dambreak_spacing_for(n: f64) -> f64 {
+    (4.4 + (4.4f64 * 4.4 + 4.0 * n * 0.02).sqrt()) / (2.0 * n)
+}
+
+/// `pipelines/dambreak.toml`'s scene at spacing `l0` and CG tolerance `tol`, run to T = 3.
+fn dambreak_scene(l0: f64, tol: f64) -> Scene {
+    let a: f64 = 0.1;
+    let mut s = Scene {
+        l0,
+        duration: 3.0 / (2.0 * 9.81 / a).sqrt(),
+        frames: 30,
+        ..Scene::default()
+    };
+    s.tank.length = 6.0 * a;
+    s.tank.height = 2.5 * a;
+    s.column.width = a;
+    s.column.height = 2.0 * a;
+    s.still_water.depth = 0.0;
+    s.solver.cg_tolerance = tol;
+    s
+}
+
+fn dambreak() {
+    let runs: usize = std::env::var("MPS_TABLE_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(3)
+        .max(1);
+    let default_tol = Scene::default().solver.cg_tolerance;
+    println!(
+        "MPS throughput, Martin & Moyce dam break (pipelines/dambreak.toml) released and run to \
+         T = 3, output not counted; median of {runs} rounds; load average before: {}",
+        load()
+    );
+    println!(
+        "| particles | CG tolerance | threads | particle-steps/s | steps | search | explicit | \
+         assembly | solve (setup) | update | other | CG it/step |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let threads = table_threads();
+    let env = |k: &str, default: f64| {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(default)
+    };
+    let (min, max) = (env("MPS_TABLE_MIN", 0.0), env("MPS_TABLE_MAX", 32e3));
+    let cells: Vec<(f64, f64, usize)> = [4.8e3, 16e3, 32e3]
+        .into_iter()
+        .filter(|&n| n >= min && n <= max)
+        .flat_map(|n| {
+            let threads = &threads;
+            [default_tol, 1e-12]
+                .into_iter()
+                .flat_map(move |tol| threads.iter().map(move |&t| (n, tol, t)))
+        })
+        .collect();
+    let mut samples: Vec<Vec<Timings>> = cells.iter().map(|_| Vec::new()).collect();
+    for round in 0..runs {
+        eprintln!("round {} of {runs}", round + 1);
+        for (k, &(n, tol, threads)) in cells.iter().enumerate() {
+            samples[k].push(run(&dambreak_scene(dambreak_spacing_for(n), tol), threads));
+        }
+    }
+    let rate = |t: &Timings| t.particle_steps as f64 / (t.total - t.output);
+    for (&(_, tol, threads), runs) in cells.iter().zip(&samples) {
+        let mut by_rate: Vec<&Timings> = runs.iter().collect();
+        by_rate.sort_by(|a, b| rate(a).total_cmp(&rate(b)));
+        let t = by_rate[by_rate.len() / 2];
+        let run_s = t.total - t.output;
+        let pct = |x: f64| format!("{:.0}%", 100.0 * x / run_s);
+        let other = run_s - t.neighbour_search - t.explicit - t.ppe_assembly - t.solve - t.update;
+        println!(
+            "| {} | {tol:e} | {threads} | {:.3} M | {} | {} | {} | {} | {} ({}) | {} | {} | {:.1} |",
+            t.particles,
+            rate(t) / 1e6,
+            t.steps,
+            pct(t.neighbour_search),
+            pct(t.explicit),
+            pct(t.ppe_assembly),
+            pct(t.solve),
+            pct(t.preconditioner_setup),
+            pct(t.update),
+            pct(other),
+            t.cg_iterations as f64 / t.steps as f64
+        );
+    }
+    println!("load average after: {}", load());
+}
+
 fn main() {
     if std::env::args().any(|a| a == "--table") {
         table();
+        return;
+    }
+    if std::env::args().any(|a| a == "--dambreak") {
+        dambreak();
         return;
     }
     benches();
