@@ -169,31 +169,34 @@ fn load() -> String {
         .unwrap_or_else(|_| "unknown".into())
 }
 
-/// The table's CG tolerance: `MPS_TABLE_TOL`, else the default.
-fn table_tolerance() -> f64 {
-    std::env::var("MPS_TABLE_TOL")
+/// The value of the environment variable `k`, or `default` when it is unset or unparsable.
+fn env_or<T: std::str::FromStr>(k: &str, default: T) -> T {
+    std::env::var(k)
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(Scene::default().solver.cg_tolerance)
+        .unwrap_or(default)
+}
+
+/// Rounds to run: `MPS_TABLE_RUNS`, default 3.
+fn table_runs() -> usize {
+    env_or("MPS_TABLE_RUNS", 3usize).max(1)
+}
+
+/// The table's CG tolerance: `MPS_TABLE_TOL`, else the default.
+fn table_tolerance() -> f64 {
+    env_or("MPS_TABLE_TOL", Scene::default().solver.cg_tolerance)
 }
 
 /// The thread counts to measure: `MPS_TABLE_THREADS` (1 or 2), else both.
 fn table_threads() -> Vec<usize> {
-    match std::env::var("MPS_TABLE_THREADS")
-        .ok()
-        .and_then(|v| v.parse().ok())
-    {
-        Some(t) if t > 0 => vec![t],
-        _ => vec![1, 2],
+    match env_or("MPS_TABLE_THREADS", 0usize) {
+        0 => vec![1, 2],
+        t => vec![t],
     }
 }
 
 fn table() {
-    let runs: usize = std::env::var("MPS_TABLE_RUNS")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(3)
-        .max(1);
+    let runs = table_runs();
     println!(
         "MPS throughput, default scene, steps {WARM}..{} ({} from 128k on; median of {runs} rounds), \
          CG tolerance {:e}; load average before: {}",
@@ -212,13 +215,7 @@ fn table() {
          explicit | assembly | solve (setup) | update | CG it/step | levels | B/particle |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
-    let env = |k: &str, default: f64| {
-        std::env::var(k)
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(default)
-    };
-    let (min, max) = (env("MPS_TABLE_MIN", 0.0), env("MPS_TABLE_MAX", 128e3));
+    let (min, max) = (env_or("MPS_TABLE_MIN", 0.0), env_or("MPS_TABLE_MAX", 128e3));
     let threads = table_threads();
     let configs: Vec<(Preconditioner, usize)> = pcs
         .iter()
@@ -344,11 +341,7 @@ fn dambreak_scene(l0: f64, tol: f64) -> Scene {
 }
 
 fn dambreak() {
-    let runs: usize = std::env::var("MPS_TABLE_RUNS")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(3)
-        .max(1);
+    let runs = table_runs();
     let default_tol = Scene::default().solver.cg_tolerance;
     println!(
         "MPS throughput, Martin & Moyce dam break (pipelines/dambreak.toml) released and run to \
@@ -361,13 +354,7 @@ fn dambreak() {
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     let threads = table_threads();
-    let env = |k: &str, default: f64| {
-        std::env::var(k)
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(default)
-    };
-    let (min, max) = (env("MPS_TABLE_MIN", 0.0), env("MPS_TABLE_MAX", 32e3));
+    let (min, max) = (env_or("MPS_TABLE_MIN", 0.0), env_or("MPS_TABLE_MAX", 32e3));
     let cells: Vec<(f64, f64, usize)> = [4.8e3, 16e3, 32e3]
         .into_iter()
         .filter(|&n| n >= min && n <= max)
