@@ -761,18 +761,10 @@ fn dam_break_front_at_the_default_tolerance_is_that_of_a_tight_solve() {
     let run = |tol: f64| {
         let mut s = dam_break_scene(a, l0, t_max * 1.05);
         s.solver.cg_tolerance = tol;
-        simulate(&s, &|_| {}).unwrap()
+        let (sim, t) = simulate_with_timings(&s, &|_| {}).unwrap();
+        (sim, t.cg_iterations as f64 / t.steps as f64)
     };
-    let (default, tight) = (run(1e-6), run(1e-12));
-    let cg = |s: &Simulation| {
-        let steps: u32 = s.stats.iter().map(|f| f.steps).sum();
-        s.stats
-            .iter()
-            .map(|f| f.cg_iterations_mean * f.steps as f64)
-            .sum::<f64>()
-            / steps as f64
-    };
-    let (cg_default, cg_tight) = (cg(&default), cg(&tight));
+    let ((default, cg_default), (tight, cg_tight)) = (run(1e-6), run(1e-12));
     eprintln!("CG iterations a step: {cg_default:.1} at 1e-6, {cg_tight:.1} at 1e-12");
     // The tight solve is a different solve: it takes about twice the iterations.
     assert!(
