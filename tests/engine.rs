@@ -321,8 +321,7 @@ fn single_node_entry_point_needs_cached_inputs() {
     let nodes = common::parse_nodes(&ok.stdout);
     assert_eq!(nodes.len(), 1);
     assert_eq!(nodes[0].status, "ran");
-    let bad = env.wavedb(&["run", "p.toml", "--node", "simulate[column_height=9]"]);
-    assert_eq!(bad.status.code(), Some(2));
+    env.wavedb_refused(&["run", "p.toml", "--node", "simulate[column_height=9]"]);
 }
 
 #[test]
@@ -397,9 +396,7 @@ fn bad_input_exits_2_and_names_the_place() {
     }
     let src = TINY.replace("kind = \"select\"", "kind = \"selct\"");
     std::fs::write(env.dir.path().join("bad.toml"), &src).unwrap();
-    let out = env.wavedb(&["run", "bad.toml"]);
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2));
+    let err = env.wavedb_refused(&["run", "bad.toml"]);
     assert!(
         err.contains("stages.select.kind")
             && err.contains("unknown kind `selct`")
@@ -429,9 +426,7 @@ fn bad_input_exits_2_and_names_the_place() {
         assert!(err.contains(word), "{args:?}: `{word}` not in {err}");
     }
     std::fs::write(env.dir.path().join("cyc.toml"), "[pipeline]\nname = \"c\"\n[stages.a]\nkind = \"grid\"\ninputs = [\"b\"]\n[stages.b]\nkind = \"grid\"\ninputs = [\"a\"]\n").unwrap();
-    let out = env.wavedb(&["run", "cyc.toml"]);
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("cycle"));
+    assert!(env.wavedb_refused(&["run", "cyc.toml"]).contains("cycle"));
 }
 
 #[test]
@@ -504,11 +499,10 @@ fn exports_write_open_formats() {
         std::fs::read_to_string(env.dir.path().join("out/tiny/alpha-1/meshes/meshes.pvd")).unwrap();
     assert_eq!(pvd.matches("<DataSet").count(), 7);
     assert!(pvd.contains("timestep=\"0.24\""), "{pvd}");
-    let bad = env.wavedb(&[
+    let err = env.wavedb_refused(&[
         "export", "p.toml", "features", "--format", "vtk", "--out", "x/y",
     ]);
-    assert_eq!(bad.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("exports json, csv"));
+    assert!(err.contains("exports json, csv"), "{err}");
 }
 
 #[test]
@@ -649,7 +643,7 @@ fn mesh_files_are_rebuilt_from_inputs_and_stale_ones_removed() {
     assert_eq!(pvd.matches("<DataSet").count(), 4);
     // `render` can show only frames `mesh` kept: refused before anything runs otherwise
     // (tests/plancheck.rs has the other plan-time checks).
-    let out = env.wavedb(&[
+    let err = env.wavedb_refused(&[
         "run",
         "p.toml",
         "--set",
@@ -657,8 +651,6 @@ fn mesh_files_are_rebuilt_from_inputs_and_stale_ones_removed() {
         "--set",
         "stages.render.frames=2",
     ]);
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("preview = 2") && err.contains("stages.render.frames"),
         "{err}"
@@ -902,9 +894,7 @@ fn clean_removes_the_files_of_nodes_a_pipeline_no_longer_has() {
     // the pipeline has not written its files yet; for a directory no run wrote.
     let lock = std::fs::File::open(dir.join(".wavedb/lock")).unwrap();
     lock.lock_shared().unwrap();
-    let busy = env.wavedb(&["clean", "p.toml"]);
-    assert_eq!(busy.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&busy.stderr);
+    let err = env.wavedb_refused(&["clean", "p.toml"]);
     assert!(
         err.contains("another wavedb process is using out/tiny"),
         "{err}"
@@ -913,18 +903,15 @@ fn clean_removes_the_files_of_nodes_a_pipeline_no_longer_has() {
     let more =
         format!("{TINY}\n[stages.render2]\nkind = \"render\"\ninputs = [\"mesh\", \"select\"]\n");
     std::fs::write(env.dir.path().join("more.toml"), more).unwrap();
-    let unwritten = env.wavedb(&["clean", "more.toml"]);
-    assert_eq!(unwritten.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&unwritten.stderr);
+    let err = env.wavedb_refused(&["clean", "more.toml"]);
     assert!(
         err.contains("2 nodes of this pipeline have not written their files to out/tiny yet")
             && err.contains("render2[alpha=1]")
             && err.contains("run the pipeline first"),
         "{err}"
     );
-    let nowhere = env.wavedb(&["clean", "p.toml", "--out", "elsewhere"]);
-    assert_eq!(nowhere.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&nowhere.stderr).contains("holds no wavedb outputs"));
+    let err = env.wavedb_refused(&["clean", "p.toml", "--out", "elsewhere"]);
+    assert!(err.contains("holds no wavedb outputs"), "{err}");
     assert_eq!(files(&dir), before, "a refused clean removes nothing");
 
     let dry = env.wavedb_ok(&["clean", "p.toml", "--dry-run"]);

@@ -885,12 +885,7 @@ fn run_failing(env: &Env, sets: &[&str]) -> (Option<i32>, String) {
 fn select_extremes_through_the_binary() {
     let env = Env::new(TINY);
     let sel = selection_json(&env, &["stages.select.alpha=1.0"]);
-    let h: Vec<f64> = sel["section_heights"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
+    let h = common::f64s(&sel["section_heights"]);
     assert_eq!(h.len(), 2);
     assert!(h[0] < h[1], "{h:?}");
     for s in sel["slices"].as_array().unwrap() {
@@ -1011,8 +1006,7 @@ fn grid_too_coarse_for_the_tank_fails_clearly() {
             && err.contains("stages.simulate.tank"),
         "{err}"
     );
-    let plan = env.wavedb(&["plan", "p.toml", "--set", coarse[0]]);
-    assert_eq!(plan.status.code(), Some(2));
+    env.wavedb_refused(&["plan", "p.toml", "--set", coarse[0]]);
     run_tiny(
         &env,
         "select",

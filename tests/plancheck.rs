@@ -222,7 +222,7 @@ fn reading_commands_accept_a_pipeline_too_large_for_this_machine() {
     )
     .unwrap();
     let env = Env::new(&text);
-    assert_eq!(env.wavedb(&["plan", "p.toml"]).status.code(), Some(2));
+    env.wavedb_refused(&["plan", "p.toml"]);
     // Only the nodes a command would compute are checked: the simulation alone fits.
     env.wavedb_ok(&["plan", "p.toml", "--target", "wave"]);
     let out = env.wavedb_ok(&["explain", "p.toml", "grid"]);

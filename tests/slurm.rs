@@ -91,9 +91,7 @@ fn node_task_refuses_another_recipe_or_key() {
     let (recipe, key) = plan[sim].clone();
     let other = "0".repeat(64);
     // A wrong recipe is refused before anything runs: exit 2, nothing stored.
-    let out = env.wavedb(&["run", "p.toml", "--node", sim, "--expect-recipe", &other]);
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = env.wavedb_refused(&["run", "p.toml", "--node", sim, "--expect-recipe", &other]);
     assert!(
         err.contains("recipe") && err.contains(sim) && err.contains("engine"),
         "{err}"
@@ -107,14 +105,15 @@ fn node_task_refuses_another_recipe_or_key() {
             .any(|_| true)
     );
     // So is a wrong key.
-    let out = env.wavedb(&["run", "p.toml", "--node", sim, "--expect-key", &other]);
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("node key"));
+    assert!(
+        env.wavedb_refused(&["run", "p.toml", "--node", sim, "--expect-key", &other])
+            .contains("node key")
+    );
     // A recipe computed with other overrides is another node: refused too.
     let changed = planned(&env, &["stages.simulate.l0=0.025"]);
     let (changed_recipe, _) = &changed[sim];
     assert_ne!(changed_recipe, &recipe);
-    let out = env.wavedb(&[
+    env.wavedb_refused(&[
         "run",
         "p.toml",
         "--node",
@@ -122,7 +121,6 @@ fn node_task_refuses_another_recipe_or_key() {
         "--expect-recipe",
         changed_recipe,
     ]);
-    assert_eq!(out.status.code(), Some(2));
     // The submitter's own values pass.
     let out = env.wavedb(&[
         "run",

@@ -129,9 +129,7 @@ fn a_metric_for_another_kind_is_refused_before_anything_runs() {
     );
     assert_ne!(bad, STUDY);
     let env = Env::new(&bad);
-    let o = env.wavedb(&["run", "p.toml"]);
-    assert_eq!(o.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = env.wavedb_refused(&["run", "p.toml"]);
     assert!(
         err.contains("p.toml") && err.contains("stages.section.metric"),
         "{err}"

@@ -192,12 +192,7 @@ fn exports_open_in_vtk_readers() {
                 c["collection"]
             );
             assert!(s["volume"].as_f64().unwrap() > 0.0);
-            let b: Vec<f64> = s["bounds"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|v| v.as_f64().unwrap())
-                .collect();
+            let b = common::f64s(&s["bounds"]);
             let pad = 0.03;
             assert!(b[0] >= -pad && b[1] <= 0.6 + pad, "x {b:?}");
             assert!(b[2] >= -pad && b[3] <= 0.3 + pad, "y {b:?}");

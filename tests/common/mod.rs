@@ -11,6 +11,15 @@ use std::process::Command;
 /// A small but complete pipeline: two members of a dam break onto still water, a few frames.
 pub const TINY: &str = include_str!("../data/tiny.toml");
 
+/// The numbers of a JSON array (panics on anything else).
+pub fn f64s(v: &serde_json::Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
 /// Size and modification time of every file under `dir`, by path.
 pub fn snapshot(dir: &Path) -> BTreeMap<PathBuf, (u64, std::time::SystemTime)> {
     let mut out = BTreeMap::new();
@@ -86,6 +95,19 @@ impl Env {
             String::from_utf8_lossy(&out.stderr)
         );
         out
+    }
+
+    /// The binary with `args`; asserts exit code 2 (a refusal) and returns its stderr.
+    pub fn wavedb_refused(&self, args: &[&str]) -> String {
+        let out = self.wavedb(args);
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "wavedb {}: {err}",
+            args.join(" ")
+        );
+        err
     }
 
     /// `run p.toml --json` plus `extra`; asserts success.
