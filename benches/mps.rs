@@ -327,10 +327,10 @@ fn dambreak_scene(l0: f64, tol: f64) -> Scene {
     let a: f64 = 0.1;
     let mut s = Scene {
         l0,
-        duration: 3.0 / (2.0 * 9.81 / a).sqrt(),
         frames: 30,
         ..Scene::default()
     };
+    s.duration = 3.0 / (2.0 * s.gravity / a).sqrt();
     s.tank.length = 6.0 * a;
     s.tank.height = 2.5 * a;
     s.column.width = a;
