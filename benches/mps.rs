@@ -22,7 +22,8 @@
 //! & Moyce dam break of `pipelines/dambreak.toml` (a 0.1 × 0.2 m column in a 0.6 m tank) at
 //! about 4.8k and 16k particles (the sizes of those figures) and 32k, each run whole from the
 //! release to T = t √(2g/a) = 3 (the first solves and every setup counted, the 30 output
-//! frames not), at the default CG tolerance and at 1e-12, the tightest the settings allow, on
+//! frames not), at the default CG tolerance and at 1e-12, the tightest the settings allow
+//! (`MPS_TABLE_TOL` for one tolerance only), on
 //! 1 and 2 threads (`MPS_TABLE_THREADS` for one; `MPS_TABLE_MIN` and `MPS_TABLE_MAX` pick
 //! sizes): the run with the median rate of `MPS_TABLE_RUNS` rounds (default 3), with the
 //! share of each phase in it.
@@ -354,14 +355,20 @@ fn dambreak() {
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     let threads = table_threads();
+    let tolerances: Vec<f64> = match std::env::var("MPS_TABLE_TOL") {
+        Ok(_) => vec![table_tolerance()],
+        Err(_) => vec![default_tol, 1e-12],
+    };
+    let tolerances = &tolerances;
     let (min, max) = (env_or("MPS_TABLE_MIN", 0.0), env_or("MPS_TABLE_MAX", 32e3));
     let cells: Vec<(f64, f64, usize)> = [4.8e3, 16e3, 32e3]
         .into_iter()
         .filter(|&n| n >= min && n <= max)
         .flat_map(|n| {
             let threads = &threads;
-            [default_tol, 1e-12]
-                .into_iter()
+            tolerances
+                .iter()
+                .copied()
                 .flat_map(move |tol| threads.iter().map(move |&t| (n, tol, t)))
         })
         .collect();
@@ -394,6 +401,7 @@ fn dambreak() {
             pct(other),
             t.cg_iterations as f64 / t.steps as f64
         );
+        eprintln!("whole-list steps {} of {}", t.whole_list_steps, t.steps);
     }
     println!("load average after: {}", load());
 }

@@ -352,7 +352,7 @@ fn coarsen<V: Value>(
     if nc == 0 {
         return 0;
     }
-    galerkin(a, link, &mut coarse.a);
+    galerkin(a, link, &coarse.coords, &mut coarse.a);
     smoother_weights(&coarse.a, &mut coarse.w);
     for v in [&mut coarse.b, &mut coarse.x, &mut coarse.r] {
         v.resize(nc, 0.0);
@@ -361,14 +361,21 @@ fn coarsen<V: Value>(
 }
 
 /// Coarse matrix `Pᵀ A P` of plain aggregation: `D_I = Σ_{i∈I} D_i − Σ_{i,j∈I} N_ij` and
-/// `N_IJ = Σ_{i∈I, j∈J} N_ij`, rows built in parallel, each summed in member order.
-fn galerkin<V: Value>(a: &Matrix<V>, link: &Link, out: &mut Matrix<f64>) {
+/// `N_IJ = Σ_{i∈I, j∈J} N_ij`, rows built in parallel, each sum in member order. `coords`
+/// are the aggregates' blocks on the coarse grid. Every coupling joins neighbouring blocks,
+/// so the entries of row I are summed into the 3 × 3 blocks around I's own without a search
+/// (the middle one is `Σ N_ij` inside I) and written in block order; a coupling to a block
+/// further away, which the cell sizes rule out, would still be summed, after them.
+fn galerkin<V: Value>(a: &Matrix<V>, link: &Link, coords: &[[u32; 2]], out: &mut Matrix<f64>) {
     let nc = link.start.len() - 2;
     out.diag.resize(nc, 0.0);
     let mut diag = std::mem::take(&mut out.diag);
     out.off
         .build(0, nc, &mut diag, |c, ch: &mut RowChunk<f64>, d| {
-            let row_start = ch.cols.len();
+            let [cx, cy] = coords[c];
+            let mut sum = [0.0f64; 9];
+            let mut id = [NONE; 9];
+            let far_start = ch.cols.len();
             let mut dd = 0.0;
             let (s, e) = (link.start[c] as usize, link.start[c + 1] as usize);
             for &i in &link.members[s..e] {
@@ -378,12 +385,21 @@ fn galerkin<V: Value>(a: &Matrix<V>, link: &Link, out: &mut Matrix<f64>) {
                 for (&j, &v) in cols.iter().zip(vals) {
                     let v: f64 = v.into();
                     let g = link.agg[j as usize];
-                    if g == c as u32 {
-                        dd -= v;
-                    } else if g != NONE {
-                        // A coarse row has at most 8 distinct neighbours: a short scan.
-                        match ch.cols[row_start..].iter().position(|&q| q == g) {
-                            Some(p) => ch.vals[row_start + p] += v,
+                    if g == NONE {
+                        continue;
+                    }
+                    let [gx, gy] = coords[g as usize];
+                    let (sx, sy) = (
+                        gx.wrapping_sub(cx).wrapping_add(1),
+                        gy.wrapping_sub(cy).wrapping_add(1),
+                    );
+                    if sx < 3 && sy < 3 {
+                        let k = (sy * 3 + sx) as usize;
+                        sum[k] += v;
+                        id[k] = g;
+                    } else {
+                        match ch.cols[far_start..].iter().position(|&q| q == g) {
+                            Some(p) => ch.vals[far_start + p] += v,
                             None => {
                                 ch.cols.push(g);
                                 ch.vals.push(v);
@@ -392,7 +408,13 @@ fn galerkin<V: Value>(a: &Matrix<V>, link: &Link, out: &mut Matrix<f64>) {
                     }
                 }
             }
-            *d = dd;
+            *d = dd - sum[4];
+            for k in [0, 1, 2, 3, 5, 6, 7, 8] {
+                if id[k] != NONE {
+                    ch.cols.push(id[k]);
+                    ch.vals.push(sum[k]);
+                }
+            }
         });
     out.diag = diag;
 }
@@ -583,6 +605,97 @@ mod tests {
         (0..m)
             .map(|i| ((i as f64) * 0.37).sin() + 0.5 * ((i as f64) * 0.011).cos())
             .collect()
+    }
+
+    /// Dense `Pᵀ A P` of a level's matrix and link (the definition, entry by entry).
+    fn dense_galerkin<V: Value>(a: &Matrix<V>, link: &Link) -> Vec<Vec<f64>> {
+        let nc = link.start.len() - 2;
+        let mut g = vec![vec![0.0; nc]; nc];
+        for (i, &gi) in link.agg.iter().enumerate() {
+            if gi == NONE {
+                continue;
+            }
+            g[gi as usize][gi as usize] += a.diag[i];
+            let (cols, vals) = a.off.chunks[i / CHUNK].row(i % CHUNK);
+            for (&j, &v) in cols.iter().zip(vals) {
+                let gj = link.agg[j as usize];
+                if gj != NONE {
+                    g[gi as usize][gj as usize] -= v.into();
+                }
+            }
+        }
+        g
+    }
+
+    /// `Matrix` as a dense `D − N`.
+    fn dense(a: &Matrix<f64>) -> Vec<Vec<f64>> {
+        let n = a.diag.len();
+        let mut d = vec![vec![0.0; n]; n];
+        for i in 0..n {
+            d[i][i] = a.diag[i];
+            let (cols, vals) = a.off.chunks[i / CHUNK].row(i % CHUNK);
+            for (&j, &v) in cols.iter().zip(vals) {
+                d[i][j as usize] -= v;
+            }
+        }
+        d
+    }
+
+    fn assert_close(got: &[Vec<f64>], want: &[Vec<f64>]) {
+        let scale = want.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+        for (r, (g, w)) in got.iter().zip(want).enumerate() {
+            for (c, (g, w)) in g.iter().zip(w).enumerate() {
+                assert!(
+                    (g - w).abs() <= 1e-12 * scale,
+                    "entry ({r}, {c}): {g} vs {w}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn coarse_matrices_are_the_galerkin_products() {
+        let (a, coords, dims) = grid_system(60);
+        let mut h = Hierarchy::default();
+        assert!(h.setup(&a, &coords, dims));
+        assert!(h.levels() >= 3, "{} levels", h.levels());
+        assert_close(
+            &dense(&h.levels[1].a),
+            &dense_galerkin(&a, &h.levels[0].link),
+        );
+        for k in 1..h.levels() - 1 {
+            let want = dense_galerkin(&h.levels[k].a, &h.levels[k].link);
+            assert_close(&dense(&h.levels[k + 1].a), &want);
+        }
+        // A coupling between blocks that are not neighbours (which the cell sizes rule out in
+        // the solver) is still summed: rows 0 and m − 1 of a 30 × 30 grid, 10 cells apart.
+        let (mut a, coords, dims) = grid_system(30);
+        let m = a.diag.len();
+        let far = (m - 31) as u32;
+        a.off.chunks[0].cols.insert(0, far);
+        a.off.chunks[0].vals.insert(0, 0.5);
+        for o in &mut a.off.chunks[0].offs[1..] {
+            *o += 1;
+        }
+        let (k, r) = (far as usize / CHUNK, far as usize % CHUNK);
+        let at = a.off.chunks[k].offs[r] as usize;
+        a.off.chunks[k].cols.insert(at, 0);
+        a.off.chunks[k].vals.insert(at, 0.5);
+        for o in &mut a.off.chunks[k].offs[r + 1..] {
+            *o += 1;
+        }
+        a.diag[0] += 0.5;
+        a.diag[far as usize] += 0.5;
+        let mut h = Hierarchy::default();
+        assert!(h.setup(&a, &coords, dims));
+        let got = dense(&h.levels[1].a);
+        let want = dense_galerkin(&a, &h.levels[0].link);
+        let (g0, gf) = (
+            h.levels[0].link.agg[0] as usize,
+            h.levels[0].link.agg[far as usize] as usize,
+        );
+        assert_eq!(want[g0][gf], -0.5);
+        assert_close(&got, &want);
     }
 
     #[test]

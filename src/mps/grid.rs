@@ -10,11 +10,14 @@ use rayon::prelude::*;
 /// Rows per chunk: the unit of parallel work and of fixed-order reductions.
 pub const CHUNK: usize = 256;
 
-/// A uniform cell grid over a fixed box, with particles counting-sorted by cell.
+/// A uniform cell grid over a fixed box, with particles counting-sorted by cell. A cell is
+/// `1 / sub` of the search radius wide, so a particle's candidates lie in the `2 sub + 1`
+/// cells square around its own; `sub × sub` cells form a block as wide as the radius.
 #[derive(Default)]
 pub(crate) struct Cells {
     origin: [f64; 2],
     inv: f64,
+    sub: usize,
     nx: usize,
     ny: usize,
     /// `start[c]..start[c + 1]` indexes `items` for cell c.
@@ -24,13 +27,19 @@ pub(crate) struct Cells {
 }
 
 impl Cells {
-    /// A grid of cells of side `size` covering `[lo, hi]`.
-    pub fn new(lo: [f64; 2], hi: [f64; 2], size: f64) -> Cells {
-        let nx = (((hi[0] - lo[0]) / size).ceil() as usize).max(1);
-        let ny = (((hi[1] - lo[1]) / size).ceil() as usize).max(1);
+    /// A grid covering `[lo, hi]` for searches of radius `radius`, in cells of side
+    /// `radius / sub`.
+    pub fn new(lo: [f64; 2], hi: [f64; 2], radius: f64, sub: usize) -> Cells {
+        let size = radius / sub as f64;
+        let blocks = |len: f64| ((len / radius).ceil() as usize).max(1);
+        // Whole blocks: the grid's cells are exactly the blocks' (the block of a cell is its
+        // coordinates divided by `sub`).
+        let nx = blocks(hi[0] - lo[0]) * sub;
+        let ny = blocks(hi[1] - lo[1]) * sub;
         Cells {
             origin: lo,
             inv: 1.0 / size,
+            sub,
             nx,
             ny,
             ..Cells::default()
@@ -63,9 +72,17 @@ impl Cells {
         (cy * self.nx + cx) as u32
     }
 
-    /// Grid size `[nx, ny]` in cells.
-    pub fn dims(&self) -> [usize; 2] {
-        [self.nx, self.ny]
+    /// Block coordinates of a point: those of the block of `sub × sub` cells, as wide as
+    /// the radius, around its cell.
+    #[inline]
+    pub fn block_coords(&self, p: [f64; 2]) -> (usize, usize) {
+        let (cx, cy) = self.coords(p);
+        (cx / self.sub, cy / self.sub)
+    }
+
+    /// Grid size `[nx, ny]` in blocks.
+    pub fn block_dims(&self) -> [usize; 2] {
+        [self.nx / self.sub, self.ny / self.sub]
     }
 
     /// Number of cells.
@@ -83,16 +100,17 @@ impl Cells {
         self.cell_of = cell_of;
     }
 
-    /// Calls `f(run)` for each row of the 3 × 3 cells around `p`, bottom to top: `run` lists
-    /// the particle indices of the row's (up to) three cells, left to right (each cell's in
-    /// ascending order).
+    /// Calls `f(run)` for each row of the square of `2 sub + 1` cells a side around `p`,
+    /// bottom to top: `run` lists the particle indices of the row's cells, left to right
+    /// (each cell's in ascending order).
     #[inline]
     pub fn for_each_candidate_run(&self, p: [f64; 2], mut f: impl FnMut(&[u32])) {
         let (cx, cy) = self.coords(p);
-        let x0 = cx.saturating_sub(1);
-        let x1 = (cx + 1).min(self.nx - 1);
-        for y in cy.saturating_sub(1)..=(cy + 1).min(self.ny - 1) {
-            // The three cells of a row are contiguous in `items`.
+        let s = self.sub;
+        let x0 = cx.saturating_sub(s);
+        let x1 = (cx + s).min(self.nx - 1);
+        for y in cy.saturating_sub(s)..=(cy + s).min(self.ny - 1) {
+            // The cells of a row are contiguous in `items`.
             let a = self.start[y * self.nx + x0] as usize;
             let b = self.start[y * self.nx + x1 + 1] as usize;
             f(&self.items[a..b]);
@@ -202,6 +220,7 @@ impl<T: Send + Sync + Default + Clone> Rows<T> {
 
 /// Runs `f(i, cols, vals, out_i)` for every row i of `rows`, in parallel by chunk, where
 /// `out` holds one value per row (`out[r]` belongs to row `rows.first + r`).
+#[cfg(test)]
 pub(crate) fn for_rows<T: Sync, O: Send>(
     rows: &Rows<T>,
     out: &mut [O],
@@ -220,37 +239,105 @@ pub(crate) fn for_rows<T: Sync, O: Send>(
         });
 }
 
-/// Neighbour lists: for each row particle i, the indices j ≠ i with `|r_j − r_i| < radius`.
-pub(crate) type Neighbours = Rows<()>;
+/// Neighbour lists: for each row particle i, the indices j ≠ i with `|r_j − r_i| < radius`,
+/// split in two parts: first those closer than an inner radius, then the others, each part
+/// in the order of the candidates (so a pass over the inner part sums its pairs in the same
+/// order as a pass over the whole list would).
+#[derive(Default)]
+pub(crate) struct Neighbours {
+    pub rows: Rows<()>,
+    /// Per row, the length of its inner part.
+    inner: Vec<u32>,
+}
 
-/// Builds neighbour lists for particles `first..pos.len()` from `cells` (rebuilt for `pos`).
+impl Neighbours {
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        self.rows.bytes() + self.inner.capacity() * 4
+    }
+
+    /// Row i's neighbours and the length of their inner part.
+    #[inline]
+    pub fn row(&self, i: usize) -> (&[u32], usize) {
+        let r = i - self.rows.first;
+        let (cols, _) = self.rows.chunks[r / CHUNK].row(r % CHUNK);
+        (cols, self.inner[r] as usize)
+    }
+
+    /// Runs `f(i, cols, inner, out_i)` for every row i, in parallel by chunk: `cols` is the
+    /// whole list, `cols[..inner]` its inner part; `out[r]` belongs to row `rows.first + r`.
+    pub fn for_rows<O: Send>(
+        &self,
+        out: &mut [O],
+        f: impl Fn(usize, &[u32], usize, &mut O) + Sync,
+    ) {
+        let rows = &self.rows;
+        debug_assert_eq!(out.len(), rows.rows);
+        out.par_chunks_mut(CHUNK)
+            .zip(rows.chunks.par_iter())
+            .zip(self.inner.par_chunks(CHUNK))
+            .enumerate()
+            .for_each(|(k, ((o, ch), inner))| {
+                let base = rows.first + k * CHUNK;
+                for (r, o) in o.iter_mut().enumerate() {
+                    let (c, _) = ch.row(r);
+                    f(base + r, c, inner[r] as usize, o);
+                }
+            });
+    }
+}
+
+/// Builds neighbour lists for particles `first..pos.len()` from `cells` (rebuilt for `pos`):
+/// neighbours closer than `radius`, those closer than `inner` (at most `radius`) first.
 pub(crate) fn neighbours(
     out: &mut Neighbours,
     cells: &Cells,
     pos: &[[f64; 2]],
     first: usize,
     radius: f64,
+    inner: f64,
 ) {
-    let r2 = radius * radius;
+    let (r2, ri2) = (radius * radius, inner * inner);
     let rows = pos.len() - first;
-    out.build(first, rows, &mut vec![(); rows], |i, ch, _| {
+    out.inner.resize(rows, 0);
+    out.rows.build(first, rows, &mut out.inner, |i, ch, o| {
         let pi = pos[i];
-        cells.for_each_candidate_run(pi, |run| {
-            // Branch-free compaction: every candidate is written, and the end advances past
-            // it only if it is a neighbour. Inside a disordered fluid the test is a coin toss
-            // for a branch predictor; the kept order is that of the candidates.
-            let mut end = ch.cols.len();
-            ch.cols.resize(end + run.len(), 0);
-            for &j in run {
+        let a = ch.cols.len();
+        cells.for_each_candidate_run(pi, |run| ch.cols.extend_from_slice(run));
+        let total = ch.cols.len() - a;
+        OUTER.with_borrow_mut(|outer| {
+            if outer.len() < total {
+                outer.resize(total, 0);
+            }
+            // Branch-free compaction into two parts: every candidate is written at the end of
+            // both (the inner part in place, the outer one aside), and each end advances past
+            // it only if it belongs there. Inside a disordered fluid the tests are a coin toss
+            // for a branch predictor.
+            let cols = &mut ch.cols;
+            let (mut lo, mut ho) = (a, 0);
+            for k in a..a + total {
+                let j = cols[k];
                 let dx = pos[j as usize][0] - pi[0];
                 let dy = pos[j as usize][1] - pi[1];
-                ch.cols[end] = j;
-                end += usize::from((dx * dx + dy * dy < r2) & (j as usize != i));
+                let d2 = dx * dx + dy * dy;
+                let listed = (d2 < r2) & (j as usize != i);
+                let close = listed & (d2 < ri2);
+                cols[lo] = j;
+                outer[ho] = j;
+                lo += usize::from(close);
+                ho += usize::from(listed & !close);
             }
-            ch.cols.truncate(end);
+            cols.truncate(lo);
+            cols.extend_from_slice(&outer[..ho]);
+            *o = (lo - a) as u32;
         });
         ch.vals.resize(ch.cols.len(), ());
     });
+}
+
+thread_local! {
+    /// Scratch of [`neighbours`]: the outer part of the row being built.
+    static OUTER: std::cell::RefCell<Vec<u32>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
 #[cfg(test)]
@@ -260,22 +347,33 @@ mod tests {
 
     proptest! {
         #[test]
-        fn cell_search_matches_brute_force(pts in prop::collection::vec((0.0f64..1.0, 0.0f64..0.5), 1..300), r in 0.02f64..0.2) {
+        fn cell_search_matches_brute_force(pts in prop::collection::vec((0.0f64..1.0, 0.0f64..0.5), 1..300), r in 0.02f64..0.2, split in 0.3f64..=1.0, sub in 1usize..=3) {
             let pos: Vec<[f64; 2]> = pts.iter().map(|&(x, y)| [x, y]).collect();
-            let mut cells = Cells::new([0.0, 0.0], [1.0, 0.5], r);
+            let mut cells = Cells::new([0.0, 0.0], [1.0, 0.5], r, sub);
             cells.rebuild(&pos);
             let mut nb = Neighbours::default();
-            neighbours(&mut nb, &cells, &pos, 0, r);
+            let ri = r * split;
+            neighbours(&mut nb, &cells, &pos, 0, r, ri);
+            let d2 = |i: usize, j: usize| (pos[j][0]-pos[i][0]).powi(2) + (pos[j][1]-pos[i][1]).powi(2);
             for i in 0..pos.len() {
-                let ch = &nb.chunks[i / CHUNK];
-                let (got, _) = ch.row(i % CHUNK);
-                let mut got = got.to_vec();
-                got.sort();
-                let want: Vec<u32> = (0..pos.len()).filter(|&j| {
-                    let d2 = (pos[j][0]-pos[i][0]).powi(2) + (pos[j][1]-pos[i][1]).powi(2);
-                    j != i && d2 < r * r
-                }).map(|j| j as u32).collect();
-                prop_assert_eq!(got, want);
+                let (got, inner) = nb.row(i);
+                // Each part lists its neighbours in ascending order within a cell, cells
+                // bottom to top and left to right: sorted by (cell row, cell column, index).
+                let key = |&j: &u32| {
+                    let (cx, cy) = cells.coords(pos[j as usize]);
+                    (cy, cx, j)
+                };
+                let want_in: Vec<u32> = (0..pos.len()).filter(|&j| j != i && d2(i, j) < ri * ri).map(|j| j as u32).collect();
+                let want_out: Vec<u32> = (0..pos.len()).filter(|&j| j != i && d2(i, j) >= ri * ri && d2(i, j) < r * r).map(|j| j as u32).collect();
+                let (got_in, got_out) = got.split_at(inner);
+                prop_assert!(got_in.windows(2).all(|w| key(&w[0]) < key(&w[1])));
+                prop_assert!(got_out.windows(2).all(|w| key(&w[0]) < key(&w[1])));
+                let mut got_in = got_in.to_vec();
+                let mut got_out = got_out.to_vec();
+                got_in.sort();
+                got_out.sort();
+                prop_assert_eq!(got_in, want_in);
+                prop_assert_eq!(got_out, want_out);
             }
         }
     }

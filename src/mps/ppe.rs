@@ -108,6 +108,24 @@ fn ordered_sum(parts: Vec<f64>) -> f64 {
     parts.into_iter().fold(0.0, |a, b| a + b)
 }
 
+/// `Σ_k vals[k] x[cols[k]]`: four interleaved partial sums `(s0 + s1) + (s2 + s3)` over
+/// k mod 4, so the adds form four short chains instead of one long one.
+#[inline]
+fn coupled_sum<V: Value>(cols: &[u32], vals: &[V], x: &[f64]) -> f64 {
+    let mut s = [0.0f64; 4];
+    let mut cs = cols.chunks_exact(4);
+    let mut vs = vals.chunks_exact(4);
+    for (c, v) in (&mut cs).zip(&mut vs) {
+        for k in 0..4 {
+            s[k] += v[k].into() * x[c[k] as usize];
+        }
+    }
+    for (k, (&c, &v)) in cs.remainder().iter().zip(vs.remainder()).enumerate() {
+        s[k] += v.into() * x[c as usize];
+    }
+    (s[0] + s[1]) + (s[2] + s[3])
+}
+
 /// `y = A x`, returning `x · y`.
 fn apply<V: Value>(a: &Matrix<V>, x: &[f64], y: &mut [f64]) -> f64 {
     let parts: Vec<f64> = y
@@ -120,11 +138,8 @@ fn apply<V: Value>(a: &Matrix<V>, x: &[f64], y: &mut [f64]) -> f64 {
             for (r, yr) in yc.iter_mut().enumerate() {
                 let i = base + r;
                 let (cols, vals) = ch.row(r);
-                let mut s = a.diag[i] * x[i];
-                for (&c, &v) in cols.iter().zip(vals) {
-                    s -= v.into() * x[c as usize];
-                }
-                *yr = s;
+                *yr = a.diag[i] * x[i] - coupled_sum(cols, vals, x);
+                let s = *yr;
                 dot += x[i] * s;
             }
             dot

@@ -34,7 +34,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use super::amg::Hierarchy;
-use super::grid::{Cells, Neighbours, RowChunk, counting_sort, for_rows, neighbours};
+use super::grid::{Cells, Neighbours, RowChunk, counting_sort, neighbours};
 use super::kernel::{LatticeConstants, lattice_constants, weight};
 use super::ppe::{self, CgWork, Matrix};
 use super::scene::{Preconditioner, Scene, Source};
@@ -47,6 +47,17 @@ const CORRECTION_MIN_DET: f64 = 0.2;
 
 /// Space dimension of the operators.
 const DIM: f64 = 2.0;
+
+/// Margin, in l0, of the neighbour lists' inner part over the number density's radius: the
+/// passes that need only pairs closer than `re_d` read that part, as long as the collisions
+/// since the search moved no particle by half of it.
+const INNER_MARGIN: f64 = 0.2;
+
+/// Cells per search radius. With cells half the radius wide, a particle's candidates are the
+/// 5 × 5 cells around it, 6.25 radius² of area, against 9 for the 3 × 3 cells of side equal
+/// to the radius: 31% fewer distances to take. The multigrid aggregates the 2 × 2 cells of a
+/// block, as wide as the radius (see `super::amg`).
+const SEARCH_SUB: usize = 2;
 
 /// The collisions' time scale in units of `l0 / sqrt(2 g H)` (the flow's velocity scale):
 /// the step of the default Courant number 0.2 at that speed.
@@ -81,6 +92,9 @@ pub struct Timings {
     pub fluid_particle_steps: u64,
     /// Σ over steps of the CG iterations.
     pub cg_iterations: u64,
+    /// Steps whose collisions moved a particle so far that the passes over pairs closer
+    /// than the number density's radius read whole neighbour lists (see `INNER_MARGIN`).
+    pub whole_list_steps: u64,
     /// Particles at the start (fluid + boundary).
     pub particles: usize,
     /// Bytes of solver working memory at the end of the run (state, lists, matrix, CG),
@@ -96,6 +110,9 @@ struct Consts {
     g: f64,
     re_d: f64,
     re_l: f64,
+    /// Radius of the neighbour lists, and of their inner part (see `State::drift`).
+    re_list: f64,
+    re_inner: f64,
     dens: LatticeConstants,
     lap: LatticeConstants,
     beta_n0: f64,
@@ -136,6 +153,12 @@ struct State {
     nbr: Neighbours,
     /// `nbr` holds the current particle indices (false after removal and at the start).
     list_valid: bool,
+    /// How much closer any two particles can have come since the last neighbour search:
+    /// twice the sum, over the moves since (collisions, corrections), of the largest move of
+    /// a particle. While it is below the margin `re_inner − re_d`, every pair closer than
+    /// `re_d` is in its rows' inner parts, and the passes that need only those read only them
+    /// (see `inner_valid`).
+    drift: f64,
     /// Per active row (walls and fluid, index − nd).
     row_v: Vec<[f64; 2]>,
     row_s: Vec<f64>,
@@ -199,11 +222,16 @@ impl State {
         let layers = (s.wall_layers + s.dummy_layers()) as f64;
         let re_l = s.re_laplacian * l0;
         let re_d = s.re_density * l0;
-        let size = re_l.max(re_d);
+        // The lists cover the Laplacian radius and the number density's with a margin of l0
+        // (the prediction reuses the last step's list, see `prepare`).
+        let re_list = re_l.max(re_d + l0);
+        let re_inner = (re_d + INNER_MARGIN * l0).min(re_list);
+        let size = re_list;
         let cells = Cells::new(
             [-layers * l0 - size, -layers * l0 - size],
             [len + layers * l0 + size, hei + 2.0 * size],
             size,
+            SEARCH_SUB,
         );
         State {
             c: Consts {
@@ -213,6 +241,8 @@ impl State {
                 g: scene.gravity,
                 re_d,
                 re_l,
+                re_list,
+                re_inner,
                 dens,
                 lap,
                 beta_n0: s.beta * dens.n0,
@@ -245,6 +275,7 @@ impl State {
             cells,
             nbr: Neighbours::default(),
             list_valid: false,
+            drift: f64::INFINITY,
             row_v: Vec::new(),
             row_s: Vec::new(),
             nk: Vec::new(),
@@ -342,7 +373,21 @@ impl State {
     /// positions.
     fn search(&mut self) {
         self.cells.rebuild(&self.pos);
-        neighbours(&mut self.nbr, &self.cells, &self.pos, self.nd, self.c.re_l);
+        let c = &self.c;
+        neighbours(
+            &mut self.nbr,
+            &self.cells,
+            &self.pos,
+            self.nd,
+            c.re_list,
+            c.re_inner,
+        );
+        self.drift = 0.0;
+    }
+
+    /// Whether the inner parts of the neighbour lists hold every pair closer than `re_d`.
+    fn inner_valid(&self) -> bool {
+        self.drift < (self.c.re_inner - self.c.re_d) * (1.0 - 1e-9)
     }
 
     fn resize_rows(&mut self) {
@@ -361,21 +406,33 @@ impl State {
         let c = &self.c;
         let (pos, vel, nb) = (&self.pos, &self.vel, self.nb);
         let coef = c.nu * 2.0 * DIM / (c.lap.lambda * c.lap.n0);
+        let split = self.inner_valid();
         let (nk, row_v) = (&mut self.nk, &mut self.row_v);
         let mut pairs: Vec<(f64, [f64; 2])> = vec![(0.0, [0.0; 2]); row_v.len()];
-        for_rows(&self.nbr, &mut pairs, |i, cols, _, o| {
+        self.nbr.for_rows(&mut pairs, |i, cols, inner, o| {
             let pi = pos[i];
             let ui = vel[i];
             let (mut n, mut lx, mut ly) = (0.0, 0.0, 0.0);
-            for &j in cols {
+            let mut laplacian = |j: usize, r: f64| {
+                let w = weight(r, c.re_l);
+                lx += (vel[j][0] - ui[0]) * w;
+                ly += (vel[j][1] - ui[1]) * w;
+            };
+            // The number density's pairs are all in the inner part.
+            let k = if split { inner } else { cols.len() };
+            for &j in &cols[..k] {
                 let j = j as usize;
                 let dx = pos[j][0] - pi[0];
                 let dy = pos[j][1] - pi[1];
                 let r = (dx * dx + dy * dy).sqrt();
                 n += weight(r, c.re_d);
-                let w = weight(r, c.re_l);
-                lx += (vel[j][0] - ui[0]) * w;
-                ly += (vel[j][1] - ui[1]) * w;
+                laplacian(j, r);
+            }
+            for &j in &cols[k..] {
+                let j = j as usize;
+                let dx = pos[j][0] - pi[0];
+                let dy = pos[j][1] - pi[1];
+                laplacian(j, (dx * dx + dy * dy).sqrt());
             }
             let u = if i >= nb {
                 [ui[0] + dt * coef * lx, ui[1] + dt * (coef * ly - c.g)]
@@ -424,14 +481,18 @@ impl State {
         let d2 = c.coll_d * c.coll_d;
         let e = c.restitution;
         let rate = (dt / c.coll_time).min(1.0);
+        // Collisions are found at the search's positions: pairs closer than `coll_d` are in
+        // the inner parts whenever it does not exceed their radius.
+        let within_inner = c.coll_d <= c.re_inner;
         let du = &mut self.row_v;
-        for_rows(&self.nbr, du, |i, cols, _, o| {
+        self.nbr.for_rows(du, |i, cols, inner, o| {
             *o = [0.0; 2];
             if i < nb {
                 return;
             }
             let pi = pos[i];
             let ui = vel[i];
+            let cols = if within_inner { &cols[..inner] } else { cols };
             for &j in cols {
                 let j = j as usize;
                 let dx = pos[j][0] - pi[0];
@@ -451,7 +512,7 @@ impl State {
                 }
             }
         });
-        self.apply_row_velocities(dt);
+        self.drift += 2.0 * self.apply_row_velocities(dt);
     }
 
     /// Step 3: number density `n*` and free-surface flags of the active particles.
@@ -459,7 +520,9 @@ impl State {
         let c = &self.c;
         let pos = &self.pos;
         let mut out: Vec<(f64, bool)> = vec![(0.0, false); self.active()];
-        for_rows(&self.nbr, &mut out, |i, cols, _, o| {
+        let split = self.inner_valid();
+        self.nbr.for_rows(&mut out, |i, cols, inner, o| {
+            let cols = if split { &cols[..inner] } else { cols };
             let pi = pos[i];
             let (mut n, mut count, mut fx, mut fy) = (0.0, 0.0, 0.0, 0.0);
             for &j in cols {
@@ -500,7 +563,9 @@ impl State {
         let div_coef = DIM / c.dens.n0;
         let m = self.active();
         let mut out: Vec<(f64, f64, f64)> = vec![(0.0, 0.0, 0.0); m];
+        let split = self.inner_valid();
         let (nbr, mat) = (&self.nbr, &mut self.mat);
+        let re_d2 = c.re_d * c.re_d;
         mat.off
             .build(0, m, &mut out, |r, ch: &mut RowChunk<f32>, o| {
                 let i = r + nd;
@@ -508,31 +573,15 @@ impl State {
                     *o = (1.0, 0.0, 0.0);
                     return;
                 }
-                let chunk = &nbr.chunks[r / super::grid::CHUNK];
-                let (cols, _) = chunk.row(r % super::grid::CHUNK);
+                let (cols, inner) = nbr.row(i);
+                // Pairs closer than re_d (the divergence's) are all in the inner part.
+                let k = if split { inner } else { cols.len() };
                 let pi = pos[i];
                 let ui = vel[i];
                 let (mut diag, mut div) = (shift, 0.0);
-                for &j in cols {
-                    let j = j as usize;
-                    let dx = pos[j][0] - pi[0];
-                    let dy = pos[j][1] - pi[1];
-                    let r2 = dx * dx + dy * dy;
-                    if r2 == 0.0 {
-                        continue;
-                    }
-                    let rr = r2.sqrt();
-                    if r2 < c.re_d * c.re_d {
-                        let du = (vel[j][0] - ui[0]) * dx + (vel[j][1] - ui[1]) * dy;
-                        match c.source {
-                            Source::Mixed => div += du / r2 * weight(rr, c.re_d),
-                            // Dn/Dt = Σ dw/dr · d|r_ij|/dt = −Σ re (r_ij·u_ij)/|r_ij|³.
-                            Source::HigherOrder => div -= c.re_d * du / (r2 * rr),
-                            Source::Standard => {}
-                        }
-                    }
+                let mut couple = |j: usize, rr: f64| {
                     if j < nd {
-                        continue;
+                        return;
                     }
                     // The coupling is rounded to f32 (the stored precision, see `ppe::Matrix`)
                     // before it enters the diagonal, so the row sums stay exact.
@@ -543,6 +592,35 @@ impl State {
                             ch.cols.push((j - nd) as u32);
                             ch.vals.push(a);
                         }
+                    }
+                };
+                for &j in &cols[..k] {
+                    let j = j as usize;
+                    let dx = pos[j][0] - pi[0];
+                    let dy = pos[j][1] - pi[1];
+                    let r2 = dx * dx + dy * dy;
+                    if r2 == 0.0 {
+                        continue;
+                    }
+                    let rr = r2.sqrt();
+                    if r2 < re_d2 {
+                        let du = (vel[j][0] - ui[0]) * dx + (vel[j][1] - ui[1]) * dy;
+                        match c.source {
+                            Source::Mixed => div += du / r2 * weight(rr, c.re_d),
+                            // Dn/Dt = Σ dw/dr · d|r_ij|/dt = −Σ re (r_ij·u_ij)/|r_ij|³.
+                            Source::HigherOrder => div -= c.re_d * du / (r2 * rr),
+                            Source::Standard => {}
+                        }
+                    }
+                    couple(j, rr);
+                }
+                for &j in &cols[k..] {
+                    let j = j as usize;
+                    let dx = pos[j][0] - pi[0];
+                    let dy = pos[j][1] - pi[1];
+                    let r2 = dx * dx + dy * dy;
+                    if r2 > 0.0 {
+                        couple(j, r2.sqrt());
                     }
                 }
                 let b = match c.source {
@@ -568,10 +646,15 @@ impl State {
         let (pos, p, nd, nb) = (&self.pos, &self.p, self.nd, self.nb);
         let coef = -dt / c.rho * DIM / c.dens.n0;
         let re2 = c.re_d * c.re_d;
-        // Neighbourhood minimum pressure p̂ of every active particle.
-        let nbr = &self.nbr;
-        for_rows(nbr, &mut self.row_s, |i, cols, _, o| {
+        let split = self.inner_valid();
+        self.nbr.for_rows(&mut self.row_v, |i, cols, inner, o| {
+            *o = [0.0; 2];
+            if i < nb {
+                return;
+            }
+            let cols = if split { &cols[..inner] } else { cols };
             let pi = pos[i];
+            // The neighbourhood's minimum pressure p̂_i.
             let mut pmin = p[i];
             for &j in cols {
                 let j = j as usize;
@@ -584,15 +667,6 @@ impl State {
                     pmin = pmin.min(p[j]);
                 }
             }
-            *o = pmin;
-        });
-        let pmin = &self.row_s;
-        for_rows(nbr, &mut self.row_v, |i, cols, _, o| {
-            *o = [0.0; 2];
-            if i < nb {
-                return;
-            }
-            let pi = pos[i];
             let (mut gx, mut gy) = (0.0, 0.0);
             let (mut cxx, mut cxy, mut cyy) = (0.0, 0.0, 0.0);
             for &j in cols {
@@ -609,7 +683,7 @@ impl State {
                     // conserving (p_i + p_j − p̂_i − p̂_j) form and plain p_i + p_j were both
                     // noisier in the hydrostatic tank; p̂ = p_i blows up, p̂ = min over
                     // non-surface neighbours was no better).
-                    let f = (p[j] - pmin[i - nd]) / r2 * w;
+                    let f = (p[j] - pmin) / r2 * w;
                     gx += f * dx;
                     gy += f * dy;
                     let q = w / r2;
@@ -636,24 +710,27 @@ impl State {
             }
             *o = [coef * gx, coef * gy];
         });
-        self.apply_row_velocities(dt);
+        self.drift += 2.0 * self.apply_row_velocities(dt);
     }
 
     /// Adds the per-row velocity changes in `row_v` (collisions or the pressure gradient) to
     /// the fluid particles and moves them by `dt` times the change.
-    fn apply_row_velocities(&mut self, dt: f64) {
+    fn apply_row_velocities(&mut self, dt: f64) -> f64 {
         let nb = self.nb;
         let du = &self.row_v[nb - self.nd..];
-        self.vel[nb..]
+        let d2 = self.vel[nb..]
             .par_iter_mut()
             .zip(self.pos[nb..].par_iter_mut())
             .zip(du.par_iter())
-            .for_each(|((u, p), d)| {
+            .map(|((u, p), d)| {
                 u[0] += d[0];
                 u[1] += d[1];
                 p[0] += dt * d[0];
                 p[1] += dt * d[1];
-            });
+                d[0] * d[0] + d[1] * d[1]
+            })
+            .reduce(|| 0.0, f64::max);
+        dt * d2.sqrt()
     }
 
     /// Largest fluid speed, or None when a position or velocity is not finite.
@@ -776,6 +853,7 @@ impl State {
         if needs_prediction_list && !self.list_valid {
             self.search();
         }
+        let mut whole_lists = needs_prediction_list && !self.inner_valid();
         tm.neighbour_search += secs(t0);
         let t0 = Instant::now();
         if needs_prediction_list {
@@ -801,6 +879,8 @@ impl State {
         let t0 = Instant::now();
         self.collide(dt);
         tm.explicit += secs(t0);
+        whole_lists |= !self.inner_valid();
+        tm.whole_list_steps += u64::from(whole_lists);
         let t0 = Instant::now();
         self.classify();
         self.assemble(dt);
@@ -817,10 +897,12 @@ impl State {
             self.row_cell.clear();
             self.row_cell
                 .par_extend(pos[nd..].par_iter().with_min_len(4096).map(|&p| {
-                    let (x, y) = cells.coords(p);
+                    let (x, y) = cells.block_coords(p);
                     [x as u32, y as u32]
                 }));
-            let ok = self.amg.setup(&self.mat, &self.row_cell, cells.dims());
+            let ok = self
+                .amg
+                .setup(&self.mat, &self.row_cell, cells.block_dims());
             tm.preconditioner_setup += secs(t0);
             if ok {
                 tm.multigrid_levels = tm.multigrid_levels.max(self.amg.levels());
@@ -985,6 +1067,7 @@ pub(crate) fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::mps::grid::for_rows;
 
     /// A 0.2 × 0.1 m tank full of water at l0 = 0.01, at rest.
     fn still_tank() -> Scene {
@@ -1009,6 +1092,32 @@ mod tests {
         let p = st.pos[st.nb + k];
         let len = 0.2;
         p[0] > d && p[0] < len - d && p[1] > d && p[1] < top - d
+    }
+
+    #[test]
+    fn a_wide_number_density_radius_sees_its_whole_neighbourhood() {
+        // The lists reach the number density's radius even when it exceeds the
+        // Laplacian's (they once had the Laplacian's radius only, so every particle missed
+        // part of its density neighbourhood and read as free surface).
+        let mut scene = still_tank();
+        scene.solver.re_density = 3.5;
+        scene.solver.re_laplacian = 2.5;
+        let mut st = State::new(&scene);
+        st.resize_rows();
+        st.search();
+        st.classify();
+        let (nd, nb, n0) = (st.nd, st.nb, st.c.dens.n0);
+        let margin = st.c.re_d + 1e-9;
+        let mut checked = 0;
+        for k in 0..st.nf() {
+            if interior(&st, k, margin, 0.1) {
+                let n = st.row_s[nb - nd + k];
+                assert!((n / n0 - 1.0).abs() < 1e-12, "n/n0 = {}", n / n0);
+                assert!(!st.surf[nb - nd + k]);
+                checked += 1;
+            }
+        }
+        assert!(checked > 4, "{checked} interior particles");
     }
 
     #[test]
@@ -1075,8 +1184,7 @@ mod tests {
                 return;
             }
             let i = r + nd;
-            let (cols, _) =
-                st.nbr.chunks[r / super::super::grid::CHUNK].row(r % super::super::grid::CHUNK);
+            let (cols, _) = st.nbr.row(i);
             *d = shift;
             for &j in cols {
                 let j = j as usize;
@@ -1158,12 +1266,12 @@ mod tests {
             let coords: Vec<[u32; 2]> = st.pos[st.nd..]
                 .iter()
                 .map(|&p| {
-                    let (x, y) = st.cells.coords(p);
+                    let (x, y) = st.cells.block_coords(p);
                     [x as u32, y as u32]
                 })
                 .collect();
             let mut h = Hierarchy::default();
-            assert!(h.setup(a32, &coords, st.cells.dims()));
+            assert!(h.setup(a32, &coords, st.cells.block_dims()));
             let mut xt = x0.clone();
             let r =
                 ppe::solve_multigrid(a32, b, &mut xt, 1e-6, 500, &mut CgWork::default(), &mut h);
@@ -1223,11 +1331,11 @@ mod tests {
             let rj = ppe::solve(a, b, &mut xj, 1e-6, 5000, &mut CgWork::default());
             let mut coords = Vec::new();
             for &p in &st.pos[st.nd..] {
-                let (x, y) = st.cells.coords(p);
+                let (x, y) = st.cells.block_coords(p);
                 coords.push([x as u32, y as u32]);
             }
             let mut h = Hierarchy::default();
-            assert!(h.setup(a, &coords, st.cells.dims()));
+            assert!(h.setup(a, &coords, st.cells.block_dims()));
             let mut xm = x0.clone();
             let rm =
                 ppe::solve_multigrid(a, b, &mut xm, 1e-6, 5000, &mut CgWork::default(), &mut h);

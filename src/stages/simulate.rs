@@ -26,8 +26,13 @@ impl Kind for Simulate {
         // 3: the pressure solve's default preconditioner is multigrid (same tolerance, the
         // frames differ within it).
         // 4: PPE couplings stored in f32 (the frames differ within the tolerance).
-        5 // 5: collisions act at a rate, not once per step (runs whose steps are shorter
+        // 5: collisions act at a rate, not once per step (runs whose steps are shorter
         // than the default Courant step collide less).
+        // 6: sums over neighbours and matrix rows taken in another order (neighbour lists
+        // split at the number density's radius, half-radius cells, four partial sums in the
+        // matrix product); the frames differ at rounding level. Also: with `re_density`
+        // above `re_laplacian − 1`, the lists now reach the number density's radius.
+        6
     }
     fn files_version(&self) -> u32 {
         crate::render::DRAWING_VERSION
