@@ -182,8 +182,8 @@ fn zero_gravity_keeps_water_still() {
 /// A fine spacing with many particles: l0 = 1 mm, 20 000 fluid particles, 4 ms. Sane: finite,
 /// nothing lost, and the solver's working memory (reported by its timings) stays below 1 KiB
 /// per particle. The tank-size guard refuses a lattice of more than 8 million sites up front,
-/// naming `l0`. Measured: 22 832 particles, 30 steps, 0.6 s (release), 13.0 MB of working
-/// memory, 568 bytes per particle. (It took 500 steps and 40 s while the step depended on the
+/// naming `l0`. Measured: 22 832 particles, 30 steps, 0.66 s (release), 13.7 MB of working
+/// memory, 598 bytes per particle (568 before the neighbour lists came in two parts). (It took 500 steps and 40 s while the step depended on the
 /// run's duration.)
 #[test]
 fn fine_spacing_reports_its_memory() {
@@ -216,8 +216,9 @@ fn fine_spacing_reports_its_memory() {
 /// deep. Sane: finite, nothing lost; the particles' mean displacement from the initial lattice
 /// stays below 0.75 l0 (they settle from the square lattice into a denser packing, but do not
 /// flow) and the free surface (mean of the top layer over the middle half) within 0.25 l0 of
-/// its level after the first second. Measured: 4960 steps in 9.1 s, max speed 0.026 √(g h),
-/// displacement max 1.72 l0, mean 0.44 l0 (0.34 l0 from 1 s to 10 s), surface −0.101 l0
+/// its level after the first second. Measured: 4960 steps in 8.0 s, max speed 0.026 √(g h),
+/// displacement max 2.06 l0, mean 0.46 l0 (0.37 l0 from 1 s to 10 s), surface −0.081 l0
+/// (simulate version 5: 1.72, 0.44, 0.34 l0, −0.101 l0)
 /// (with collisions once per step: 0.034 √(g h), 1.68, 0.46, 0.41 l0, −0.053 l0).
 #[test]
 #[ignore = "about 30 s: 10 s simulated at rest"]

@@ -147,7 +147,7 @@ fn hydrostatic_tank_stays_at_rest_with_hydrostatic_pressure() {
         h.max_speed_over_wave_speed, h.rms_speed_over_wave_speed, h.pressure_error
     );
     // Measured with the defaults (mixed source, corrected gradient, collision distance l0):
-    // max 0.045, rms 0.009, pressure −0.027 (the surface row carries p = 0 at its particle
+    // max 0.041, rms 0.009, pressure −0.022 (the surface row carries p = 0 at its particle
     // centres, half a spacing below the measured surface height: −l0/2 over ~0.18 m of
     // depth ≈ −0.03 of the reference). The former defaults (standard, plain gradient,
     // collision distance 0.5 l0) gave max 0.137, rms 0.015.
@@ -203,8 +203,9 @@ fn collisions_at_one_spacing_hold_the_tank_better() {
 
 /// The brief's target for 2 s at rest (0.4 × 0.2 m, l0 = 0.01): max < 0.05 and rms < 0.01 of
 /// √(g h), pressure within a few %. Measured with the defaults: max 0.041, rms 0.008 (over the
-/// whole run, the start-up included), pressure −0.027; standard source 0.058 / 0.011 / −0.030,
-/// higher-order source 0.046 / 0.009 / −0.025. The figures below are from when collisions
+/// whole run, the start-up included), pressure −0.025; standard source 0.057 / 0.011 / −0.029,
+/// higher-order source 0.046 / 0.009 / −0.022 (simulate version 6; version 5 gave −0.027,
+/// −0.030 and −0.025 and the same speeds to 2 digits). The figures below are from when collisions
 /// acted once per step: max 0.053, rms 0.009, pressure −0.028 (with the Jacobi preconditioner: max
 /// 0.045, rms 0.009, −0.025). The maximum is one particle's excursion at one frame, and it
 /// scatters: at l0 = 0.0098 / 0.01 / 0.0102, Jacobi 0.053 / 0.045 / 0.054 and multigrid
@@ -614,8 +615,10 @@ fn wet_bed_bore_speed_matches_stoker() {
         h1 / h0,
         (speed - stoker) / stoker
     );
-    // Measured with the defaults: 1.800 m/s, +0.058; a quarter and three quarters of the way
-    // 1.900 and 2.100, the forward scan 1.050. Before collisions acted at a rate: 1.750 m/s,
+    // Measured with the defaults: 1.750 m/s, +0.029; a quarter and three quarters of the way
+    // 2.250 and 2.050, the forward scan 1.250 (simulate version 6, whose sums run in another
+    // order; version 5: 1.800 m/s, +0.058, 1.900, 2.100 and 1.050). Before collisions acted
+    // at a rate: 1.750 m/s,
     // +0.029 (with the Jacobi preconditioner 1.800, +0.058; 0.1–0.6 s: 1.78 m/s: a breaking
     // bore, whose particle details differ within the solver tolerance). The speed depends on
     // the level: a quarter of the way gave 2.250

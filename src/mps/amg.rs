@@ -4,8 +4,9 @@
 //! piecewise-constant prolongation `P` (plain aggregation: Blaheta 1986; Vaněk, Mandel &
 //! Brezina 1996 for aggregation multigrid in general). The aggregates come from the cell
 //! list, not from a graph search: level 1 lumps the coupled particles of one cell (side
-//! `re_l`, about 10 particles, about one Laplacian neighbourhood), and every further level
-//! lumps 2 × 2 blocks of the previous level's cells. Numbering an aggregate by its cell's
+//! `re_l`, about 10 particles, about one Laplacian neighbourhood; the solver passes the
+//! blocks of 2 × 2 of its half-radius cells, see `Cells::block_coords`), and every further
+//! level lumps 2 × 2 blocks of the previous level's cells. Numbering an aggregate by its cell's
 //! row-major index makes the hierarchy independent of the thread count, and the setup is
 //! O(N): one pass to label rows, a counting sort, and one pass over the entries to sum the
 //! coarse rows. Since every coupling of the PPE is shorter than `re_l`, a coarse row couples

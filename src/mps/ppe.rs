@@ -109,7 +109,10 @@ fn ordered_sum(parts: Vec<f64>) -> f64 {
 }
 
 /// `Σ_k vals[k] x[cols[k]]`: four interleaved partial sums `(s0 + s1) + (s2 + s3)` over
-/// k mod 4, so the adds form four short chains instead of one long one.
+/// k mod 4, so the adds form four short chains instead of one long one (a row of about 26
+/// entries was one chain of 26 dependent adds). Measured at 32k particles on 1 thread, steps
+/// 10–50: the solve 20.0 → 15.8 and 19.5 → 16.7 ms a step (two alternating pairs), the same
+/// CG iterations.
 #[inline]
 fn coupled_sum<V: Value>(cols: &[u32], vals: &[V], x: &[f64]) -> f64 {
     let mut s = [0.0f64; 4];

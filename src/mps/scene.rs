@@ -196,6 +196,7 @@ pub struct Solver {
     /// once per step; see `collision_distance`).
     pub courant: f64,
     /// Radius for number density and pressure gradient, in l0. Default 2.1, range [1.5, 4].
+    /// The neighbour lists reach the larger of `re_laplacian` and `re_density + 1`.
     pub re_density: f64,
     /// Radius for the Laplacian (pressure and viscosity), in l0. Default 3.1, range [1.5, 5].
     pub re_laplacian: f64,
