@@ -49,8 +49,10 @@ const CORRECTION_MIN_DET: f64 = 0.2;
 const DIM: f64 = 2.0;
 
 /// Margin, in l0, of the neighbour lists' inner part over the number density's radius: the
-/// passes that need only pairs closer than `re_d` read that part, as long as the collisions
-/// since the search moved no particle by half of it.
+/// passes that need only pairs closer than `re_d` read that part, as long as the moves since
+/// the search (collisions, the correction) cannot have closed a pair in by the margin (see
+/// `State::drift`). Measured on the whole dam breaks of the benchmark (4.8k to 32k
+/// particles): whole lists in 0 or 1 steps of 843 to 2,516.
 const INNER_MARGIN: f64 = 0.2;
 
 /// Cells per search radius. With cells half the radius wide, a particle's candidates are the
@@ -92,8 +94,9 @@ pub struct Timings {
     pub fluid_particle_steps: u64,
     /// Σ over steps of the CG iterations.
     pub cg_iterations: u64,
-    /// Steps whose collisions moved a particle so far that the passes over pairs closer
-    /// than the number density's radius read whole neighbour lists (see `INNER_MARGIN`).
+    /// Steps in which particles had moved so far since the search (collisions, the
+    /// correction) that a pass over the pairs closer than the number density's radius read
+    /// whole neighbour lists (see `INNER_MARGIN`).
     pub whole_list_steps: u64,
     /// Particles at the start (fluid + boundary).
     pub particles: usize,
