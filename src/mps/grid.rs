@@ -220,7 +220,6 @@ impl<T: Send + Sync + Default + Clone> Rows<T> {
 
 /// Runs `f(i, cols, vals, out_i)` for every row i of `rows`, in parallel by chunk, where
 /// `out` holds one value per row (`out[r]` belongs to row `rows.first + r`).
-#[cfg(test)]
 pub(crate) fn for_rows<T: Sync, O: Send>(
     rows: &Rows<T>,
     out: &mut [O],
@@ -256,34 +255,36 @@ impl Neighbours {
         self.rows.bytes() + self.inner.capacity() * 4
     }
 
-    /// Row i's neighbours and the length of their inner part.
+    /// Row i's neighbours and the length `k` of the part a pass reads: the inner part when
+    /// `inner` (the caller knows it holds every pair the pass needs), else the whole row.
     #[inline]
-    pub fn row(&self, i: usize) -> (&[u32], usize) {
+    pub fn row(&self, i: usize, inner: bool) -> (&[u32], usize) {
         let r = i - self.rows.first;
         let (cols, _) = self.rows.chunks[r / CHUNK].row(r % CHUNK);
-        (cols, self.inner[r] as usize)
+        (cols, self.part(r, cols, inner))
     }
 
-    /// Runs `f(i, cols, inner, out_i)` for every row i, in parallel by chunk: `cols` is the
-    /// whole list, `cols[..inner]` its inner part; `out[r]` belongs to row `rows.first + r`.
+    #[inline]
+    fn part(&self, r: usize, cols: &[u32], inner: bool) -> usize {
+        if inner {
+            self.inner[r] as usize
+        } else {
+            cols.len()
+        }
+    }
+
+    /// Runs `f(i, cols, k, out_i)` for every row i, in parallel by chunk: `cols` is the whole
+    /// list and `k` as in [`Neighbours::row`]; `out[r]` belongs to row `rows.first + r`.
     pub fn for_rows<O: Send>(
         &self,
+        inner: bool,
         out: &mut [O],
         f: impl Fn(usize, &[u32], usize, &mut O) + Sync,
     ) {
-        let rows = &self.rows;
-        debug_assert_eq!(out.len(), rows.rows);
-        out.par_chunks_mut(CHUNK)
-            .zip(rows.chunks.par_iter())
-            .zip(self.inner.par_chunks(CHUNK))
-            .enumerate()
-            .for_each(|(k, ((o, ch), inner))| {
-                let base = rows.first + k * CHUNK;
-                for (r, o) in o.iter_mut().enumerate() {
-                    let (c, _) = ch.row(r);
-                    f(base + r, c, inner[r] as usize, o);
-                }
-            });
+        let first = self.rows.first;
+        for_rows(&self.rows, out, |i, cols, _, o| {
+            f(i, cols, self.part(i - first, cols, inner), o)
+        });
     }
 }
 
@@ -356,7 +357,7 @@ mod tests {
             neighbours(&mut nb, &cells, &pos, 0, r, ri);
             let d2 = |i: usize, j: usize| (pos[j][0]-pos[i][0]).powi(2) + (pos[j][1]-pos[i][1]).powi(2);
             for i in 0..pos.len() {
-                let (got, inner) = nb.row(i);
+                let (got, inner) = nb.row(i, true);
                 // Each part lists its neighbours in ascending order within a cell, cells
                 // bottom to top and left to right: sorted by (cell row, cell column, index).
                 let key = |&j: &u32| {

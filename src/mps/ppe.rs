@@ -141,8 +141,8 @@ fn apply<V: Value>(a: &Matrix<V>, x: &[f64], y: &mut [f64]) -> f64 {
             for (r, yr) in yc.iter_mut().enumerate() {
                 let i = base + r;
                 let (cols, vals) = ch.row(r);
-                *yr = a.diag[i] * x[i] - coupled_sum(cols, vals, x);
-                let s = *yr;
+                let s = a.diag[i] * x[i] - coupled_sum(cols, vals, x);
+                *yr = s;
                 dot += x[i] * s;
             }
             dot

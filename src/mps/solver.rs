@@ -412,7 +412,7 @@ impl State {
         let split = self.inner_valid();
         let (nk, row_v) = (&mut self.nk, &mut self.row_v);
         let mut pairs: Vec<(f64, [f64; 2])> = vec![(0.0, [0.0; 2]); row_v.len()];
-        self.nbr.for_rows(&mut pairs, |i, cols, inner, o| {
+        self.nbr.for_rows(split, &mut pairs, |i, cols, k, o| {
             let pi = pos[i];
             let ui = vel[i];
             let (mut n, mut lx, mut ly) = (0.0, 0.0, 0.0);
@@ -421,8 +421,7 @@ impl State {
                 lx += (vel[j][0] - ui[0]) * w;
                 ly += (vel[j][1] - ui[1]) * w;
             };
-            // The number density's pairs are all in the inner part.
-            let k = if split { inner } else { cols.len() };
+            // The number density's pairs are all in `cols[..k]`.
             for &j in &cols[..k] {
                 let j = j as usize;
                 let dx = pos[j][0] - pi[0];
@@ -488,14 +487,14 @@ impl State {
         // the inner parts whenever it does not exceed their radius.
         let within_inner = c.coll_d <= c.re_inner;
         let du = &mut self.row_v;
-        self.nbr.for_rows(du, |i, cols, inner, o| {
+        self.nbr.for_rows(within_inner, du, |i, cols, k, o| {
             *o = [0.0; 2];
             if i < nb {
                 return;
             }
             let pi = pos[i];
             let ui = vel[i];
-            let cols = if within_inner { &cols[..inner] } else { cols };
+            let cols = &cols[..k];
             for &j in cols {
                 let j = j as usize;
                 let dx = pos[j][0] - pi[0];
@@ -524,8 +523,8 @@ impl State {
         let pos = &self.pos;
         let mut out: Vec<(f64, bool)> = vec![(0.0, false); self.active()];
         let split = self.inner_valid();
-        self.nbr.for_rows(&mut out, |i, cols, inner, o| {
-            let cols = if split { &cols[..inner] } else { cols };
+        self.nbr.for_rows(split, &mut out, |i, cols, k, o| {
+            let cols = &cols[..k];
             let pi = pos[i];
             let (mut n, mut count, mut fx, mut fy) = (0.0, 0.0, 0.0, 0.0);
             for &j in cols {
@@ -576,9 +575,8 @@ impl State {
                     *o = (1.0, 0.0, 0.0);
                     return;
                 }
-                let (cols, inner) = nbr.row(i);
-                // Pairs closer than re_d (the divergence's) are all in the inner part.
-                let k = if split { inner } else { cols.len() };
+                // Pairs closer than re_d (the divergence's) are all in `cols[..k]`.
+                let (cols, k) = nbr.row(i, split);
                 let pi = pos[i];
                 let ui = vel[i];
                 let (mut diag, mut div) = (shift, 0.0);
@@ -650,12 +648,12 @@ impl State {
         let coef = -dt / c.rho * DIM / c.dens.n0;
         let re2 = c.re_d * c.re_d;
         let split = self.inner_valid();
-        self.nbr.for_rows(&mut self.row_v, |i, cols, inner, o| {
+        self.nbr.for_rows(split, &mut self.row_v, |i, cols, k, o| {
             *o = [0.0; 2];
             if i < nb {
                 return;
             }
-            let cols = if split { &cols[..inner] } else { cols };
+            let cols = &cols[..k];
             let pi = pos[i];
             // The neighbourhood's minimum pressure p̂_i.
             let mut pmin = p[i];
@@ -1187,7 +1185,7 @@ mod tests {
                 return;
             }
             let i = r + nd;
-            let (cols, _) = st.nbr.row(i);
+            let (cols, _) = st.nbr.row(i, false);
             *d = shift;
             for &j in cols {
                 let j = j as usize;
