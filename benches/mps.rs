@@ -14,7 +14,8 @@
 //! of those taken within a round, which cancels a slow drift of a shared machine's speed):
 //! particle-steps per second, time per step and per phase (the multigrid setup is part of the
 //! solve and also shown alone), CG iterations per step, multigrid levels and working memory per
-//! particle, then the growth of the cost per step with N. Steady-state figures: each
+//! particle (as the solver reports it, and in brackets the run's peak heap as the allocator
+//! counts it), then the growth of the cost per step with N. Steady-state figures: each
 //! configuration runs `WARM` steps and `WARM + MEASURED` steps and the table reports the
 //! difference, so the first solves (CG from a zero pressure field) and the setup are not
 //! counted.
@@ -28,10 +29,17 @@
 //! (`MPS_TABLE_TOL` for one tolerance only), on
 //! 1 and 2 threads (`MPS_TABLE_THREADS` for one; `MPS_TABLE_MIN` and `MPS_TABLE_MAX` pick
 //! sizes): the run with the median rate of `MPS_TABLE_RUNS` rounds (default 3), with the
-//! share of each phase in it.
+//! share of each phase in it and the steps whose neighbour passes read whole lists
+//! (`Timings::whole_list_steps`).
 
 use criterion::{Criterion, criterion_group};
+use peakmem_alloc::{INSTRUMENTED_SYSTEM, PeakMemAlloc, PeakMemAllocTrait};
+use std::alloc::System;
 use wavedb::mps::{Preconditioner, Scene, Timings, simulate_with_timings};
+
+/// Counts the heap, for each run's measured peak.
+#[global_allocator]
+static GLOBAL: &PeakMemAlloc<System> = &INSTRUMENTED_SYSTEM;
 
 /// Velocity scale of the default scene, `sqrt(2 g H)` with H = 0.4 m.
 fn u_ref() -> f64 {
@@ -99,16 +107,23 @@ struct Row {
     update: f64,
     cg: f64,
     levels: usize,
+    /// Working memory per particle as the solver reports it.
     bytes: f64,
+    /// Peak heap per particle over the run, as the allocator counts it (output included).
+    peak_bytes: f64,
     rate: f64,
 }
 
-fn run(s: &Scene, threads: usize) -> Timings {
-    rayon::ThreadPoolBuilder::new()
+/// A run's timings and its peak heap in bytes (what it allocated beyond what was live when it
+/// started).
+fn run(s: &Scene, threads: usize) -> (Timings, usize) {
+    let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
-        .unwrap()
-        .install(|| simulate_with_timings(s, &|_| {}).unwrap().1)
+        .unwrap();
+    GLOBAL.reset_peak_memory();
+    let t = pool.install(|| simulate_with_timings(s, &|_| {}).unwrap().1);
+    (t, GLOBAL.get_peak_memory())
 }
 
 /// One run of a configuration: the difference of a `WARM`-step run and a `WARM + measured` one.
@@ -117,8 +132,8 @@ fn measure(pc: Preconditioner, l0: f64, measured: f64, threads: usize) -> Row {
         scene_with(l0, WARM, pc),
         scene_with(l0, WARM + measured, pc),
     );
-    let a = run(&short, threads);
-    let b = run(&long, threads);
+    let (a, _) = run(&short, threads);
+    let (b, peak) = run(&long, threads);
     let steps = (b.steps - a.steps) as f64;
     let d = |x: f64, y: f64| (y - x) / steps;
     let search = d(a.neighbour_search, b.neighbour_search);
@@ -144,6 +159,7 @@ fn measure(pc: Preconditioner, l0: f64, measured: f64, threads: usize) -> Row {
         cg: (b.cg_iterations - a.cg_iterations) as f64 / steps,
         levels: b.multigrid_levels,
         bytes: b.working_bytes as f64 / b.particles as f64,
+        peak_bytes: peak as f64 / b.particles as f64,
         rate: ps / (step_s * steps),
     }
 }
@@ -215,7 +231,8 @@ fn table() {
     };
     println!(
         "| preconditioner | particles | threads | particle-steps/s | ms/step | search | \
-         explicit | assembly | solve (setup) | update | CG it/step | levels | B/particle |"
+         explicit | assembly | solve (setup) | update | CG it/step | levels | B/particle \
+         (peak) |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let (min, max) = (env_or("MPS_TABLE_MIN", 0.0), env_or("MPS_TABLE_MAX", 128e3));
@@ -254,7 +271,7 @@ fn table() {
         };
         println!(
             "| {name} | {} | {} | {:.2} M | {:.2} | {} | {} | {} | {} ({}) | {} | {:.1} | {} | \
-             {:.0} |",
+             {:.0} ({:.0}) |",
             r.particles,
             r.threads,
             r.rate / 1e6,
@@ -267,7 +284,8 @@ fn table() {
             pct(r.update),
             r.cg,
             r.levels,
-            r.bytes
+            r.bytes,
+            r.peak_bytes
         );
     }
     println!("load average after: {}", load());
@@ -353,9 +371,9 @@ fn dambreak() {
     );
     println!(
         "| particles | CG tolerance | threads | particle-steps/s | steps | search | explicit | \
-         assembly | solve (setup) | update | other | CG it/step |"
+         assembly | solve (setup) | update | other | CG it/step | whole-list steps |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let threads = table_threads();
     let tolerances: Vec<f64> = match std::env::var("MPS_TABLE_TOL") {
         Ok(_) => vec![table_tolerance()],
@@ -378,7 +396,7 @@ fn dambreak() {
     for round in 0..runs {
         eprintln!("round {} of {runs}", round + 1);
         for (k, &(n, tol, threads)) in cells.iter().enumerate() {
-            samples[k].push(run(&dambreak_scene(dambreak_spacing_for(n), tol), threads));
+            samples[k].push(run(&dambreak_scene(dambreak_spacing_for(n), tol), threads).0);
         }
     }
     let rate = |t: &Timings| t.particle_steps as f64 / (t.total - t.output);
@@ -390,7 +408,8 @@ fn dambreak() {
         let pct = |x: f64| format!("{:.0}%", 100.0 * x / run_s);
         let other = run_s - t.neighbour_search - t.explicit - t.ppe_assembly - t.solve - t.update;
         println!(
-            "| {} | {tol:e} | {threads} | {:.3} M | {} | {} | {} | {} | {} ({}) | {} | {} | {:.1} |",
+            "| {} | {tol:e} | {threads} | {:.3} M | {} | {} | {} | {} | {} ({}) | {} | {} | {:.1} | \
+             {} |",
             t.particles,
             rate(t) / 1e6,
             t.steps,
@@ -401,9 +420,9 @@ fn dambreak() {
             pct(t.preconditioner_setup),
             pct(t.update),
             pct(other),
-            t.cg_iterations as f64 / t.steps as f64
+            t.cg_iterations as f64 / t.steps as f64,
+            t.whole_list_steps
         );
-        eprintln!("whole-list steps {} of {}", t.whole_list_steps, t.steps);
     }
     println!("load average after: {}", load());
 }

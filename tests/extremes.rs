@@ -182,9 +182,10 @@ fn zero_gravity_keeps_water_still() {
 /// A fine spacing with many particles: l0 = 1 mm, 20 000 fluid particles, 4 ms. Sane: finite,
 /// nothing lost, and the solver's working memory (reported by its timings) stays below 1 KiB
 /// per particle. The tank-size guard refuses a lattice of more than 8 million sites up front,
-/// naming `l0`. Measured: 22 832 particles, 30 steps, 0.66 s (release), 13.7 MB of working
-/// memory, 598 bytes per particle (568 before the neighbour lists came in two parts). (It took
-/// 500 steps and 40 s while the step depended on the run's duration.)
+/// naming `l0`. Measured: 22 832 particles, 30 steps, 0.72 s (release), 14.0 MB of working
+/// memory, 611 bytes per particle (598 before the cell lists were counted, 568 before the
+/// neighbour lists came in two parts; `tests/mps_memory.rs` checks the report against the
+/// allocator). (It took 500 steps and 40 s while the step depended on the run's duration.)
 #[test]
 fn fine_spacing_reports_its_memory() {
     let mut s = rest_scene(0.001, 0.4, 0.15, 0.1, 0.004);

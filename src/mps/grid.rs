@@ -90,6 +90,11 @@ impl Cells {
         self.nx * self.ny
     }
 
+    /// Bytes held by the cell lists.
+    pub fn bytes(&self) -> usize {
+        (self.start.capacity() + self.items.capacity() + self.cell_of.capacity()) * 4
+    }
+
     /// Counting sort of all particles by cell (stable: ascending index inside a cell).
     pub fn rebuild(&mut self, pos: &[[f64; 2]]) {
         let ncell = self.len();

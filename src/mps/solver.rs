@@ -326,6 +326,7 @@ impl State {
             + v(self.mat.diag.capacity(), 8)
             + self.mat.off.bytes()
             + self.nbr.bytes()
+            + self.cells.bytes()
             + self.cg.bytes()
             + self.amg.bytes()
             + v(self.row_cell.capacity(), 8)
