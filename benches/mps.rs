@@ -337,26 +337,38 @@ fn table() {
     }
 }
 
-/// Spacing for about `n` particles in the dam break of [`dambreak_scene`]: fluid 0.02 m² /
-/// l0², boundary (1 wall + 3 dummy layers along 1.1 m of walls) ≈ 4.4 m / l0.
-fn dambreak_spacing_for(n: f64) -> f64 {
-    (4.4 + (4.4f64 * 4.4 + 4.0 * n * 0.02).sqrt()) / (2.0 * n)
+/// The scene of `pipelines/dambreak.toml`'s `simulate` stage, read from that file so that the
+/// bench runs the pipeline's dam break (the tests' Martin & Moyce runs use their own, shorter
+/// tank).
+fn dambreak_pipeline_scene() -> Scene {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/pipelines/dambreak.toml");
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let mut doc: toml::Table = text.parse().unwrap_or_else(|e| panic!("{path}: {e}"));
+    let mut stage = doc
+        .remove("stages")
+        .and_then(|mut s| s.as_table_mut()?.remove("simulate"))
+        .unwrap_or_else(|| panic!("{path}: no [stages.simulate]"));
+    stage.as_table_mut().map(|t| t.remove("kind"));
+    stage
+        .try_into()
+        .unwrap_or_else(|e| panic!("{path}: [stages.simulate]: {e}"))
 }
 
-/// `pipelines/dambreak.toml`'s scene at spacing `l0` and CG tolerance `tol`, run to T = 3.
-fn dambreak_scene(l0: f64, tol: f64) -> Scene {
-    let a: f64 = 0.1;
-    let mut s = Scene {
-        l0,
-        frames: 30,
-        ..Scene::default()
-    };
-    s.duration = 3.0 / (2.0 * s.gravity / a).sqrt();
-    s.tank.length = 6.0 * a;
-    s.tank.height = 2.5 * a;
-    s.column.width = a;
-    s.column.height = 2.0 * a;
-    s.still_water.depth = 0.0;
+/// Spacing for about `n` particles in `s`: the column's fluid, area / l0², and the boundary,
+/// 1 wall and 3 dummy layers along the floor and both side walls, 4 × length / l0.
+fn dambreak_spacing_for(s: &Scene, n: f64) -> f64 {
+    let fluid = s.column.width * s.column.height;
+    let walls = 4.0 * (s.tank.length + 2.0 * s.tank.height);
+    (walls + (walls * walls + 4.0 * n * fluid).sqrt()) / (2.0 * n)
+}
+
+/// The pipeline's dam break at about `n` particles and CG tolerance `tol`, released and run to
+/// T = t √(2g/a) = 3 (a the column's width) with 30 output frames.
+fn dambreak_scene(n: f64, tol: f64) -> Scene {
+    let mut s = dambreak_pipeline_scene();
+    s.l0 = dambreak_spacing_for(&s, n);
+    s.frames = 30;
+    s.duration = 3.0 / (2.0 * s.gravity / s.column.width).sqrt();
     s.solver.cg_tolerance = tol;
     s
 }
@@ -396,7 +408,7 @@ fn dambreak() {
     for round in 0..runs {
         eprintln!("round {} of {runs}", round + 1);
         for (k, &(n, tol, threads)) in cells.iter().enumerate() {
-            samples[k].push(run(&dambreak_scene(dambreak_spacing_for(n), tol), threads).0);
+            samples[k].push(run(&dambreak_scene(n, tol), threads).0);
         }
     }
     let rate = |t: &Timings| t.particle_steps as f64 / (t.total - t.output);
