@@ -128,6 +128,7 @@ fn bench(c: &mut Criterion) {
         out_dir: dir.path().join("out"),
         progress: false,
         only: None,
+        files: true,
     };
     let graph = || {
         wavedb::engine::Graph::build(wavedb::pipeline::Pipeline::load(&pipeline, &[]).unwrap())

@@ -189,6 +189,7 @@ pub fn run(
         out_dir: out_dir.clone(),
         progress,
         only,
+        files: true,
     };
     let mut report = exec::run(&g, &store, &tg, &opts);
     if only.is_none() {
@@ -474,10 +475,13 @@ pub fn export(c: &Common, id: &str, format: &str, out: &Path) -> Result<Vec<Path
     }
     fits_here(&g, &to_compute(c, &g, &[i]))?;
     let store = Store::open(&c.cache_dir)?;
+    // Computes what the export needs and stores it, but writes no node's files: the export's
+    // target is the one path this command writes.
     let opts = Options {
         out_dir: g.pipeline.output.clone(),
         progress: false,
         only: None,
+        files: false,
     };
     let (report, output) = exec::run_and_load(&g, &store, i, &opts);
     if let Some(f) = report.nodes.iter().find(|n| n.status == Status::Failed) {

@@ -769,6 +769,7 @@ mod tests {
             out_dir: dir.path().join("out"),
             progress: false,
             only: None,
+            files: true,
         };
         let ran = exec::run(&g, &store, &sims, &opts_run);
         assert!(!ran.failed());

@@ -505,6 +505,43 @@ fn exports_write_open_formats() {
     assert!(err.contains("exports json, csv"), "{err}");
 }
 
+/// `export` writes its target and the cache, nothing else: not the pipeline's output
+/// directory, whether it computes the nodes the export needs or finds them cached. A later
+/// `run` finds them cached and writes their files.
+#[test]
+fn export_writes_only_its_target_and_the_cache() {
+    let env = Env::new(TINY);
+    let out = env.dir.path().join("out");
+    let export = |target: &str| {
+        env.wavedb_ok(&[
+            "export",
+            "p.toml",
+            "select[alpha=0.4]",
+            "--format",
+            "json",
+            "--out",
+            target,
+        ]);
+        assert!(env.dir.path().join(target).is_file(), "{target} not written");
+    };
+    export("first.json");
+    assert!(!out.exists(), "a cold export wrote the pipeline's output directory");
+    // What the export computed is cached; the other variant is not.
+    let nodes = env.run_ok(&["--target", "select"]);
+    for n in &nodes {
+        let status = if n.id == "select[alpha=1]" { "ran" } else { "hit" };
+        assert_eq!(n.status, status, "{}", n.id);
+    }
+    assert!(out.join("tiny/alpha-0.4/selection.json").is_file());
+    std::fs::remove_dir_all(&out).unwrap();
+    export("second.json");
+    assert!(!out.exists(), "a cached export wrote the pipeline's output directory");
+    assert_eq!(
+        std::fs::read(env.dir.path().join("first.json")).unwrap(),
+        std::fs::read(env.dir.path().join("second.json")).unwrap()
+    );
+}
+
 #[test]
 fn explain_shows_lineage_and_changes() {
     let env = Env::new(TINY);

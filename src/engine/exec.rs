@@ -98,6 +98,9 @@ pub struct Options {
     pub progress: bool,
     /// Compute only this node; everything it needs must be cached.
     pub only: Option<usize>,
+    /// Write the nodes' files into `out_dir` (`false`: outputs only, as `export` wants, which
+    /// touches nothing but its own target).
+    pub files: bool,
 }
 
 struct State {
@@ -239,7 +242,9 @@ impl<'a> Runner<'a> {
                 }
             }
             if let Some(key) = files {
-                self.write_node_files(i, &key);
+                if self.opts.files {
+                    self.write_node_files(i, &key);
+                }
                 let mut st = self.state.lock().expect("state");
                 st.users_left[i] -= 1;
                 if st.users_left[i] == 0 {
@@ -387,7 +392,8 @@ impl<'a> Runner<'a> {
                     if let Some(e) = self.store.lookup_usable(key) {
                         return Ok((e.digest, Status::Hit, 0.0, e.raw_bytes));
                     }
-                    let (digest, seconds, bytes, out) = self.compute(i, key, inputs, true)?;
+                    let (digest, seconds, bytes, out) =
+                        self.compute(i, key, inputs, self.opts.files)?;
                     // Kept until its files are written and its dependents are done.
                     self.state.lock().expect("state").outputs.insert(i, out);
                     return Ok((digest, Status::Ran, seconds, bytes));
