@@ -173,18 +173,24 @@ pub fn run(
         None => to_compute(c, &g, &tg),
     };
     fits_here(&g, &computed)?;
-    let store = Store::open(&c.cache_dir)?;
-    if let Some(i) = only {
-        check_node(&g, &store, i, check)?;
-    }
-    std::fs::create_dir_all(&out_dir).map_err(|e| {
-        AppError::Usage(format!(
-            "cannot create the output directory {}: {e}",
-            out_dir.display()
-        ))
-    })?;
-    // Held while files are written, so a `clean` cannot remove them meanwhile.
-    let _lock = stale::lock(&out_dir, false).map_err(|e| AppError::Usage(e.to_string()))?;
+    // The output directory, then the cache; a refusal before the run removes the
+    // directories this made, so a refused command leaves nothing behind.
+    let made_out = crate::cache::create_dirs(&out_dir).map_err(|e| out_dir_error(&out_dir, e))?;
+    let opened = (|| {
+        let (store, made_cache) = Store::open_tracked(&c.cache_dir)?;
+        let undo = |e: AppError| {
+            crate::cache::remove_created(&made_cache);
+            e
+        };
+        if let Some(i) = only {
+            check_node(&g, &store, i, check).map_err(undo)?;
+        }
+        // Held while files are written, so a `clean` cannot remove them meanwhile.
+        let lock =
+            stale::lock(&out_dir, false).map_err(|e| undo(AppError::Usage(e.to_string())))?;
+        Ok::<_, AppError>((store, lock))
+    })();
+    let (store, _lock) = opened.inspect_err(|_| crate::cache::remove_created(&made_out))?;
     let opts = Options {
         out_dir: out_dir.clone(),
         progress,
@@ -205,6 +211,20 @@ pub fn run(
         }
     }
     Ok(report)
+}
+
+/// The refusal of an output directory that cannot be made: which path is in the way, and what
+/// to pass instead.
+fn out_dir_error(dir: &Path, e: std::io::Error) -> AppError {
+    let what = match dir.ancestors().find(|a| a.exists() && !a.is_dir()) {
+        Some(file) => format!("{} is a file, not a directory", file.display()),
+        None => e.to_string(),
+    };
+    AppError::Usage(format!(
+        "cannot create the output directory {}: {what}; pass a writable directory with --out, \
+         or change `output` in the pipeline's [pipeline] table",
+        dir.display()
+    ))
 }
 
 /// The file in the output directory that records the last run ([`RunRecord`]).
@@ -377,7 +397,7 @@ pub fn plan(c: &Common, stages: &[String]) -> Result<Vec<exec::PlanRow>, AppErro
     fits_here(&g, &computed_of(&g, &tg, rows.as_deref()))?;
     match rows {
         Some(rows) => Ok(rows),
-        None => Ok(exec::plan(&g, &Store::open(&c.cache_dir)?, &tg)),
+        None => Ok(exec::plan(&g, &Store::read_only(&c.cache_dir), &tg)),
     }
 }
 
@@ -385,7 +405,7 @@ pub fn plan(c: &Common, stages: &[String]) -> Result<Vec<exec::PlanRow>, AppErro
 pub fn explain(c: &Common, id: &str) -> Result<String, AppError> {
     let g = load(c)?;
     let i = find_node(&g, id)?;
-    let store = Store::open(&c.cache_dir)?;
+    let store = Store::read_only(&c.cache_dir);
     let rows = exec::plan(&g, &store, &[i]);
     let node = &g.nodes[i];
     let mut s = String::new();

@@ -38,6 +38,15 @@ pub enum CacheError {
         /// The cause.
         source: std::io::Error,
     },
+    /// A read-only command was pointed at a directory that does not exist.
+    #[error(
+        "no cache directory {path}: nothing has been stored there; run a pipeline first, or pass \
+         the cache's directory with --cache-dir or WAVEDB_CACHE"
+    )]
+    Missing {
+        /// The directory.
+        path: PathBuf,
+    },
     /// An I/O error on one file.
     #[error("cache file {path}: {source}")]
     Io {
@@ -124,36 +133,64 @@ const ZSTD_LEVEL: i32 = 3;
 static TMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 
 impl Store {
-    /// Opens (creating if needed) the store at `root` and checks that it is writable.
+    /// Opens (creating if needed) the store at `root` and checks that it is writable. On
+    /// failure it removes the directories it created.
     pub fn open(root: &Path) -> Result<Store, CacheError> {
-        let unusable = |source| CacheError::Unusable {
-            path: root.to_path_buf(),
-            source,
-        };
-        for sub in ["blobs", "actions", "locks"] {
-            fs::create_dir_all(root.join(sub)).map_err(unusable)?;
-        }
-        let probe = root
-            .join("locks")
-            .join(format!(".probe-{}", std::process::id()));
-        fs::write(&probe, b"").map_err(unusable)?;
-        let _ = fs::remove_file(&probe);
-        Ok(Store {
-            root: root.to_path_buf(),
-        })
+        Self::open_tracked(root).map(|(store, _)| store)
     }
 
-    /// Opens an existing store without creating anything (for read-only commands).
+    /// [`Store::open`], also returning the directories it created (outermost first), so that
+    /// a caller refusing later can remove them with [`remove_created`].
+    pub fn open_tracked(root: &Path) -> Result<(Store, Vec<PathBuf>), CacheError> {
+        let mut created = Vec::new();
+        let mut open = || -> std::io::Result<()> {
+            for sub in ["blobs", "actions", "locks"] {
+                created.extend(create_dirs(&root.join(sub))?);
+            }
+            let probe = root
+                .join("locks")
+                .join(format!(".probe-{}", std::process::id()));
+            fs::write(&probe, b"")?;
+            let _ = fs::remove_file(&probe);
+            Ok(())
+        };
+        match open() {
+            Ok(()) => Ok((
+                Store {
+                    root: root.to_path_buf(),
+                },
+                created,
+            )),
+            Err(source) => {
+                remove_created(&created);
+                Err(CacheError::Unusable {
+                    path: root.to_path_buf(),
+                    source,
+                })
+            }
+        }
+    }
+
+    /// Opens an existing store without creating anything (for read-only commands). A
+    /// directory that holds no store yet is an empty store; one that does not exist is
+    /// [`CacheError::Missing`].
     pub fn open_existing(root: &Path) -> Result<Store, CacheError> {
-        if !root.join("actions").is_dir() {
-            return Err(CacheError::Unusable {
+        if !root.is_dir() {
+            return Err(CacheError::Missing {
                 path: root.to_path_buf(),
-                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no wavedb cache here"),
             });
         }
         Ok(Store {
             root: root.to_path_buf(),
         })
+    }
+
+    /// The store at `root` for lookups only: creates nothing, and finds nothing where there
+    /// is no store (for `plan` and `explain`, which must not write).
+    pub fn read_only(root: &Path) -> Store {
+        Store {
+            root: root.to_path_buf(),
+        }
     }
 
     /// The cache directory.
@@ -555,6 +592,42 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CacheError> {
     result.map_err(io_err(path))
 }
 
+/// Creates `dir` and its missing ancestors; returns the directories it created, outermost
+/// first (on failure it removes those it had created).
+pub fn create_dirs(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
+    let missing: Vec<PathBuf> = dir
+        .ancestors()
+        .take_while(|a| !a.as_os_str().is_empty() && fs::symlink_metadata(a).is_err())
+        .map(Path::to_path_buf)
+        .collect();
+    let mut created = Vec::new();
+    for d in missing.into_iter().rev() {
+        if let Err(e) = fs::create_dir(&d) {
+            if e.kind() == std::io::ErrorKind::AlreadyExists && d.is_dir() {
+                continue; // made meanwhile by another process: not ours to remove
+            }
+            remove_created(&created);
+            return Err(e);
+        }
+        created.push(d);
+    }
+    if !dir.is_dir() {
+        remove_created(&created);
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::NotADirectory,
+            "not a directory",
+        ));
+    }
+    Ok(created)
+}
+
+/// Removes directories [`create_dirs`] created, innermost first, where they are still empty.
+pub fn remove_created(dirs: &[PathBuf]) {
+    for d in dirs.iter().rev() {
+        let _ = fs::remove_dir(d);
+    }
+}
+
 fn files_under(dir: &Path) -> Vec<PathBuf> {
     let mut out = Vec::new();
     let mut stack = vec![dir.to_path_buf()];
@@ -584,6 +657,52 @@ pub fn now_secs() -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn create_dirs_reports_what_it_made_and_undoes_only_that() {
+        let tmp = tempfile::tempdir().unwrap();
+        let a = tmp.path().join("a");
+        let made = create_dirs(&a.join("b/c")).unwrap();
+        assert_eq!(made, vec![a.clone(), a.join("b"), a.join("b/c")]);
+        assert!(create_dirs(&a.join("b")).unwrap().is_empty(), "it existed");
+        // A file of someone else's inside keeps the directory holding it.
+        fs::write(a.join("keep"), b"x").unwrap();
+        remove_created(&made);
+        assert!(a.join("keep").is_file() && !a.join("b").exists());
+        // In the way: a file where a directory should be. Nothing is made.
+        assert!(create_dirs(&a.join("keep/d/e")).is_err());
+        assert!(
+            create_dirs(&a.join("keep")).is_err(),
+            "a file is not a directory"
+        );
+        assert_eq!(fs::read_dir(&a).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn a_failed_open_removes_the_directories_it_made() {
+        let tmp = tempfile::tempdir().unwrap();
+        // `locks` cannot be made where a file stands: `blobs` and `actions` go again.
+        let root = tmp.path().join("store");
+        fs::create_dir(&root).unwrap();
+        fs::write(root.join("locks"), b"x").unwrap();
+        assert!(matches!(
+            Store::open(&root),
+            Err(CacheError::Unusable { .. })
+        ));
+        let left: Vec<_> = fs::read_dir(&root)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(left, vec![std::ffi::OsString::from("locks")]);
+        assert!(matches!(
+            Store::open_existing(&tmp.path().join("none")),
+            Err(CacheError::Missing { .. })
+        ));
+        assert!(
+            Store::open_existing(&root).is_ok(),
+            "a directory is a store, maybe empty"
+        );
+    }
 
     fn entry(key: &str, raw: &[u8]) -> ActionEntry {
         ActionEntry {

@@ -429,6 +429,43 @@ fn bad_input_exits_2_and_names_the_place() {
     assert!(env.wavedb_refused(&["run", "cyc.toml"]).contains("cycle"));
 }
 
+/// A refused output or cache directory leaves neither directory behind; `plan` and `explain`
+/// create no cache; `cache stats` and `verify` read an empty directory as an empty cache and
+/// refuse a missing one by name.
+#[test]
+fn unusable_directories_are_refused_without_leaving_anything_behind() {
+    let env = Env::new(TINY);
+    let path = |p: &str| env.dir.path().join(p);
+    let err = env.wavedb_refused(&["run", "p.toml", "--out", "p.toml/sub"]);
+    assert!(
+        err.contains("p.toml is a file, not a directory") && err.contains("--out"),
+        "{err}"
+    );
+    assert!(!path("cache").exists(), "the cache was created");
+    let err = env.wavedb_refused(&["run", "p.toml", "--cache-dir", "p.toml/cache"]);
+    assert!(
+        err.contains("cache directory") && err.contains("--cache-dir"),
+        "{err}"
+    );
+    assert!(!path("out").exists(), "the output directory was left");
+    for args in [
+        vec!["plan", "p.toml", "--cache-dir", "fresh"],
+        vec!["explain", "p.toml", "features", "--cache-dir", "fresh"],
+    ] {
+        env.wavedb_ok(&args);
+        assert!(!path("fresh").exists(), "{args:?} created the cache");
+    }
+    std::fs::create_dir(path("empty")).unwrap();
+    let out = env.wavedb_ok(&["cache", "stats", "--cache-dir", "empty"]);
+    assert!(String::from_utf8_lossy(&out.stdout).starts_with("entries 0"));
+    let out = env.wavedb_ok(&["cache", "verify", "--cache-dir", "empty"]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("checked 0 blobs, 0 entries"));
+    assert_eq!(std::fs::read_dir(path("empty")).unwrap().count(), 0);
+    let err = env.wavedb_refused(&["cache", "stats", "--cache-dir", "missing"]);
+    assert!(err.contains("no cache directory missing"), "{err}");
+    assert!(!path("missing").exists());
+}
+
 #[test]
 fn gc_keeps_what_a_pipeline_reaches() {
     let env = Env::new(TINY);
@@ -522,20 +559,33 @@ fn export_writes_only_its_target_and_the_cache() {
             "--out",
             target,
         ]);
-        assert!(env.dir.path().join(target).is_file(), "{target} not written");
+        assert!(
+            env.dir.path().join(target).is_file(),
+            "{target} not written"
+        );
     };
     export("first.json");
-    assert!(!out.exists(), "a cold export wrote the pipeline's output directory");
+    assert!(
+        !out.exists(),
+        "a cold export wrote the pipeline's output directory"
+    );
     // What the export computed is cached; the other variant is not.
     let nodes = env.run_ok(&["--target", "select"]);
     for n in &nodes {
-        let status = if n.id == "select[alpha=1]" { "ran" } else { "hit" };
+        let status = if n.id == "select[alpha=1]" {
+            "ran"
+        } else {
+            "hit"
+        };
         assert_eq!(n.status, status, "{}", n.id);
     }
     assert!(out.join("tiny/alpha-0.4/selection.json").is_file());
     std::fs::remove_dir_all(&out).unwrap();
     export("second.json");
-    assert!(!out.exists(), "a cached export wrote the pipeline's output directory");
+    assert!(
+        !out.exists(),
+        "a cached export wrote the pipeline's output directory"
+    );
     assert_eq!(
         std::fs::read(env.dir.path().join("first.json")).unwrap(),
         std::fs::read(env.dir.path().join("second.json")).unwrap()
