@@ -103,24 +103,41 @@ impl Graph {
                 ));
             };
             let ports = kind.ports();
-            if stage.inputs.len() != ports.len() {
+            let takes = || {
                 let want: Vec<String> = ports
                     .iter()
                     .map(|p| format!("a `{}` stage", p.kinds.join("` or `")))
                     .collect();
+                format!(
+                    "kind `{}` takes {} input(s): [{}]",
+                    stage.kind,
+                    ports.len(),
+                    if want.is_empty() {
+                        "none".to_string()
+                    } else {
+                        want.join(", ")
+                    }
+                )
+            };
+            // `input = [...]` and the like: a misspelling of `inputs`, which would otherwise
+            // read as a missing list.
+            if stage.inputs.is_empty()
+                && !ports.is_empty()
+                && let Some(k) = stage
+                    .params
+                    .keys()
+                    .find(|k| k.to_ascii_lowercase().starts_with("input"))
+            {
                 return Err(pipeline.error(
-                    &format!("{key}.inputs"),
+                    &format!("{key}.{k}"),
                     format!(
-                        "kind `{}` takes {} input(s): [{}]",
-                        stage.kind,
-                        ports.len(),
-                        if want.is_empty() {
-                            "none".to_string()
-                        } else {
-                            want.join(", ")
-                        }
+                        "unknown key `{k}`: upstream stages go in `inputs = [...]`; {}",
+                        takes()
                     ),
                 ));
+            }
+            if stage.inputs.len() != ports.len() {
+                return Err(pipeline.error(&format!("{key}.inputs"), takes()));
             }
             for (i, (port, input)) in ports.iter().zip(&stage.inputs).enumerate() {
                 let up = pipeline

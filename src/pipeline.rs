@@ -506,8 +506,20 @@ fn apply_override(doc: &mut toml::Table, arg: &str) -> Result<String, ConfigErro
             "`{path}` names a stage, not a key: use `stages.<stage>.<key>=<value>`"
         )));
     }
+    // A bare word is a string; a value that opens TOML syntax (a table, an array, a quoted
+    // string) must parse as TOML, or the mistake would pass on as a string.
     let value = match toml::from_str::<toml::Table>(&format!("v = {raw}")) {
         Ok(mut t) => t.remove("v").expect("parsed key v"),
+        Err(e) if raw.trim_start().starts_with(['{', '[', '"', '\'']) => {
+            let why = e.message().trim_end_matches('\n').to_string();
+            return Err(ConfigError {
+                key: path.to_string(),
+                ..err(format!(
+                    "the value is not valid TOML: {why}; e.g. `{path}={{ sweep = [0.2, 0.4] }}`, \
+                     `[1, 2]` or `\"text\"` (quote the whole argument in the shell)"
+                ))
+            });
+        }
         Err(_) => Value::String(raw.to_string()),
     };
     if segs[0] == "stages" {
@@ -801,6 +813,26 @@ column = { height = { from = 0.2, to = 0.4, count = 3 } }
         assert_eq!(
             p.stages[1].params["method"],
             Value::String("optimal".into())
+        );
+    }
+
+    #[test]
+    fn an_override_that_opens_toml_syntax_must_parse() {
+        for arg in [
+            "stages.select.alpha={ sweep = [0.2, ",
+            "stages.select.alpha=[0.2,",
+            "stages.select.method=\"optimal",
+        ] {
+            let e = parse(SRC, &[arg]).unwrap_err();
+            assert_eq!(e.location, format!("--set {arg}"));
+            assert_eq!(e.key, arg.split_once('=').unwrap().0);
+            assert!(e.message.contains("not valid TOML"), "{arg}: {}", e.message);
+        }
+        // A bare word stays a string, even one with brackets inside.
+        let p = parse(SRC, &["stages.select.method=opt[imal"]).unwrap();
+        assert_eq!(
+            p.stages[1].params["method"],
+            Value::String("opt[imal".into())
         );
     }
 

@@ -425,6 +425,15 @@ fn bad_input_exits_2_and_names_the_place() {
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains(word), "{args:?}: `{word}` not in {err}");
     }
+    // `input` for `inputs` is named as the unknown key it is, at its line.
+    let src = TINY.replacen("inputs = [\"simulate\"]", "input = [\"simulate\"]", 1);
+    std::fs::write(env.dir.path().join("typo.toml"), &src).unwrap();
+    let err = env.wavedb_refused(&["plan", "typo.toml"]);
+    assert!(
+        err.contains("typo.toml:18:1: stages.grid.input: unknown key `input`")
+            && err.contains("inputs = [...]"),
+        "{err}"
+    );
     std::fs::write(env.dir.path().join("cyc.toml"), "[pipeline]\nname = \"c\"\n[stages.a]\nkind = \"grid\"\ninputs = [\"b\"]\n[stages.b]\nkind = \"grid\"\ninputs = [\"a\"]\n").unwrap();
     assert!(env.wavedb_refused(&["run", "cyc.toml"]).contains("cycle"));
 }
