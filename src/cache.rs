@@ -101,6 +101,8 @@ pub struct ActionEntry {
 #[derive(Debug, Clone)]
 pub struct Store {
     root: PathBuf,
+    /// Opened by [`Store::read_only`]: lookups never remove a damaged entry.
+    read_only: bool,
 }
 
 /// Whole-store figures for `wavedb cache stats`.
@@ -158,6 +160,7 @@ impl Store {
             Ok(()) => Ok((
                 Store {
                     root: root.to_path_buf(),
+                    read_only: false,
                 },
                 created,
             )),
@@ -182,14 +185,16 @@ impl Store {
         }
         Ok(Store {
             root: root.to_path_buf(),
+            read_only: false,
         })
     }
 
-    /// The store at `root` for lookups only: creates nothing, and finds nothing where there
-    /// is no store (for `plan` and `explain`, which must not write).
+    /// The store at `root` for lookups only: creates, changes and removes nothing, and finds
+    /// nothing where there is no store (for `plan` and `explain`, which must not write).
     pub fn read_only(root: &Path) -> Store {
         Store {
             root: root.to_path_buf(),
+            read_only: true,
         }
     }
 
@@ -210,12 +215,14 @@ impl Store {
     }
 
     /// The action entry for `key`, if present and readable. An unreadable entry (a foreign or
-    /// damaged file) is reported, removed and treated as absent.
+    /// damaged file) is treated as absent, and reported and removed unless the store is
+    /// read-only.
     pub fn lookup(&self, key: &str) -> Option<ActionEntry> {
         let path = self.action_path(key);
         let bytes = fs::read(&path).ok()?;
         match serde_json::from_slice::<ActionEntry>(&bytes) {
             Ok(e) if e.key == key => Some(e),
+            _ if self.read_only => None,
             _ => {
                 tracing::warn!(
                     "damaged cache entry {} removed; it will be recomputed",

@@ -475,6 +475,62 @@ fn unusable_directories_are_refused_without_leaving_anything_behind() {
     assert!(!path("missing").exists());
 }
 
+/// A node whose blob is gone is planned to run and its dependents to be cached, since it
+/// recomputes to the digest it recorded, and the run does just that; `plan` leaves a damaged
+/// entry file in place (the run removes and recomputes it).
+#[test]
+fn plan_of_a_missing_blob_predicts_the_run() {
+    let env = Env::new(TINY);
+    let first = env.run_ok(&[]);
+    let grid = first
+        .iter()
+        .find(|n| n.id == "grid[column_height=0.1]")
+        .unwrap();
+    let digest = grid.digest.clone().unwrap();
+    let blob = env
+        .dir
+        .path()
+        .join("cache/blobs")
+        .join(&digest[..2])
+        .join(&digest);
+    std::fs::remove_file(&blob).unwrap();
+    let out = env.wavedb_ok(&["plan", "p.toml", "--json"]);
+    let rows: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let status = |r: &serde_json::Value| r["status"].as_str().unwrap().to_string();
+    for r in rows.as_array().unwrap() {
+        let want = if r["id"] == grid.id.as_str() {
+            "run"
+        } else {
+            "cached"
+        };
+        assert_eq!(status(r), want, "{r}");
+    }
+    let ran = env.ran(&[]);
+    assert_eq!(ran, vec![grid.id.clone()]);
+    assert!(blob.is_file(), "the blob is stored again");
+    // A damaged entry file: plan reads it as absent and leaves it; the run replaces it.
+    let key = grid.key.clone().unwrap();
+    let entry = env
+        .dir
+        .path()
+        .join("cache/actions")
+        .join(&key[..2])
+        .join(format!("{key}.json"));
+    std::fs::write(&entry, b"{ not json").unwrap();
+    let out = env.wavedb_ok(&["plan", "p.toml", "--json"]);
+    let rows: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let row = rows
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["id"] == grid.id.as_str())
+        .unwrap();
+    assert_eq!(status(row), "run", "{row}");
+    assert_eq!(std::fs::read(&entry).unwrap(), b"{ not json");
+    assert_eq!(env.ran(&[]), vec![grid.id.clone()]);
+    assert!(serde_json::from_slice::<serde_json::Value>(&std::fs::read(&entry).unwrap()).is_ok());
+}
+
 #[test]
 fn gc_keeps_what_a_pipeline_reaches() {
     let env = Env::new(TINY);

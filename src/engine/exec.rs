@@ -987,7 +987,11 @@ pub fn plan(graph: &Graph, store: &Store, targets: &[usize]) -> Vec<PlanRow> {
                 rows.push(row(
                     None,
                     "run",
-                    format!("input {} will be computed", graph.nodes[u].meta.id),
+                    format!(
+                        "input {} will be computed (its output's digest is not known yet; \
+                         should it be one this node was run with, the run reuses that)",
+                        graph.nodes[u].meta.id
+                    ),
                 ));
                 continue;
             }
@@ -998,11 +1002,18 @@ pub fn plan(graph: &Graph, store: &Store, targets: &[usize]) -> Vec<PlanRow> {
                 digest[i] = Some(e.digest);
                 rows.push(row(Some(key), "cached", String::new()));
             }
-            Some(_) => rows.push(row(
-                Some(key),
-                "run",
-                "corrupt entry: its output blob is missing".into(),
-            )),
+            Some(e) => {
+                // Recomputing gives the recorded output again (outputs are deterministic), so
+                // the dependents are looked up with its digest, as the run will.
+                digest[i] = Some(e.digest);
+                rows.push(row(
+                    Some(key),
+                    "run",
+                    "corrupt entry: its output blob is missing; recomputed to the digest it \
+                     recorded"
+                        .into(),
+                ))
+            }
             None => {
                 let hist = history.get_or_insert_with(|| store.entries());
                 let reason = why_changed(hist, node, &inputs);
