@@ -64,7 +64,9 @@ pub fn load(c: &Common) -> Result<Graph, AppError> {
 /// The plan of `targets` against the cache, when there is one yet (opening nothing for
 /// writing); `None` without a cache, where every node of their closure must run.
 fn planned(c: &Common, g: &Graph, targets: &[usize]) -> Option<Vec<exec::PlanRow>> {
-    c.cache_dir.is_dir().then(|| exec::plan(g, &Store::read_only(&c.cache_dir), targets))
+    c.cache_dir
+        .is_dir()
+        .then(|| exec::plan(g, &Store::read_only(&c.cache_dir), targets))
 }
 
 /// The nodes that plan `rows` of `targets` (see [`planned`]) must compute.

@@ -27,7 +27,10 @@ mod gallery;
 /// 1: a lowercase `l` and a digit `1` unlike each other; legends placed off the data.
 /// 2: a chart whose data reach every corner gets room above them for its legend.
 /// 3: a log axis spanning less than a decade is labelled in linear steps.
-pub const DRAWING_VERSION: u32 = 3;
+/// 4: a chart's markers at its range's ends drawn whole (the data inset from the box); a
+/// linear axis takes the smaller 1-2-5 step when its tick count is nearer the target; the
+/// metric panels and the previews name their quantities and units.
+pub const DRAWING_VERSION: u32 = 4;
 
 pub use plot::{heatmap, line_chart};
 pub use preview::{field, particles};

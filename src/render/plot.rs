@@ -139,12 +139,29 @@ fn nice_step(span: f64, target: usize) -> f64 {
     m * mag
 }
 
-/// Multiples of a nice step inside [lo, hi], labelled with just enough decimals.
+/// Multiples of a nice step inside [lo, hi], labelled with just enough decimals: the 1-2-5
+/// step at or above `(hi - lo) / target`, or the next one below it when that gives a count
+/// nearer `target` without passing it by more than one (a range just wider than two steps
+/// would otherwise show two ticks).
 fn linear_ticks(lo: f64, hi: f64, target: usize) -> Vec<(f64, String)> {
-    let step = nice_step(hi - lo, target);
-    if !(step.is_finite() && step > 0.0) {
+    let above = nice_step(hi - lo, target);
+    if !(above.is_finite() && above > 0.0) {
         return Vec::new();
     }
+    let count = |step: f64| (hi / step + 1e-9).floor() - (lo / step - 1e-9).ceil() + 1.0;
+    let mantissa = above / 10f64.powf(above.log10().floor());
+    let below = above
+        / if (mantissa - 5.0).abs() < 1e-6 {
+            2.5
+        } else {
+            2.0
+        };
+    let t = target as f64;
+    let step = if count(below) <= t + 1.0 && (count(below) - t).abs() < (count(above) - t).abs() {
+        below
+    } else {
+        above
+    };
     let k0 = (lo / step - 1e-9).ceil();
     let k1 = (hi / step + 1e-9).floor();
     if !(k0.is_finite() && k1.is_finite()) || k1 - k0 > 100.0 {
@@ -294,6 +311,10 @@ pub(super) struct Frame<'a> {
     pub log_x: bool,
     /// Logarithmic y axis.
     pub log_y: bool,
+    /// Pixels between the box and the ends of the shown intervals: a chart's markers at the
+    /// data's extremes stay whole inside the box (0: the intervals span the box, as a
+    /// picture of the tank does).
+    pub inset: f64,
 }
 
 /// Pixel spacing aimed at between x ticks and between y ticks, times the text scale.
@@ -347,11 +368,13 @@ impl Frame<'_> {
         (xa, ya)
     }
 
-    /// The axes for `plot`: x left to right, y bottom to top (pixel edges of the area).
+    /// The axes for `plot`: x left to right, y bottom to top (pixel edges of the area, less
+    /// the inset).
     pub(super) fn axes(&self, plot: Rect) -> (Axis, Axis) {
+        let i = self.inset;
         (
-            Axis::new(self.x, self.log_x, plot.x0 as f64, plot.x1 as f64),
-            Axis::new(self.y, self.log_y, plot.y1 as f64, plot.y0 as f64),
+            Axis::new(self.x, self.log_x, plot.x0 as f64 + i, plot.x1 as f64 - i),
+            Axis::new(self.y, self.log_y, plot.y1 as f64 - i, plot.y0 as f64 + i),
         )
     }
 
@@ -511,6 +534,7 @@ fn draw_line_chart(chart: &Chart, band: Option<i32>) -> (Image, Option<i32>) {
         y: resolve_range(chart.y_range, ys, chart.log_y),
         log_x: chart.log_x,
         log_y: chart.log_y,
+        inset: pen(scale).1 + pen(scale).0,
     };
     let top = title_block(&chart.title, w, scale);
     let bottom = frame.bottom_margin(scale);
@@ -827,8 +851,8 @@ mod tests {
         }
     }
 
-    /// Recomputes the plot area `line_chart` uses for `c`.
-    fn plot_area(c: &Chart) -> Rect {
+    /// Recomputes the plot area `line_chart` uses for `c`, and its data axes.
+    fn plot_area(c: &Chart) -> (Rect, (Axis, Axis)) {
         let scale = text_scale(c.width, c.height);
         let frame = Frame {
             x_label: &c.x_label,
@@ -837,6 +861,7 @@ mod tests {
             y: c.y_range.unwrap(),
             log_x: c.log_x,
             log_y: c.log_y,
+            inset: pen(scale).1 + pen(scale).0,
         };
         let top = title_block(&c.title, c.width, scale);
         let plot_h = c.height as i32 - top - frame.bottom_margin(scale);
@@ -852,7 +877,8 @@ mod tests {
             .last()
             .map_or(0, |t| text_width(&t.1, scale));
         let right = PAD + (last as i32 / 2).max(text_width("0", scale) as i32);
-        Rect::new(left, top, c.width as i32 - left - right, plot_h)
+        let plot = Rect::new(left, top, c.width as i32 - left - right, plot_h);
+        (plot, frame.axes(plot))
     }
 
     #[test]
@@ -866,9 +892,8 @@ mod tests {
         }]);
         c.title.clear();
         let img = line_chart(&c);
-        let p = plot_area(&c);
-        let px = p.x0 as f64 + 0.25 * p.width() as f64;
-        let py = p.y1 as f64 - 0.75 * p.height() as f64;
+        let (_, (xa, ya)) = plot_area(&c);
+        let (px, py) = (xa.map(2.5), ya.map(7.5));
         assert_eq!(img.pixel(px as u32, py as u32), red);
         // A pixel well away from the marker is not red.
         let far = img.pixel((px + 12.0) as u32, py as u32);
@@ -895,12 +920,8 @@ mod tests {
             style: Style::LineMarkers,
         }]);
         let img = line_chart(&c);
-        let p = plot_area(&c);
-        let at = |x: f64, y: f64| {
-            let px = p.x0 as f64 + x / 10.0 * p.width() as f64;
-            let py = p.y1 as f64 - y / 10.0 * p.height() as f64;
-            img.pixel(px as u32, py as u32)
-        };
+        let (p, (xa, ya)) = plot_area(&c);
+        let at = |x: f64, y: f64| img.pixel(xa.map(x) as u32, ya.map(y) as u32);
         assert_eq!(at(9.7, 9.7), red);
         // The panel's grey frame is drawn near the top-left corner of the plot.
         let frame = [170, 170, 170];
@@ -1025,6 +1046,39 @@ mod tests {
         let t = linear_ticks(0.0, 2e6, 4);
         let labels: Vec<_> = t.iter().map(|t| t.1.as_str()).collect();
         assert_eq!(labels, ["0", "5.0e5", "1.0e6", "1.5e6", "2.0e6"]);
+        // Just over two steps of 0.005 wide: the step below gives a count nearer 4.
+        let t = linear_ticks(0.0100, 0.0195, 4);
+        let labels: Vec<_> = t.iter().map(|t| t.1.as_str()).collect();
+        assert_eq!(labels, ["0.010", "0.012", "0.014", "0.016", "0.018"]);
+    }
+
+    #[test]
+    fn markers_at_the_extremes_of_the_range_are_drawn_whole() {
+        let red = [220, 20, 20];
+        let corners = vec![(0.0, 0.0), (10.0, 10.0), (0.0, 10.0), (10.0, 0.0)];
+        let mut c = chart(vec![Series {
+            name: String::new(),
+            color: red,
+            points: corners.clone(),
+            style: Style::Markers,
+        }]);
+        c.title.clear();
+        let img = line_chart(&c);
+        let (_, (xa, ya)) = plot_area(&c);
+        let reach = pen(text_scale(c.width, c.height)).1 - 1.0;
+        let reddish = |x: f64, y: f64| {
+            let p = img.pixel(x.round() as u32, y.round() as u32);
+            p[0] > 150 && p[1] < 110 && p[2] < 110
+        };
+        for (x, y) in corners {
+            let (cx, cy) = (xa.map(x), ya.map(y));
+            for (dx, dy) in [(reach, 0.0), (-reach, 0.0), (0.0, reach), (0.0, -reach)] {
+                assert!(
+                    reddish(cx + dx, cy + dy),
+                    "marker at ({x}, {y}) cut at ({dx}, {dy})"
+                );
+            }
+        }
     }
 
     #[test]

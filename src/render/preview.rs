@@ -222,6 +222,7 @@ pub fn particles(
         y: (lo[1], hi[1]),
         log_x: false,
         log_y: false,
+        inset: 0.0,
     };
     let aspect = (hi[1] - lo[1]) / (hi[0] - lo[0]);
     let l = layout(&frame, title, range, width, aspect, None);
@@ -310,6 +311,7 @@ pub fn field(
         y: (y0, y0 + ey),
         log_x: false,
         log_y: false,
+        inset: 0.0,
     };
     let l = layout(&frame, title, range, 1000, 1.0, Some((pw, ph)));
     let mut img = Image::new(l.img_w, l.img_h, BACKGROUND);

@@ -272,7 +272,9 @@ impl Kind for Compare {
         // 4: a chart's legend takes the corner of the plot that covers the least data.
         // 5: when every corner covers data, the y range grows to make room above it.
         // 6: a log axis spanning less than a decade is labelled in linear steps.
-        6
+        // 7: markers at the range's ends drawn whole; the nearer of two tick steps; the
+        //    quantities and units named (render::DRAWING_VERSION 4).
+        7
     }
     fn ports(&self) -> &'static [Port] {
         &[Port {

@@ -121,7 +121,9 @@ impl Kind for Render {
         // 4: a chart's legend takes the corner of the plot that covers the least data.
         // 5: when every corner covers data, the y range grows to make room above it.
         // 6: a log axis spanning less than a decade is labelled in linear steps.
-        6
+        // 7: markers at the range's ends drawn whole; the nearer of two tick steps; the
+        //    quantities and units named (render::DRAWING_VERSION 4).
+        7
     }
     fn ports(&self) -> &'static [Port] {
         &[
@@ -280,7 +282,9 @@ impl Kind for Report {
         // 4: a chart's legend takes the corner of the plot that covers the least data.
         // 5: when every corner covers data, the y range grows to make room above it.
         // 6: a log axis spanning less than a decade is labelled in linear steps.
-        6
+        // 7: markers at the range's ends drawn whole; the nearer of two tick steps; the
+        //    quantities and units named (render::DRAWING_VERSION 4).
+        7
     }
     fn ports(&self) -> &'static [Port] {
         &[Port {
@@ -407,7 +411,7 @@ fn metrics_plot(rows: &[VariantSummary]) -> Image {
             None => groups.push((g, vec![r])),
         }
     }
-    let panel = |title: &str, f: &dyn Fn(&VariantSummary) -> f64| {
+    let panel = |title: &str, y_label: &str, f: &dyn Fn(&VariantSummary) -> f64| {
         let series = groups
             .iter()
             .enumerate()
@@ -425,7 +429,7 @@ fn metrics_plot(rows: &[VariantSummary]) -> Image {
         render::line_chart(&Chart {
             title: title.into(),
             x_label: "alpha".into(),
-            y_label: "m".into(),
+            y_label: y_label.into(),
             series,
             x_range: Some((0.0, 1.0)),
             y_range: None,
@@ -437,10 +441,14 @@ fn metrics_plot(rows: &[VariantSummary]) -> Image {
         })
     };
     let cells = vec![
-        panel("shape error at the peak", &|r| r.peak_error),
-        panel("simultaneous shape error", &|r| r.simultaneous_error),
-        panel("seam at the section", &|r| r.seam),
-        panel("seam over the tank", &|r| r.seam_field),
+        panel("shape error at the peak", "rms height error [m]", &|r| {
+            r.peak_error
+        }),
+        panel("simultaneous shape error", "rms height error [m]", &|r| {
+            r.simultaneous_error
+        }),
+        panel("seam at the section", "seam [m]", &|r| r.seam),
+        panel("seam over the tank", "seam [m]", &|r| r.seam_field),
     ];
     render::compose_grid(&cells, 4, &[], &[], "edit quality against alpha")
 }
@@ -572,7 +580,7 @@ pub fn simulation_preview(sim: &crate::mps::Simulation, title: &str) -> Vec<u8> 
         2,
         &[],
         &[],
-        &format!("{title}: speed (0 to sqrt(2 g H))"),
+        &format!("{title}: speed [m/s] (0 to sqrt(2 g H))"),
     )
     .to_png()
 }
@@ -587,7 +595,10 @@ pub fn density_preview(f: &Fields, title: &str) -> Vec<u8> {
         &f.grid,
         f.frame(t),
         (0.0, 1.2),
-        &format!("{title} t = {:.2} s", f.times[t]),
+        &format!(
+            "{title}: density (eq. 3, 1 = water) at t = {:.2} s",
+            f.times[t]
+        ),
         false,
     )
     .to_png()
@@ -608,7 +619,10 @@ pub fn sdf_preview(f: &Fields, title: &str) -> Vec<u8> {
         &f.grid,
         f.frame(t),
         (-band, band),
-        &format!("{title} t = {:.2} s", f.times[t]),
+        &format!(
+            "{title}: signed distance [m], + in water, at t = {:.2} s",
+            f.times[t]
+        ),
         true,
     )
     .to_png()
