@@ -469,7 +469,26 @@ pub fn explain(c: &Common, id: &str) -> Result<String, AppError> {
                 if d.is_empty() {
                     "same parameters; inputs differ".to_string()
                 } else {
-                    format!("parameters differ in {}", d.join(", "))
+                    let shown = |v: &serde_json::Value, p: &str| {
+                        let at = if p == "(all)" {
+                            Some(v)
+                        } else {
+                            p.split('.').try_fold(v, |v, k| v.get(k))
+                        };
+                        let t = at.map_or("(unset)".to_string(), |x| x.to_string());
+                        if t.chars().count() > 60 {
+                            format!("{}…", t.chars().take(59).collect::<String>())
+                        } else {
+                            t
+                        }
+                    };
+                    let each: Vec<String> = d
+                        .iter()
+                        .map(|p| {
+                            format!("{p} {} -> {}", shown(&e.params, p), shown(&node.params, p))
+                        })
+                        .collect();
+                    format!("parameters differ: {}", each.join(", "))
                 }
             ));
         }

@@ -316,7 +316,10 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
                     };
                     eprintln!("{:<48} {:<7} {:>9.3} {:>11}", n.id, st, n.seconds, n.bytes);
                 }
-                eprintln!("{} files in the output directory", report.outputs.len());
+                eprintln!(
+                    "{} files of these nodes in the output directory",
+                    report.outputs.len()
+                );
                 if !report.stale.is_empty() {
                     let n = report.stale.len();
                     eprintln!(

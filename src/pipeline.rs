@@ -401,8 +401,14 @@ impl Pipeline {
                 }
                 None => {
                     let cyc: Vec<&str> = rest.iter().map(|d| d.name.as_str()).collect();
+                    // Blame a `--set` that changed a stage's inputs, if one did.
+                    let key = |n: &str| format!("stages.{n}.inputs");
+                    let at = cyc
+                        .iter()
+                        .find(|n| self.locate(&key(n)).0.starts_with("--set "))
+                        .unwrap_or(&cyc[0]);
                     return Err(self.error(
-                        &format!("stages.{}.inputs", rest[0].name),
+                        &key(at),
                         format!("the inputs form a cycle among stages {}: a stage cannot depend on itself", cyc.join(", ")),
                     ));
                 }
@@ -857,6 +863,14 @@ column = { height = { from = 0.2, to = 0.4, count = 3 } }
         )
         .unwrap_err();
         assert!(e.message.contains("cycle"), "{}", e.message);
+        // A cycle a `--set` made is blamed on it, whichever stage comes first.
+        let two = "[pipeline]\nname = \"x\"\n[stages.a]\nkind = \"grid\"\ninputs = [\"b\"]\n\
+                   [stages.b]\nkind = \"grid\"\n";
+        let set = "stages.b.inputs=[\"a\"]";
+        let e = parse(two, &[set]).unwrap_err();
+        assert!(e.message.contains("cycle"), "{}", e.message);
+        assert_eq!(e.location, "--set stages.b.inputs");
+        assert_eq!(e.key, "stages.b.inputs");
         let e = parse("[pipeline\n", &[]).unwrap_err();
         assert!(e.location.starts_with("p.toml:1:"), "{e}");
     }

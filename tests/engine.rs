@@ -676,6 +676,7 @@ fn explain_shows_lineage_and_changes() {
     ]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("parameter slices changed"), "{text}");
+    assert!(text.contains("parameters differ: slices 4 -> 5"), "{text}");
 }
 
 #[test]

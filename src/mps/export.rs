@@ -34,9 +34,18 @@ pub fn frame_csv(sim: &Simulation, frame: usize) -> String {
 pub fn index_csv(sim: &Simulation) -> String {
     let mut s = String::from("frame,time\n");
     for (k, f) in sim.frames.iter().enumerate() {
-        let _ = writeln!(s, "{k},{}", f.time);
+        let _ = writeln!(s, "{k},{}", time_text(f.time));
     }
     s
+}
+
+/// A frame time in seconds to 12 decimals (a picosecond), trailing zeros dropped: a time
+/// computed as `k · duration / frames` reads as the decimal it stands for (`0.025`, not
+/// `0.024999999999999998`).
+pub fn time_text(t: f64) -> String {
+    let s = format!("{t:.12}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s == "-0" { "0".into() } else { s.into() }
 }
 
 /// One frame as a VTK XML UnstructuredGrid (ASCII): every particle (fluid, then boundary) is a
@@ -117,7 +126,8 @@ pub fn pvd(entries: &[(f64, String)]) -> String {
     for (t, file) in entries {
         let _ = writeln!(
             s,
-            "<DataSet timestep=\"{t}\" group=\"\" part=\"0\" file=\"{}\"/>",
+            "<DataSet timestep=\"{}\" group=\"\" part=\"0\" file=\"{}\"/>",
+            time_text(*t),
             xml_escape(file)
         );
     }
@@ -164,6 +174,12 @@ mod tests {
         assert_eq!(lines[2], "-0.005,0,0,0,0,wall");
         assert_eq!(lines[3], "-0.015,0,0,0,0,dummy");
         assert_eq!(index_csv(&tiny()), "frame,time\n0,0.5\n");
+        assert_eq!(time_text(1.2 / 48.0), "0.025");
+        assert_eq!(1.2 / 48.0, 0.024999999999999998, "the case this is for");
+        assert_eq!(time_text(0.0), "0");
+        assert_eq!(time_text(2.0), "2");
+        assert_eq!(time_text(1e-13), "0");
+        assert_eq!(time_text(7.0 / 3.0), "2.333333333333");
     }
 
     #[test]

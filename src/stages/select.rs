@@ -66,7 +66,10 @@ impl Kind for Select {
             let tank = match &db.scene {
                 Some(sc) => {
                     upstream.insert(0, sc.source("tank"));
-                    format!(" (the {} m tank of `{}`)", sc.tank[0], sc.node)
+                    format!(
+                        " (the {} m tank of `{}` as simulated, in whole spacings of l0 = {} m)",
+                        sc.tank[0], sc.node, sc.l0
+                    )
                 }
                 None => String::new(),
             };
