@@ -326,6 +326,11 @@ pub struct Selection {
     pub slices: Vec<SliceChoice>,
     /// H_n(s) of every member (copied from the inputs for plots).
     pub section_heights: Vec<f64>,
+    /// The members by index as [`SliceChoice::member`] counts them, named by their sweep
+    /// values as their node ids show them (`column_height=0.3`); empty when the caller gave
+    /// none.
+    #[serde(default)]
+    pub member_ids: Vec<String>,
     /// S of eq. 7 for the chosen assignment, whichever method chose it.
     pub objective: f64,
     /// α used.
@@ -384,6 +389,7 @@ pub fn select(params: &SelectParams, inputs: &Inputs) -> Result<Selection, Selec
     Ok(Selection {
         slices,
         section_heights: inputs.section_heights.to_vec(),
+        member_ids: Vec::new(),
         objective: objective(&shape, d, n, alpha, &assignment),
         alpha,
         method: params.method,
@@ -518,6 +524,7 @@ pub fn to_json(sel: &Selection) -> serde_json::Value {
     };
     json!({
         "slices": slices,
+        "member_ids": sel.member_ids,
         "section_heights": sel.section_heights,
         "objective": sel.objective,
         "alpha": sel.alpha,
@@ -535,14 +542,23 @@ pub fn to_json(sel: &Selection) -> serde_json::Value {
 }
 
 /// One CSV row per slice with header
-/// `slice,z,target,member,height,shape_term,neighbour_term,shift`; numbers in Rust's shortest
-/// round-trip form.
+/// `slice,z,target,member,member_id,height,shape_term,neighbour_term,shift`; numbers in Rust's
+/// shortest round-trip form, the member's id quoted (empty when unknown).
 pub fn slices_csv(sel: &Selection) -> String {
-    let mut out = String::from("slice,z,target,member,height,shape_term,neighbour_term,shift\n");
+    let mut out =
+        String::from("slice,z,target,member,member_id,height,shape_term,neighbour_term,shift\n");
     for (i, s) in sel.slices.iter().enumerate() {
+        let id = sel.member_ids.get(s.member).map_or("", String::as_str);
         out.push_str(&format!(
-            "{i},{},{},{},{},{},{},{}\n",
-            s.z, s.target, s.member, s.height, s.shape_term, s.neighbour_term, s.shift
+            "{i},{},{},{},\"{}\",{},{},{},{}\n",
+            s.z,
+            s.target,
+            s.member,
+            id.replace('"', "\"\""),
+            s.height,
+            s.shape_term,
+            s.neighbour_term,
+            s.shift
         ));
     }
     out

@@ -696,8 +696,11 @@ fn json_and_csv_carry_every_field() {
             3,
         )
     };
-    let sel = select(&p, &db.inputs()).unwrap();
+    let mut sel = select(&p, &db.inputs()).unwrap();
+    assert!(sel.member_ids.is_empty(), "the kernel knows no ids");
+    sel.member_ids = (0..5).map(|n| format!("simulate[h={n}]")).collect();
     let j = to_json(&sel);
+    assert_eq!(j["member_ids"][3], "simulate[h=3]");
     assert_eq!(j["method"], "optimal");
     assert_eq!(j["align"], "arrival");
     assert_eq!(j["fixed_slice"], 1);
@@ -732,14 +735,17 @@ fn json_and_csv_carry_every_field() {
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(
         lines[0],
-        "slice,z,target,member,height,shape_term,neighbour_term,shift"
+        "slice,z,target,member,member_id,height,shape_term,neighbour_term,shift"
     );
     assert_eq!(lines.len(), 4);
     let cells: Vec<&str> = lines[2].split(',').collect();
     assert_eq!(cells[0], "1");
     assert_eq!(cells[1].parse::<f64>().unwrap(), sel.slices[1].z);
-    assert_eq!(cells[3].parse::<usize>().unwrap(), sel.slices[1].member);
-    assert_eq!(cells[7].parse::<f64>().unwrap(), sel.slices[1].shift);
+    let m = sel.slices[1].member;
+    assert_eq!(cells[3].parse::<usize>().unwrap(), m);
+    assert_eq!(cells[4], format!("\"simulate[h={m}]\""));
+    assert_eq!(cells[5].parse::<f64>().unwrap(), sel.slices[1].height);
+    assert_eq!(cells[8].parse::<f64>().unwrap(), sel.slices[1].shift);
 
     // The Selection itself round-trips through MessagePack (the cache format).
     let bytes = rmp_serde::to_vec_named(&sel).unwrap();

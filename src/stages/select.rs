@@ -16,7 +16,8 @@ impl Kind for Select {
         "select"
     }
     fn version(&self) -> u32 {
-        1
+        // 2: the selection names the database's members (`member_ids`).
+        2
     }
     fn files_version(&self) -> u32 {
         crate::render::DRAWING_VERSION
@@ -111,7 +112,16 @@ impl Kind for Select {
             heights: &db.heights,
             nx: g.nx,
         };
-        let sel = selection::select(&p, &inputs).map_err(|e| StageError(e.to_string()))?;
+        let mut sel = selection::select(&p, &inputs).map_err(|e| StageError(e.to_string()))?;
+        // `grid[column_height=0.3]` → `column_height=0.3`: the member's sweep values.
+        sel.member_ids = db
+            .members
+            .iter()
+            .map(|id| match id.split_once('[') {
+                Some((_, values)) => values.strip_suffix(']').unwrap_or(values).to_string(),
+                None => id.clone(),
+            })
+            .collect();
         Ok(Output::Selection(Box::new(sel)))
     }
     fn artifacts(
