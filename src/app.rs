@@ -452,10 +452,12 @@ pub fn explain(c: &Common, id: &str) -> Result<String, AppError> {
         }
     }
     let hist = store.entries();
-    let prev = hist
-        .iter()
-        .filter(|e| e.node == node.meta.id || e.stage == node.meta.stage)
-        .max_by_key(|e| e.created);
+    // This node's last stored run, else its stage's newest (as `plan`'s reasons choose).
+    let newest = |same: &dyn Fn(&crate::cache::ActionEntry) -> bool| {
+        hist.iter().filter(|e| same(e)).max_by_key(|e| e.created)
+    };
+    let prev =
+        newest(&|e| e.node == node.meta.id).or_else(|| newest(&|e| e.stage == node.meta.stage));
     match prev {
         Some(e) if me.key.as_deref() == Some(e.key.as_str()) => {
             s.push_str("last run this very node (cached)\n")

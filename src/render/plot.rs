@@ -141,8 +141,8 @@ fn nice_step(span: f64, target: usize) -> f64 {
 
 /// Multiples of a nice step inside [lo, hi], labelled with just enough decimals: the 1-2-5
 /// step at or above `(hi - lo) / target`, or the next one below it when that gives a count
-/// nearer `target` without passing it by more than one (a range just wider than two steps
-/// would otherwise show two ticks).
+/// as near `target` or nearer, without passing it by more than one (a range just wider than
+/// two steps would otherwise show two ticks).
 fn linear_ticks(lo: f64, hi: f64, target: usize) -> Vec<(f64, String)> {
     let above = nice_step(hi - lo, target);
     if !(above.is_finite() && above > 0.0) {
@@ -157,7 +157,7 @@ fn linear_ticks(lo: f64, hi: f64, target: usize) -> Vec<(f64, String)> {
             2.0
         };
     let t = target as f64;
-    let step = if count(below) <= t + 1.0 && (count(below) - t).abs() < (count(above) - t).abs() {
+    let step = if count(below) <= t + 1.0 && (count(below) - t).abs() <= (count(above) - t).abs() {
         below
     } else {
         above
@@ -1050,6 +1050,10 @@ mod tests {
         let t = linear_ticks(0.0100, 0.0195, 4);
         let labels: Vec<_> = t.iter().map(|t| t.1.as_str()).collect();
         assert_eq!(labels, ["0.010", "0.012", "0.014", "0.016", "0.018"]);
+        // A 1.6 m tank with room for 3: 4 ticks rather than 2.
+        let t = linear_ticks(0.0, 1.6, 3);
+        let labels: Vec<_> = t.iter().map(|t| t.1.as_str()).collect();
+        assert_eq!(labels, ["0.0", "0.5", "1.0", "1.5"]);
     }
 
     #[test]
