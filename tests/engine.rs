@@ -486,13 +486,7 @@ fn plan_of_a_missing_blob_predicts_the_run() {
         .iter()
         .find(|n| n.id == "grid[column_height=0.1]")
         .unwrap();
-    let digest = grid.digest.clone().unwrap();
-    let blob = env
-        .dir
-        .path()
-        .join("cache/blobs")
-        .join(&digest[..2])
-        .join(&digest);
+    let blob = env.cache_file("blobs", grid.digest.as_ref().unwrap(), "");
     std::fs::remove_file(&blob).unwrap();
     let out = env.wavedb_ok(&["plan", "p.toml", "--json"]);
     let rows: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -509,13 +503,7 @@ fn plan_of_a_missing_blob_predicts_the_run() {
     assert_eq!(ran, vec![grid.id.clone()]);
     assert!(blob.is_file(), "the blob is stored again");
     // A damaged entry file: plan reads it as absent and leaves it; the run replaces it.
-    let key = grid.key.clone().unwrap();
-    let entry = env
-        .dir
-        .path()
-        .join("cache/actions")
-        .join(&key[..2])
-        .join(format!("{key}.json"));
+    let entry = env.cache_file("actions", grid.key.as_ref().unwrap(), ".json");
     std::fs::write(&entry, b"{ not json").unwrap();
     let out = env.wavedb_ok(&["plan", "p.toml", "--json"]);
     let rows: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();

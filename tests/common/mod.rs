@@ -153,6 +153,17 @@ impl Env {
             .collect()
     }
 
+    /// The file of a cache entry: `cache/<dir>/<first two of name>/<name><ext>`, e.g. a blob
+    /// (`"blobs"`, digest, `""`) or an action entry (`"actions"`, key, `".json"`).
+    pub fn cache_file(&self, dir: &str, name: &str, ext: &str) -> PathBuf {
+        self.dir
+            .path()
+            .join("cache")
+            .join(dir)
+            .join(&name[..2])
+            .join(format!("{name}{ext}"))
+    }
+
     pub fn blob_files(&self) -> Vec<PathBuf> {
         let mut out = Vec::new();
         let root = self.dir.path().join("cache/blobs");
