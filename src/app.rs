@@ -452,13 +452,7 @@ pub fn explain(c: &Common, id: &str) -> Result<String, AppError> {
         }
     }
     let hist = store.entries();
-    // This node's last stored run, else its stage's newest (as `plan`'s reasons choose).
-    let newest = |same: &dyn Fn(&crate::cache::ActionEntry) -> bool| {
-        hist.iter().filter(|e| same(e)).max_by_key(|e| e.created)
-    };
-    let prev =
-        newest(&|e| e.node == node.meta.id).or_else(|| newest(&|e| e.stage == node.meta.stage));
-    match prev {
+    match exec::last_run(&hist, node) {
         Some(e) if me.key.as_deref() == Some(e.key.as_str()) => {
             s.push_str("last run this very node (cached)\n")
         }

@@ -1030,16 +1030,7 @@ pub fn why_changed(
     node: &super::Node,
     inputs: &[(u8, Vec<String>)],
 ) -> String {
-    let prev = hist
-        .iter()
-        .filter(|e| e.node == node.meta.id)
-        .max_by_key(|e| e.created)
-        .or_else(|| {
-            hist.iter()
-                .filter(|e| e.stage == node.meta.stage)
-                .max_by_key(|e| e.created)
-        });
-    let Some(prev) = prev else {
+    let Some(prev) = last_run(hist, node) else {
         return "not in cache".into();
     };
     if prev.kind_version != node.kind.version() {
@@ -1066,6 +1057,14 @@ pub fn why_changed(
         return format!("input {} changed", ports.join(", "));
     }
     "not in cache".into()
+}
+
+/// The entry a node is compared with: its own last stored run, else its stage's newest.
+pub fn last_run<'h>(hist: &'h [ActionEntry], node: &super::Node) -> Option<&'h ActionEntry> {
+    let newest = |same: &dyn Fn(&ActionEntry) -> bool| {
+        hist.iter().filter(|e| same(e)).max_by_key(|e| e.created)
+    };
+    newest(&|e| e.node == node.meta.id).or_else(|| newest(&|e| e.stage == node.meta.stage))
 }
 
 /// Dotted paths whose values differ between two canonical parameter objects.
