@@ -61,19 +61,14 @@ pub fn load(c: &Common) -> Result<Graph, AppError> {
     Ok(Graph::build(p)?)
 }
 
-/// The plan of `targets` against the cache, when there is one yet (opening nothing for
-/// writing); `None` without a cache, where every node of their closure must run.
-fn planned(c: &Common, g: &Graph, targets: &[usize]) -> Option<Vec<exec::PlanRow>> {
-    c.cache_dir
-        .is_dir()
-        .then(|| exec::plan(g, &Store::read_only(&c.cache_dir), targets))
+/// The plan of `targets` against the cache, read only: without a cache yet, every node of
+/// their closure must run.
+fn planned(c: &Common, g: &Graph, targets: &[usize]) -> Vec<exec::PlanRow> {
+    exec::plan(g, &Store::read_only(&c.cache_dir), targets)
 }
 
-/// The nodes that plan `rows` of `targets` (see [`planned`]) must compute.
-fn computed_of(g: &Graph, targets: &[usize], rows: Option<&[exec::PlanRow]>) -> Vec<usize> {
-    let Some(rows) = rows else {
-        return g.closure(targets);
-    };
+/// The nodes that plan `rows` (see [`planned`]) must compute.
+fn computed_of(g: &Graph, rows: &[exec::PlanRow]) -> Vec<usize> {
     let index: std::collections::HashMap<&str, usize> = g
         .nodes
         .iter()
@@ -89,7 +84,7 @@ fn computed_of(g: &Graph, targets: &[usize], rows: Option<&[exec::PlanRow]>) -> 
 /// The nodes a run of `targets` would compute: those of their closure that the cache (if there
 /// is one yet) does not hold. Creates nothing.
 pub fn to_compute(c: &Common, g: &Graph, targets: &[usize]) -> Vec<usize> {
-    computed_of(g, targets, planned(c, g, targets).as_deref())
+    computed_of(g, &planned(c, g, targets))
 }
 
 /// Refuses, before anything is written, to compute `nodes` (see [`to_compute`]) when one could
@@ -177,21 +172,18 @@ pub fn run(
     // The output directory, then the cache; a refusal before the run removes the
     // directories this made, so a refused command leaves nothing behind.
     let made_out = crate::cache::create_dirs(&out_dir).map_err(|e| out_dir_error(&out_dir, e))?;
-    let opened = (|| {
-        let (store, made_cache) = Store::open_tracked(&c.cache_dir)?;
-        let undo = |e: AppError| {
-            crate::cache::remove_created(&made_cache);
-            e
-        };
-        if let Some(i) = only {
-            check_node(&g, &store, i, check).map_err(undo)?;
-        }
-        // Held while files are written, so a `clean` cannot remove them meanwhile.
-        let lock =
-            stale::lock(&out_dir, false).map_err(|e| undo(AppError::Usage(e.to_string())))?;
-        Ok::<_, AppError>((store, lock))
-    })();
-    let (store, _lock) = opened.inspect_err(|_| crate::cache::remove_created(&made_out))?;
+    let (store, made_cache) = Store::open_tracked(&c.cache_dir)
+        .inspect_err(|_| crate::cache::remove_created(&made_out))?;
+    let undo = |e: AppError| {
+        crate::cache::remove_created(&made_cache);
+        crate::cache::remove_created(&made_out);
+        e
+    };
+    if let Some(i) = only {
+        check_node(&g, &store, i, check).map_err(undo)?;
+    }
+    // Held while files are written, so a `clean` cannot remove them meanwhile.
+    let _lock = stale::lock(&out_dir, false).map_err(|e| undo(AppError::Usage(e.to_string())))?;
     let opts = Options {
         out_dir: out_dir.clone(),
         progress,
@@ -395,11 +387,8 @@ pub fn plan(c: &Common, stages: &[String]) -> Result<Vec<exec::PlanRow>, AppErro
     let g = load(c)?;
     let tg = targets(&g, stages)?;
     let rows = planned(c, &g, &tg);
-    fits_here(&g, &computed_of(&g, &tg, rows.as_deref()))?;
-    match rows {
-        Some(rows) => Ok(rows),
-        None => Ok(exec::plan(&g, &Store::read_only(&c.cache_dir), &tg)),
-    }
+    fits_here(&g, &computed_of(&g, &rows))?;
+    Ok(rows)
 }
 
 /// `wavedb explain`: a node's parameters, inputs and what differs from the last stored run.
