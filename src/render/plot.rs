@@ -122,21 +122,21 @@ impl Axis {
     }
 }
 
-/// A 1-2-5 step near `(hi - lo) / target`.
-fn nice_step(span: f64, target: usize) -> f64 {
+/// The 1-2-5 step at or above `span / target`, and the 1-2-5 step just below that one.
+fn nice_steps(span: f64, target: usize) -> (f64, f64) {
     let raw = span / target.max(1) as f64;
     let mag = 10f64.powf(raw.log10().floor());
     let norm = raw / mag;
-    let m = if norm <= 1.0 {
-        1.0
+    let (above, below) = if norm <= 1.0 {
+        (1.0, 0.5)
     } else if norm <= 2.0 {
-        2.0
+        (2.0, 1.0)
     } else if norm <= 5.0 {
-        5.0
+        (5.0, 2.0)
     } else {
-        10.0
+        (10.0, 5.0)
     };
-    m * mag
+    (above * mag, below * mag)
 }
 
 /// Multiples of a nice step inside [lo, hi], labelled with just enough decimals: the 1-2-5
@@ -144,18 +144,11 @@ fn nice_step(span: f64, target: usize) -> f64 {
 /// as near `target` or nearer, without passing it by more than one (a range just wider than
 /// two steps would otherwise show two ticks).
 fn linear_ticks(lo: f64, hi: f64, target: usize) -> Vec<(f64, String)> {
-    let above = nice_step(hi - lo, target);
+    let (above, below) = nice_steps(hi - lo, target);
     if !(above.is_finite() && above > 0.0) {
         return Vec::new();
     }
     let count = |step: f64| (hi / step + 1e-9).floor() - (lo / step - 1e-9).ceil() + 1.0;
-    let mantissa = above / 10f64.powf(above.log10().floor());
-    let below = above
-        / if (mantissa - 5.0).abs() < 1e-6 {
-            2.5
-        } else {
-            2.0
-        };
     let t = target as f64;
     let step = if count(below) <= t + 1.0 && (count(below) - t).abs() <= (count(above) - t).abs() {
         below
@@ -494,6 +487,12 @@ fn pen(scale: u32) -> (f64, f64) {
     (1.0 + scale as f64, 2.5 * scale as f64 + 0.5)
 }
 
+/// Pixels a line chart keeps its data from the box: a marker's radius and a line's width.
+fn data_inset(scale: u32) -> f64 {
+    let (lw, mr) = pen(scale);
+    mr + lw
+}
+
 /// A line chart: axes with ticks and numbers, optional vertical lines, the series (polylines
 /// and/or markers), a legend of the named series and the title. Non-finite points, and points
 /// not positive on a log axis, are skipped (they break a line). Sizes are clamped into
@@ -534,7 +533,7 @@ fn draw_line_chart(chart: &Chart, band: Option<i32>) -> (Image, Option<i32>) {
         y: resolve_range(chart.y_range, ys, chart.log_y),
         log_x: chart.log_x,
         log_y: chart.log_y,
-        inset: pen(scale).1 + pen(scale).0,
+        inset: data_inset(scale),
     };
     let top = title_block(&chart.title, w, scale);
     let bottom = frame.bottom_margin(scale);
@@ -861,7 +860,7 @@ mod tests {
             y: c.y_range.unwrap(),
             log_x: c.log_x,
             log_y: c.log_y,
-            inset: pen(scale).1 + pen(scale).0,
+            inset: data_inset(scale),
         };
         let top = title_block(&c.title, c.width, scale);
         let plot_h = c.height as i32 - top - frame.bottom_margin(scale);
