@@ -342,14 +342,12 @@ fn table() {
 /// tank).
 fn dambreak_pipeline_scene() -> Scene {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/pipelines/dambreak.toml");
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"));
-    let mut doc: toml::Table = text.parse().unwrap_or_else(|e| panic!("{path}: {e}"));
-    let mut stage = doc
-        .remove("stages")
-        .and_then(|mut s| s.as_table_mut()?.remove("simulate"))
-        .unwrap_or_else(|| panic!("{path}: no [stages.simulate]"));
-    stage.as_table_mut().map(|t| t.remove("kind"));
-    stage
+    let p = wavedb::pipeline::Pipeline::load(path.as_ref(), &[])
+        .unwrap_or_else(|e| panic!("{path}: {e}"));
+    let stage = p
+        .stage("simulate")
+        .unwrap_or_else(|| panic!("{path}: no simulate stage"));
+    toml::Value::Table(stage.params.clone())
         .try_into()
         .unwrap_or_else(|e| panic!("{path}: [stages.simulate]: {e}"))
 }
