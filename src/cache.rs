@@ -19,8 +19,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use serde::{Deserialize, Serialize};
@@ -497,30 +496,28 @@ fn lock_is_stale(path: &Path, host: &str) -> bool {
 #[derive(Debug)]
 pub struct LockGuard {
     path: PathBuf,
-    stop: Arc<AtomicBool>,
+    /// Dropped to stop the heartbeat: the thread wakes at once instead of at its next beat,
+    /// so releasing a lock costs no sleep.
+    stop: Option<std::sync::mpsc::Sender<()>>,
     beat: Option<std::thread::JoinHandle<()>>,
 }
 
 impl LockGuard {
     fn new(path: PathBuf) -> LockGuard {
-        let stop = Arc::new(AtomicBool::new(false));
-        let (p, s) = (path.clone(), stop.clone());
+        let (stop, stopped) = std::sync::mpsc::channel::<()>();
+        let p = path.clone();
         let beat = std::thread::spawn(move || {
-            let mut waited = Duration::ZERO;
-            while !s.load(Ordering::Relaxed) {
-                std::thread::sleep(Duration::from_millis(100));
-                waited += Duration::from_millis(100);
-                if waited >= HEARTBEAT {
-                    waited = Duration::ZERO;
-                    if let Ok(f) = fs::File::options().append(true).open(&p) {
-                        let _ = f.set_modified(SystemTime::now());
-                    }
+            while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) =
+                stopped.recv_timeout(HEARTBEAT)
+            {
+                if let Ok(f) = fs::File::options().append(true).open(&p) {
+                    let _ = f.set_modified(SystemTime::now());
                 }
             }
         });
         LockGuard {
             path,
-            stop,
+            stop: Some(stop),
             beat: Some(beat),
         }
     }
@@ -528,7 +525,7 @@ impl LockGuard {
 
 impl Drop for LockGuard {
     fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
+        drop(self.stop.take());
         if let Some(b) = self.beat.take() {
             let _ = b.join();
         }
