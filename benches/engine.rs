@@ -129,6 +129,7 @@ fn bench(c: &mut Criterion) {
         progress: false,
         only: None,
         files: true,
+        memo: None,
     };
     let graph = || {
         wavedb::engine::Graph::build(wavedb::pipeline::Pipeline::load(&pipeline, &[]).unwrap())

@@ -89,7 +89,7 @@ pub fn to_compute(c: &Common, g: &Graph, targets: &[usize]) -> Vec<usize> {
 
 /// Refuses, before anything is written, to compute `nodes` (see [`to_compute`]) when one could
 /// not fit in this machine's memory.
-fn fits_here(g: &Graph, nodes: &[usize]) -> Result<(), AppError> {
+pub fn fits_here(g: &Graph, nodes: &[usize]) -> Result<(), AppError> {
     let here = MemoryLimit::this_machine();
     Ok(g.check_memory(nodes, &|_| here.clone())?)
 }
@@ -189,6 +189,7 @@ pub fn run(
         progress,
         only,
         files: true,
+        memo: None,
     };
     let mut report = exec::run(&g, &store, &tg, &opts);
     if only.is_none() {
@@ -507,6 +508,7 @@ pub fn export(c: &Common, id: &str, format: &str, out: &Path) -> Result<Vec<Path
         progress: false,
         only: None,
         files: false,
+        memo: None,
     };
     let (report, output) = exec::run_and_load(&g, &store, i, &opts);
     if let Some(f) = report.nodes.iter().find(|n| n.status == Status::Failed) {
@@ -535,6 +537,62 @@ pub fn export(c: &Common, id: &str, format: &str, out: &Path) -> Result<Vec<Path
         return Ok(vec![out.to_path_buf()]);
     }
     exec::write_artifacts(out, &arts).map_err(AppError::Failed)
+}
+
+/// Options of `wavedb edit`.
+#[derive(Debug, Clone)]
+pub struct EditOptions {
+    /// The `select` variant, by its sweep values (`alpha=0.7`); default the first.
+    pub variant: Option<String>,
+    /// Where to listen (port 0: a free one).
+    pub addr: std::net::SocketAddr,
+    /// Save into this file instead of the pipeline file.
+    pub save_to: Option<PathBuf>,
+    /// Draw progress bars while the database is computed.
+    pub progress: bool,
+}
+
+/// `wavedb edit`: computes or reads the database, serves the editor and calls `ready` with the
+/// page's address; returns when `stop` is set and the requests in progress are answered.
+pub fn edit(
+    c: &Common,
+    o: &EditOptions,
+    stop: &std::sync::atomic::AtomicBool,
+    ready: &dyn Fn(&str),
+) -> Result<(), AppError> {
+    let session =
+        crate::edit::Session::open(c, o.variant.as_deref(), o.save_to.as_deref(), o.progress)?;
+    if !o.addr.ip().is_loopback() {
+        tracing::warn!(
+            "listening on {}, which is not a loopback address: anyone who can reach it and has the token can edit and save",
+            o.addr.ip()
+        );
+    }
+    let server = crate::edit::server::Server::bind(std::sync::Arc::new(session), o.addr)
+        .map_err(AppError::Usage)?;
+    ready(&server.url());
+    server.serve(4, stop);
+    Ok(())
+}
+
+/// Opens `url` in the desktop's browser, or says how to open it by hand.
+pub fn open_browser(url: &str) {
+    let opener = if cfg!(target_os = "macos") {
+        "open"
+    } else if cfg!(windows) {
+        "explorer"
+    } else {
+        "xdg-open"
+    };
+    let spawned = std::process::Command::new(opener)
+        .arg(url)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn();
+    if let Err(e) = spawned {
+        eprintln!("note: cannot start a browser ({opener}: {e}): open the address above");
+    }
 }
 
 /// `wavedb cache gc`: keeps what `pipelines` reach (when given), then trims to `max_bytes`.

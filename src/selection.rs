@@ -47,7 +47,7 @@ use serde::{Deserialize, Serialize};
 use crate::params::{Invalid, check_positive, check_range};
 
 pub use chain::{greedy, neighbour_terms, objective, optimal, pair_terms, shape_terms};
-pub use target::{Target, TargetSyntaxError};
+pub use target::{MAX_POINTS, Target, TargetSyntaxError};
 pub use timing::{Metrics, arrival, arrival_shifts, member_time, metrics};
 
 /// Most slices a selection may have; guards memory (N × L terms) against a typo.

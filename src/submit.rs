@@ -770,6 +770,7 @@ mod tests {
             progress: false,
             only: None,
             files: true,
+            memo: None,
         };
         let ran = exec::run(&g, &store, &sims, &opts_run);
         assert!(!ran.failed());

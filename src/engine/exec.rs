@@ -101,6 +101,20 @@ pub struct Options {
     /// Write the nodes' files into `out_dir` (`false`: outputs only, as `export` wants, which
     /// touches nothing but its own target).
     pub files: bool,
+    /// Decoded outputs by digest, used instead of reading and decoding their blobs (the
+    /// editor keeps its database in memory across many small runs).
+    pub memo: Option<Arc<Memo>>,
+}
+
+/// Decoded outputs by their digest (see [`Options::memo`]). A digest names its bytes, so an
+/// output found here is the one the store holds under that digest.
+#[derive(Default)]
+pub struct Memo(pub HashMap<String, Arc<Output>>);
+
+impl std::fmt::Debug for Memo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Memo({} outputs)", self.0.len())
+    }
 }
 
 struct State {
@@ -129,7 +143,7 @@ struct Runner<'a> {
 
 /// Runs what `targets` need. Independent nodes run in parallel on the current rayon pool.
 pub fn run(graph: &Graph, store: &Store, targets: &[usize], opts: &Options) -> RunReport {
-    run_inner(graph, store, targets, opts, None).0
+    run_inner(graph, store, targets, opts, &[]).0
 }
 
 /// Runs what node `i` needs, then returns its output too (read from the store, or recomputed
@@ -140,18 +154,28 @@ pub fn run_and_load(
     i: usize,
     opts: &Options,
 ) -> (RunReport, Result<Arc<Output>, String>) {
-    let (report, out) = run_inner(graph, store, &[i], opts, Some(i));
-    (report, out.expect("requested"))
+    let (report, mut out) = run_inner(graph, store, &[i], opts, &[i]);
+    (report, out.pop().expect("requested"))
 }
 
-type Loaded = Option<Result<Arc<Output>, String>>;
+/// Runs what `nodes` need, then returns each one's output, in order (see [`run_and_load`]).
+pub fn run_and_load_all(
+    graph: &Graph,
+    store: &Store,
+    nodes: &[usize],
+    opts: &Options,
+) -> (RunReport, Vec<Result<Arc<Output>, String>>) {
+    run_inner(graph, store, nodes, opts, nodes)
+}
+
+type Loaded = Vec<Result<Arc<Output>, String>>;
 
 fn run_inner(
     graph: &Graph,
     store: &Store,
     targets: &[usize],
     opts: &Options,
-    load: Option<usize>,
+    load: &[usize],
 ) -> (RunReport, Loaded) {
     let order = graph.closure(targets);
     let n = graph.nodes.len();
@@ -199,15 +223,18 @@ fn run_inner(
             }
         }
     });
-    let loaded = load.map(|i| {
-        let failed = runner.state.lock().expect("state").digest[i].is_none();
-        if failed {
-            return Err(format!("{} failed", graph.nodes[i].meta.id));
-        }
-        // Keep the output in memory once loaded.
-        runner.state.lock().expect("state").users_left[i] += 1;
-        runner.output(i)
-    });
+    let loaded = load
+        .iter()
+        .map(|&i| {
+            let failed = runner.state.lock().expect("state").digest[i].is_none();
+            if failed {
+                return Err(format!("{} failed", graph.nodes[i].meta.id));
+            }
+            // Keep the output in memory once loaded.
+            runner.state.lock().expect("state").users_left[i] += 1;
+            runner.output(i)
+        })
+        .collect();
     let st = runner.state.into_inner().expect("no poisoned state");
     let mut files = st.files;
     files.sort();
@@ -521,6 +548,9 @@ impl<'a> Runner<'a> {
         let (Some(digest), Some(key)) = (digest, key) else {
             return Err(format!("internal: {} has no output", node.meta.id));
         };
+        if let Some(o) = self.opts.memo.as_ref().and_then(|m| m.0.get(&digest)) {
+            return Ok(o.clone());
+        }
         let decoded = if node.ephemeral {
             None
         } else {

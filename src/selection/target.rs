@@ -19,6 +19,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::params::{Invalid, check_positive};
 
+/// The most points a `{ points = [...] }` target may have.
+pub const MAX_POINTS: usize = 10_000;
+
 /// Target height along z (METHOD.md §4, T of eq. 6). All lengths and heights in metres.
 #[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
 #[serde(try_from = "RawTarget", into = "RawTarget")]
@@ -109,6 +112,16 @@ impl Target {
                     return Err(Invalid::new(
                         format!("{path}.points"),
                         "needs at least one [z, h] point",
+                    ));
+                }
+                if points.len() > MAX_POINTS {
+                    return Err(Invalid::new(
+                        format!("{path}.points"),
+                        format!(
+                            "has {} points, more than the {MAX_POINTS} accepted: draw the shape \
+                             with fewer points (the target is sampled only at the slices)",
+                            points.len()
+                        ),
                     ));
                 }
                 for (j, p) in points.iter().enumerate() {

@@ -232,27 +232,9 @@ fn mesh_frames(
     progress: &(dyn Fn(u64, u64) + Sync),
     files: Option<&Files>,
 ) -> Result<MeshIndex, StageError> {
-    let first = sdfs
-        .first()
-        .ok_or_else(|| StageError("no distance fields reached `mesh`".into()))?;
-    let grid = first.grid;
-    let times = &first.times;
-    for (i, s) in sdfs.iter().enumerate() {
-        if s.grid != grid || s.times.len() != times.len() {
-            return Err(StageError(format!(
-                "distance field of member {i} is on another grid or frame count"
-            )));
-        }
-    }
-    for s in &sel.slices {
-        if s.member >= sdfs.len() {
-            return Err(StageError(format!(
-                "the selection names member {} but only {} exist",
-                s.member,
-                sdfs.len()
-            )));
-        }
-    }
+    check_inputs(sel, sdfs)?;
+    let grid = sdfs[0].grid;
+    let times = &sdfs[0].times;
     let frames = p
         .frames
         .indices(times.len())
@@ -265,19 +247,7 @@ fn mesh_frames(
         .par_iter()
         .enumerate()
         .map(|(k, &f)| {
-            let t = times[f];
-            let slices: Vec<&[f32]> = sel
-                .slices
-                .iter()
-                .map(|s| sdfs[s.member].frame(selection::member_time(times, t, s.shift)))
-                .collect();
-            let stack = SliceStack {
-                grid,
-                z: &z,
-                slices,
-                z_cells: p.z_cells,
-            };
-            let m = mesh::extract(&stack, p.close);
+            let m = frame_of(p, sel, sdfs, &z, f);
             if let Some(out) = files {
                 write_frame(out, p, f, &m)?;
             }
@@ -320,6 +290,77 @@ fn mesh_frames(
         write_collection(out, p, &index)?;
     }
     Ok(index)
+}
+
+/// Frame `f`'s mesh: the slices' distance fields at the frame's time (each slice's member
+/// shifted by its `shift`), stacked along z and meshed. `sdfs` passed [`check_inputs`].
+fn frame_of(p: &MeshParams, sel: &Selection, sdfs: &[&Fields], z: &[f64], f: usize) -> Mesh {
+    let times = &sdfs[0].times;
+    let t = times[f];
+    let slices: Vec<&[f32]> = sel
+        .slices
+        .iter()
+        .map(|s| sdfs[s.member].frame(selection::member_time(times, t, s.shift)))
+        .collect();
+    let stack = SliceStack {
+        grid: sdfs[0].grid,
+        z,
+        slices,
+        z_cells: p.z_cells,
+    };
+    mesh::extract(&stack, p.close)
+}
+
+/// One frame of what the `mesh` stage makes for this selection and these distance fields
+/// (the stage's inputs, in port order): the mesh and its file's bytes in `format`, exactly as
+/// a run writes `frame_NNNN.<ext>`. `f` must be one of the frames `p.frames` selects. For the
+/// editor, which meshes frames on demand.
+pub fn one_frame(
+    p: &MeshParams,
+    inputs: &[Vec<Arc<Output>>],
+    f: usize,
+) -> Result<Mesh, StageError> {
+    let (sel, sdfs) = unpack(inputs)?;
+    check_inputs(sel, &sdfs)?;
+    let frames = p
+        .frames
+        .indices(sdfs[0].times.len())
+        .map_err(|e| StageError(e.to_string()))?;
+    if frames.binary_search(&f).is_err() {
+        return Err(StageError(format!(
+            "frame {f} is not one the mesh stage meshes ({} frames, {}..={})",
+            frames.len(),
+            frames.first().copied().unwrap_or(0),
+            frames.last().copied().unwrap_or(0)
+        )));
+    }
+    let z: Vec<f64> = sel.slices.iter().map(|s| s.z).collect();
+    Ok(frame_of(p, sel, &sdfs, &z, f))
+}
+
+/// Refuses distance fields on different grids or frame counts, and a selection naming a
+/// member the fields do not have.
+fn check_inputs(sel: &Selection, sdfs: &[&Fields]) -> Result<(), StageError> {
+    let first = sdfs
+        .first()
+        .ok_or_else(|| StageError("no distance fields reached `mesh`".into()))?;
+    for (i, s) in sdfs.iter().enumerate() {
+        if s.grid != first.grid || s.times.len() != first.times.len() {
+            return Err(StageError(format!(
+                "distance field of member {i} is on another grid or frame count"
+            )));
+        }
+    }
+    for s in &sel.slices {
+        if s.member >= sdfs.len() {
+            return Err(StageError(format!(
+                "the selection names member {} but only {} exist",
+                s.member,
+                sdfs.len()
+            )));
+        }
+    }
+    Ok(())
 }
 
 fn frame_name(f: usize, ext: &str) -> String {
