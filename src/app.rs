@@ -571,7 +571,7 @@ pub fn edit(
     let server = crate::edit::server::Server::bind(std::sync::Arc::new(session), o.addr)
         .map_err(AppError::Usage)?;
     ready(&server.url());
-    server.serve(4, stop);
+    server.serve(stop);
     Ok(())
 }
 

@@ -134,6 +134,31 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Edit the selection in the browser: draw the target, watch the 3D wave, save.
+    ///
+    /// Serves a local page (docs/editor.md) until interrupted; prints its address with the
+    /// token on standard output.
+    Edit {
+        #[command(flatten)]
+        p: PipelineArgs,
+        /// The `select` variant to edit, by its sweep values, e.g. `alpha=0.7` (default: the
+        /// first).
+        #[arg(long)]
+        variant: Option<String>,
+        /// Port (0: a free one).
+        #[arg(long, default_value_t = 0)]
+        port: u16,
+        /// Address to listen on; anything but a loopback address lets other machines reach
+        /// the editor (they still need the token).
+        #[arg(long, default_value = "127.0.0.1")]
+        bind: std::net::IpAddr,
+        /// Do not open a browser.
+        #[arg(long)]
+        no_open: bool,
+        /// Save into this file instead of the pipeline file.
+        #[arg(long, value_name = "FILE")]
+        save_to: Option<PathBuf>,
+    },
     /// Remove the output files of nodes the pipeline no longer has.
     ///
     /// The variants of a narrowed sweep, removed stages: only paths the pipeline's runs wrote
@@ -444,6 +469,34 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
             if !quiet {
                 eprintln!("wrote {} files under {}", files.len(), out.display());
             }
+            Ok(0)
+        }
+        Cmd::Edit {
+            p,
+            variant,
+            port,
+            bind,
+            no_open,
+            save_to,
+        } => {
+            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let flag = stop.clone();
+            ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst))
+                .map_err(|e| AppError::Failed(format!("cannot watch for Ctrl-C: {e}")))?;
+            let opts = app::EditOptions {
+                variant,
+                addr: std::net::SocketAddr::new(bind, port),
+                save_to,
+                progress: !quiet && std::io::stderr().is_terminal(),
+            };
+            app::edit(&common(&p), &opts, &stop, &|url| {
+                use std::io::Write;
+                println!("wavedb edit: {url}");
+                let _ = std::io::stdout().flush();
+                if !no_open {
+                    app::open_browser(url);
+                }
+            })?;
             Ok(0)
         }
         Cmd::Clean {

@@ -2,6 +2,7 @@
 //! and the binary run inside it.
 #![allow(dead_code)]
 
+pub mod http;
 pub mod mps;
 
 use std::collections::BTreeMap;

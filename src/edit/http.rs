@@ -1,0 +1,369 @@
+//! A small HTTP/1.1 server for the editor: one request per connection, bounded in every
+//! dimension a client controls (head size, header count, body size, time, open connections),
+//! so no request can make it allocate more than it allows or wait forever: a body declared
+//! larger than the limit is refused unread, never buffered (test
+//! `thousands_of_random_and_malformed_requests_leave_it_answering_and_the_cache_sound`). The
+//! editor needs neither keep-alive nor chunked bodies, so it has neither.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::Duration;
+
+/// Largest request head (request line and headers).
+const MAX_HEAD: usize = 16 << 10;
+/// Most headers in a request.
+const MAX_HEADERS: usize = 64;
+/// Most connections served at once; more are answered 503 at once.
+const MAX_CONNECTIONS: usize = 64;
+/// How long a client may take to send its request, or to read the answer.
+const TIMEOUT: Duration = Duration::from_secs(10);
+
+/// A request as received.
+#[derive(Debug, Clone)]
+pub struct Request {
+    /// `GET`, `POST`, ...
+    pub method: String,
+    /// The request target: path and query.
+    pub target: String,
+    /// Header names and values, in order.
+    pub headers: Vec<(String, String)>,
+    /// The body (its `Content-Length` bytes).
+    pub body: Vec<u8>,
+}
+
+impl Request {
+    /// The first header called `name` (case-insensitive).
+    pub fn header(&self, name: &str) -> Option<&str> {
+        self.headers
+            .iter()
+            .find(|(k, _)| k.eq_ignore_ascii_case(name))
+            .map(|(_, v)| v.as_str())
+    }
+}
+
+/// An answer.
+#[derive(Debug, Clone)]
+pub struct Response {
+    /// HTTP status code.
+    pub status: u16,
+    /// Headers besides `Content-Length` and `Connection`.
+    pub headers: Vec<(String, String)>,
+    /// The body.
+    pub body: Vec<u8>,
+}
+
+fn reason(status: u16) -> &'static str {
+    match status {
+        200 => "OK",
+        400 => "Bad Request",
+        403 => "Forbidden",
+        404 => "Not Found",
+        405 => "Method Not Allowed",
+        409 => "Conflict",
+        413 => "Content Too Large",
+        431 => "Request Header Fields Too Large",
+        500 => "Internal Server Error",
+        501 => "Not Implemented",
+        503 => "Service Unavailable",
+        _ => "",
+    }
+}
+
+/// A request that cannot be read: the status and a message for the client.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Refused(pub u16, pub String);
+
+/// Reads one line of the head, counting it against the head's size.
+fn line(r: &mut impl BufRead, left: &mut usize) -> Result<String, Refused> {
+    let mut buf = Vec::new();
+    let n = r
+        .by_ref()
+        .take(*left as u64 + 1)
+        .read_until(b'\n', &mut buf)
+        .map_err(|e| Refused(400, format!("cannot read the request: {e}")))?;
+    if n > *left {
+        return Err(Refused(
+            431,
+            format!("the request head is over {MAX_HEAD} bytes"),
+        ));
+    }
+    *left -= n;
+    if buf.last() != Some(&b'\n') {
+        return Err(Refused(400, "the request ends before its head does".into()));
+    }
+    buf.pop();
+    if buf.last() == Some(&b'\r') {
+        buf.pop();
+    }
+    String::from_utf8(buf).map_err(|_| Refused(400, "the request head is not UTF-8".into()))
+}
+
+/// Reads a request whose body is at most `max_body` bytes.
+pub fn read_request(r: &mut impl BufRead, max_body: usize) -> Result<Request, Refused> {
+    let mut left = MAX_HEAD;
+    let first = line(r, &mut left)?;
+    let mut parts = first.split(' ');
+    let (Some(method), Some(target), Some(version), None) =
+        (parts.next(), parts.next(), parts.next(), parts.next())
+    else {
+        return Err(Refused(
+            400,
+            "the request line is not `METHOD TARGET HTTP/1.1`".into(),
+        ));
+    };
+    let token = |s: &str| {
+        !s.is_empty()
+            && s.bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b"!#$%&'*+-.^_`|~".contains(&b))
+    };
+    if !token(method) || !target.starts_with('/') || !matches!(version, "HTTP/1.1" | "HTTP/1.0") {
+        return Err(Refused(
+            400,
+            "the request line is not `METHOD TARGET HTTP/1.1`".into(),
+        ));
+    }
+    let mut headers = Vec::new();
+    loop {
+        let l = line(r, &mut left)?;
+        if l.is_empty() {
+            break;
+        }
+        let Some((k, v)) = l.split_once(':').filter(|(k, _)| token(k)) else {
+            return Err(Refused(400, format!("a malformed header line: {l:?}")));
+        };
+        headers.push((k.to_string(), v.trim().to_string()));
+        if headers.len() > MAX_HEADERS {
+            return Err(Refused(431, format!("more than {MAX_HEADERS} headers")));
+        }
+    }
+    let req = Request {
+        method: method.to_string(),
+        target: target.to_string(),
+        headers,
+        body: Vec::new(),
+    };
+    if req.header("Transfer-Encoding").is_some() {
+        return Err(Refused(
+            501,
+            "a body must come with Content-Length, not Transfer-Encoding".into(),
+        ));
+    }
+    let lengths: Vec<&str> = req
+        .headers
+        .iter()
+        .filter(|(k, _)| k.eq_ignore_ascii_case("Content-Length"))
+        .map(|(_, v)| v.as_str())
+        .collect();
+    let len = match lengths.as_slice() {
+        [] => 0,
+        [one] => one
+            .parse::<usize>()
+            .map_err(|_| Refused(400, format!("Content-Length `{one}` is not a byte count")))?,
+        _ => return Err(Refused(400, "more than one Content-Length".into())),
+    };
+    if len > max_body {
+        return Err(Refused(
+            413,
+            format!("the body is over {max_body} bytes: an edit is a small JSON object"),
+        ));
+    }
+    let mut body = vec![0; len];
+    r.read_exact(&mut body)
+        .map_err(|_| Refused(400, format!("the body ends before its {len} bytes")))?;
+    Ok(Request { body, ..req })
+}
+
+/// Writes `resp` and closes the exchange (`Connection: close`).
+pub fn write_response(w: &mut impl Write, resp: &Response) -> std::io::Result<()> {
+    let mut head = format!("HTTP/1.1 {} {}\r\n", resp.status, reason(resp.status));
+    for (k, v) in &resp.headers {
+        head.push_str(&format!("{k}: {v}\r\n"));
+    }
+    head.push_str(&format!(
+        "Content-Length: {}\r\nConnection: close\r\n\r\n",
+        resp.body.len()
+    ));
+    w.write_all(head.as_bytes())?;
+    w.write_all(&resp.body)?;
+    w.flush()
+}
+
+/// A listening socket and the connections it serves.
+pub struct Listener {
+    socket: TcpListener,
+    addr: SocketAddr,
+    active: Arc<AtomicUsize>,
+}
+
+impl Listener {
+    /// Binds `addr` (port 0: a free one).
+    pub fn bind(addr: SocketAddr) -> std::io::Result<Listener> {
+        let socket = TcpListener::bind(addr)?;
+        let addr = socket.local_addr()?;
+        Ok(Listener {
+            socket,
+            addr,
+            active: Arc::new(AtomicUsize::new(0)),
+        })
+    }
+
+    /// The bound address.
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// Serves every connection on a thread of its own with `handle` (or a `Refused`
+    /// answer made by `refusal`) until `stop` is set; then waits for the requests in progress.
+    pub fn serve<H, E>(&self, stop: &AtomicBool, max_body: usize, handle: H, refusal: E)
+    where
+        H: Fn(&Request) -> Response + Sync,
+        E: Fn(Refused) -> Response + Sync,
+    {
+        std::thread::scope(|s| {
+            // Accepting blocks; a connection of our own wakes it once `stop` is set.
+            s.spawn(|| {
+                while !stop.load(Ordering::SeqCst) {
+                    std::thread::sleep(Duration::from_millis(50));
+                }
+                let wake = if self.addr.ip().is_unspecified() {
+                    SocketAddr::new(std::net::Ipv4Addr::LOCALHOST.into(), self.addr.port())
+                } else {
+                    self.addr
+                };
+                let _ = TcpStream::connect_timeout(&wake, Duration::from_secs(1));
+            });
+            for conn in self.socket.incoming() {
+                if stop.load(Ordering::SeqCst) {
+                    break;
+                }
+                let Ok(stream) = conn else { continue };
+                if self.active.fetch_add(1, Ordering::SeqCst) >= MAX_CONNECTIONS {
+                    self.active.fetch_sub(1, Ordering::SeqCst);
+                    let mut stream = stream;
+                    let _ = stream.set_write_timeout(Some(TIMEOUT));
+                    let _ = write_response(
+                        &mut stream,
+                        &refusal(Refused(503, "too many connections at once: retry".into())),
+                    );
+                    continue;
+                }
+                let (handle, refusal, active) = (&handle, &refusal, &self.active);
+                s.spawn(move || {
+                    serve_one(stream, max_body, handle, refusal);
+                    active.fetch_sub(1, Ordering::SeqCst);
+                });
+            }
+        });
+    }
+}
+
+fn serve_one(
+    stream: TcpStream,
+    max_body: usize,
+    handle: &(dyn Fn(&Request) -> Response + Sync),
+    refusal: &(dyn Fn(Refused) -> Response + Sync),
+) {
+    let _ = stream.set_read_timeout(Some(TIMEOUT));
+    let _ = stream.set_write_timeout(Some(TIMEOUT));
+    let _ = stream.set_nodelay(true);
+    let Ok(read_half) = stream.try_clone() else {
+        return;
+    };
+    let mut reader = BufReader::new(read_half);
+    let resp = match read_request(&mut reader, max_body) {
+        Ok(req) => handle(&req),
+        Err(r) => refusal(r),
+    };
+    let mut w = stream;
+    let _ = write_response(&mut w, &resp);
+    // A lingering close: a socket closed with unread input resets the connection, which can
+    // destroy the answer before the client reads it (a refused body, say). So the rest of the
+    // client's input is read and dropped, a bounded amount for a bounded time.
+    let _ = w.shutdown(std::net::Shutdown::Write);
+    let _ = w.set_read_timeout(Some(Duration::from_secs(1)));
+    let mut sink = [0u8; 16 << 10];
+    let mut drained = 0usize;
+    while drained < LINGER_BYTES {
+        match reader.read(&mut sink) {
+            Ok(0) | Err(_) => break,
+            Ok(n) => drained += n,
+        }
+    }
+}
+
+/// The most input read and dropped after an answer (see `serve_one`).
+const LINGER_BYTES: usize = 16 << 20;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn read(raw: &str) -> Result<Request, Refused> {
+        read_request(&mut std::io::Cursor::new(raw.as_bytes().to_vec()), 100)
+    }
+
+    #[test]
+    fn a_request_reads_with_its_body() {
+        let r =
+            read("POST /api/select?x=1 HTTP/1.1\r\nHost: a\r\nContent-Length: 4\r\n\r\nabcdEXTRA")
+                .unwrap();
+        assert_eq!(
+            (r.method.as_str(), r.target.as_str()),
+            ("POST", "/api/select?x=1")
+        );
+        assert_eq!(r.header("host"), Some("a"));
+        assert_eq!(r.body, b"abcd");
+    }
+
+    #[test]
+    fn what_cannot_be_read_is_refused_with_a_status() {
+        let status = |raw: &str| read(raw).unwrap_err().0;
+        assert_eq!(status("GET / HTTP/1.1\r\nContent-Length: 101\r\n\r\n"), 413);
+        assert_eq!(
+            status("GET / HTTP/1.1\r\nContent-Length: 99999999999999999999\r\n\r\n"),
+            400
+        );
+        assert_eq!(status("GET / HTTP/1.1\r\nContent-Length: -1\r\n\r\n"), 400);
+        assert_eq!(
+            status("GET / HTTP/1.1\r\nContent-Length: 1\r\nContent-Length: 1\r\n\r\nx"),
+            400
+        );
+        assert_eq!(status("GET / HTTP/1.1\r\nContent-Length: 5\r\n\r\nab"), 400);
+        assert_eq!(
+            status("GET / HTTP/1.1\r\nTransfer-Encoding: chunked\r\n\r\n"),
+            501
+        );
+        assert_eq!(status("GET /\r\n\r\n"), 400);
+        assert_eq!(status("GET x HTTP/1.1\r\n\r\n"), 400);
+        assert_eq!(status("G\0T / HTTP/1.1\r\n\r\n"), 400);
+        assert_eq!(status("GET / HTTP/2\r\n\r\n"), 400);
+        assert_eq!(status("GET / HTTP/1.1\r\nno colon\r\n\r\n"), 400);
+        assert_eq!(status("GET / HTTP/1.1\r\nHost: a"), 400);
+        assert_eq!(
+            status(&format!(
+                "GET / HTTP/1.1\r\nX: {}\r\n\r\n",
+                "a".repeat(MAX_HEAD)
+            )),
+            431
+        );
+        let many: String = (0..=MAX_HEADERS).map(|i| format!("X{i}: 1\r\n")).collect();
+        assert_eq!(status(&format!("GET / HTTP/1.1\r\n{many}\r\n")), 431);
+    }
+
+    #[test]
+    fn a_response_states_its_length_and_closes() {
+        let mut out = Vec::new();
+        let resp = Response {
+            status: 404,
+            headers: vec![("Content-Type".into(), "text/plain".into())],
+            body: b"no".to_vec(),
+        };
+        write_response(&mut out, &resp).unwrap();
+        assert_eq!(
+            String::from_utf8(out).unwrap(),
+            "HTTP/1.1 404 Not Found\r\nContent-Type: text/plain\r\nContent-Length: 2\r\nConnection: close\r\n\r\nno"
+        );
+    }
+}
