@@ -43,16 +43,56 @@ impl Reply {
     }
 }
 
-/// Sends `raw` to `addr` and reads the whole response (the request should ask for
+/// Sends `raw` to `addr`, closes the sending half (so a server waiting for more of a broken
+/// request sees its end) and reads the whole response (the request should ask for
 /// `Connection: close`). `None` when the server closed without answering.
 pub fn exchange(addr: &str, raw: &[u8]) -> Option<Reply> {
+    send(addr, raw, true)
+}
+
+/// [`exchange`] for servers that take a closed sending half for a closed connection.
+pub fn exchange_open(addr: &str, raw: &[u8]) -> Option<Reply> {
+    send(addr, raw, false)
+}
+
+fn send(addr: &str, raw: &[u8], half_close: bool) -> Option<Reply> {
     let mut s = TcpStream::connect(addr).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
     let _ = s.write_all(raw);
-    let _ = s.shutdown(std::net::Shutdown::Write);
+    if half_close {
+        let _ = s.shutdown(std::net::Shutdown::Write);
+    }
+    // Read until the answer is whole (by its Content-Length or last chunk) or the server
+    // closes: some servers keep the connection open despite `Connection: close`.
     let mut buf = Vec::new();
-    let _ = s.read_to_end(&mut buf);
+    let mut chunk = [0u8; 64 << 10];
+    loop {
+        match s.read(&mut chunk) {
+            Ok(0) | Err(_) => break,
+            Ok(n) => buf.extend_from_slice(&chunk[..n]),
+        }
+        if complete(&buf) {
+            break;
+        }
+    }
     parse(&buf)
+}
+
+/// True when `buf` holds a whole response.
+fn complete(buf: &[u8]) -> bool {
+    let Some(end) = buf.windows(4).position(|w| w == b"\r\n\r\n") else {
+        return false;
+    };
+    let head = String::from_utf8_lossy(&buf[..end]).to_ascii_lowercase();
+    let body = &buf[end + 4..];
+    if let Some(len) = head
+        .lines()
+        .find_map(|l| l.strip_prefix("content-length:"))
+        .and_then(|v| v.trim().parse::<usize>().ok())
+    {
+        return body.len() >= len;
+    }
+    head.contains("transfer-encoding: chunked") && body.ends_with(b"0\r\n\r\n")
 }
 
 fn parse(buf: &[u8]) -> Option<Reply> {

@@ -4,6 +4,7 @@
 
 pub mod http;
 pub mod mps;
+pub mod webdriver;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
