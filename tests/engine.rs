@@ -1163,3 +1163,36 @@ fn run_records_its_provenance_beside_its_outputs() {
         assert_eq!((&a["key"], &a["digest"]), (&b["key"], &b["digest"]));
     }
 }
+
+/// Every node is processed once, whatever the order in which cache hits finish: a node whose
+/// inputs all finish while the first nodes are still being started must not start twice
+/// (twice would count its dependents' inputs twice and start them before their inputs are
+/// done, failing them for "input failed").
+#[test]
+fn fast_cache_hits_never_start_a_node_twice() {
+    let env = Env::new(TINY);
+    env.run_ok(&[]);
+    let c = wavedb::app::Common {
+        pipeline: env.dir.path().join("p.toml"),
+        sets: Vec::new(),
+        cache_dir: env.dir.path().join("cache"),
+    };
+    let g = wavedb::app::load(&c).unwrap();
+    let store = wavedb::cache::Store::open(&c.cache_dir).unwrap();
+    let opts = wavedb::engine::exec::Options {
+        out_dir: env.dir.path().join("out"),
+        files: false,
+        ..Default::default()
+    };
+    let targets: Vec<usize> = (0..g.nodes.len()).collect();
+    for k in 0..300 {
+        let r = wavedb::engine::exec::run(&g, &store, &targets, &opts);
+        let failed: Vec<_> = r.nodes.iter().filter(|n| n.error.is_some()).collect();
+        assert!(failed.is_empty(), "run {k}: {failed:?}");
+        assert!(
+            r.nodes
+                .iter()
+                .all(|n| n.status == wavedb::engine::exec::Status::Hit)
+        );
+    }
+}

@@ -216,11 +216,17 @@ fn run_inner(
         load_locks: (0..n).map(|_| Mutex::new(())).collect(),
         bars: opts.progress.then(indicatif::MultiProgress::new),
     };
+    // The roots are found before any is started: a node whose inputs finish while the roots
+    // are being started is started by its last input, so it must not count as a root too
+    // (test `fast_cache_hits_never_start_a_node_twice`).
+    let roots: Vec<usize> = order
+        .iter()
+        .copied()
+        .filter(|&i| runner.deps_left[i].load(Ordering::Relaxed) == 0)
+        .collect();
     rayon::scope(|s| {
-        for &i in &order {
-            if runner.deps_left[i].load(Ordering::Relaxed) == 0 {
-                runner.spawn(s, i);
-            }
+        for &i in &roots {
+            runner.spawn(s, i);
         }
     });
     let loaded = load
