@@ -144,8 +144,12 @@ impl Editor {
     pub fn start(env: &Env, args: &[&str]) -> Editor {
         let mut all = vec!["edit", "p.toml", "--no-open"];
         all.extend_from_slice(args);
-        let mut child = env
-            .command(&all)
+        Editor::spawn(env.command(&all))
+    }
+
+    /// Starts `cmd` (a `wavedb edit`) and waits for its address.
+    pub fn spawn(mut cmd: std::process::Command) -> Editor {
+        let mut child = cmd
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
             .spawn()

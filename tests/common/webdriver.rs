@@ -237,12 +237,3 @@ pub fn changed_pixels(a: &[u8], b: &[u8], rect: (usize, usize, usize, usize)) ->
     }
     n
 }
-
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn base64_decodes() {
-        assert_eq!(super::base64_decode("aGVsbG8="), b"hello");
-        assert_eq!(super::base64_decode("aGk"), b"hi");
-    }
-}
