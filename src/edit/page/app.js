@@ -202,8 +202,6 @@
     const heights = sel.section_heights || [];
     if (heights.length) band = { low: Math.min(...heights), high: Math.max(...heights) };
     editor.set({ selection: sel, band });
-    renderMetrics();
-    renderTable();
     const ids = sel.member_ids || [];
     Object.assign(test.drawn, {
       selectionSeq: seq,
@@ -227,6 +225,21 @@
       }
       test.ready = true;
     }
+    scheduleTables();
+  }
+
+  // The metrics and the slice table follow the plot at the next animation frame, once for
+  // all the selections drawn meanwhile: the mesh request goes out first, and a drag's many
+  // selections rebuild the tables once a frame at most.
+  let tablesPending = false;
+  function scheduleTables() {
+    if (tablesPending) return;
+    tablesPending = true;
+    requestAnimationFrame(() => {
+      tablesPending = false;
+      renderMetrics();
+      renderTable();
+    });
   }
 
   function finishLatency(entry) {
