@@ -142,6 +142,9 @@ fn the_page_edits_draws_scrubs_and_saves_as_the_batch_path_does() {
     assert!(switches.as_u64().unwrap() >= 1);
     std::fs::write(shots().join("3-scrubbed.png"), b.screenshot()).unwrap();
 
+    // Leaving the page with unsaved edits asks first; once saved, it does not.
+    let asks = "const e = new Event('beforeunload', {cancelable: true}); window.dispatchEvent(e); return e.defaultPrevented;";
+    assert_eq!(b.eval(asks, json!([])), json!(true));
     // Save, and the pipeline file reproduces what the page showed.
     b.click("#save");
     b.wait_for(
@@ -149,6 +152,7 @@ fn the_page_edits_draws_scrubs_and_saves_as_the_batch_path_does() {
         "the save to be confirmed",
         WAIT,
     );
+    assert_eq!(b.eval(asks, json!([])), json!(false));
     let text = std::fs::read_to_string(env.dir.path().join("p.toml")).unwrap();
     assert!(
         text.starts_with("# A small but complete pipeline"),
