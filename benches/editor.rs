@@ -45,6 +45,17 @@ fn server_ms(v: Option<&str>) -> f64 {
         .unwrap_or(f64::NAN)
 }
 
+/// Times of a series of edits, milliseconds, and the mesh answers' sizes.
+#[derive(Default)]
+struct Samples {
+    select: Vec<f64>,
+    mesh: Vec<f64>,
+    both: Vec<f64>,
+    select_server: Vec<f64>,
+    mesh_server: Vec<f64>,
+    bytes: Vec<f64>,
+}
+
 fn row(what: &str, v: &mut [f64]) {
     println!(
         "{what:<58} {:>8.2} {:>8.2} {:>8.2}   (n = {})",
@@ -98,80 +109,56 @@ fn main() {
                "center": 0.3 + 0.02 * (k % 20) as f64, "width": 1.0})
     };
     let n = 40;
-    let (mut sel, mut mesh, mut both, mut sel_srv, mut mesh_srv, mut bytes) =
-        (vec![], vec![], vec![], vec![], vec![], vec![]);
     let mut seq = state["seq"].as_u64().unwrap();
-    let edit = |k: usize,
-                    seq: u64,
-                    sel: &mut Vec<f64>,
-                    mesh: &mut Vec<f64>,
-                    both: &mut Vec<f64>,
-                    s_srv: &mut Vec<f64>,
-                    m_srv: &mut Vec<f64>| {
+    // One edit: a new selection, then one frame of it meshed; its cache status and mesh size.
+    let mut edit = |k: usize, t: &mut Samples| {
+        seq += 1;
         let t0 = Instant::now();
         let r = ed.post(
             "/api/select",
             &json!({"seq": seq, "target": target(k)}).to_string(),
         );
         assert_eq!(r.status, 200, "{}", r.error());
-        let t_sel = ms(t0);
+        t.select.push(ms(t0));
         let d = r.header("X-Wavedb-Digest").unwrap().to_string();
         let t1 = Instant::now();
         let m = ed.get(&format!("/api/mesh?frame={mid}&digest={d}&seq={seq}"));
         assert_eq!(m.status, 200);
-        let t_mesh = ms(t1);
-        sel.push(t_sel);
-        mesh.push(t_mesh);
-        both.push(ms(t0));
-        s_srv.push(server_ms(r.header("Server-Timing")));
-        m_srv.push(server_ms(m.header("Server-Timing")));
-        (
-            r.header("X-Wavedb-Cache").unwrap().to_string(),
-            m.body.len(),
-        )
+        t.mesh.push(ms(t1));
+        t.both.push(ms(t0));
+        t.select_server.push(server_ms(r.header("Server-Timing")));
+        t.mesh_server.push(server_ms(m.header("Server-Timing")));
+        t.bytes.push(m.body.len() as f64);
+        r.header("X-Wavedb-Cache").unwrap().to_string()
     };
+    let mut new = Samples::default();
     for k in 0..n {
-        seq += 1;
-        let (cache, b) = edit(
-            k,
-            seq,
-            &mut sel,
-            &mut mesh,
-            &mut both,
-            &mut sel_srv,
-            &mut mesh_srv,
-        );
-        assert_eq!(cache, "ran", "a new target is computed");
-        bytes.push(b as f64);
+        assert_eq!(edit(k, &mut new), "ran", "a new target is computed");
     }
     println!("\nserver, a new target (select computed and stored):");
-    row("  select, as the server times it", &mut sel_srv);
-    row("  one frame meshed, as the server times it", &mut mesh_srv);
-    row("  select, request to answer", &mut sel);
-    row("  one frame meshed, request to answer", &mut mesh);
-    row("  one edit: select plus one meshed frame", &mut both);
+    row("  select, as the server times it", &mut new.select_server);
+    row(
+        "  one frame meshed, as the server times it",
+        &mut new.mesh_server,
+    );
+    row("  select, request to answer", &mut new.select);
+    row("  one frame meshed, request to answer", &mut new.mesh);
+    row("  one edit: select plus one meshed frame", &mut new.both);
     println!(
         "  mesh answer: {:.0} KB (page layout), median",
-        median(&mut bytes) / 1e3
+        median(&mut new.bytes) / 1e3
     );
-    let (mut sel, mut mesh, mut both, mut sel_srv, mut mesh_srv) =
-        (vec![], vec![], vec![], vec![], vec![]);
+    let mut again = Samples::default();
     for k in 0..n {
-        seq += 1;
-        let (cache, _) = edit(
-            k,
-            seq,
-            &mut sel,
-            &mut mesh,
-            &mut both,
-            &mut sel_srv,
-            &mut mesh_srv,
+        assert_eq!(
+            edit(k, &mut again),
+            "hit",
+            "a target drawn before is read from the cache"
         );
-        assert_eq!(cache, "hit", "a target drawn before is read from the cache");
     }
     println!("server, a target drawn before (select read from the cache):");
-    row("  select, as the server times it", &mut sel_srv);
-    row("  one edit: select plus one meshed frame", &mut both);
+    row("  select, as the server times it", &mut again.select_server);
+    row("  one edit: select plus one meshed frame", &mut again.both);
 
     if !std::path::Path::new(&common::webdriver::driver_path()).exists() {
         println!(
@@ -188,10 +175,7 @@ fn main() {
         Duration::from_secs(120),
     );
     // Mesh the middle frame first, so each drag shows that frame.
-    b.eval(
-        "const s = document.querySelector('#time'); s.value = arguments[0]; s.dispatchEvent(new Event('input', {bubbles: true}));",
-        json!([frames / 2]),
-    );
+    b.set_range("#time", frames / 2);
     b.wait_for(
         &format!("return window.wavedbTest.drawn.meshFrame === {mid}"),
         "the middle frame",
@@ -226,10 +210,7 @@ fn main() {
     // Fetch 12 frames, then switch among them: each switch is to a frame already fetched.
     let shown: Vec<usize> = (0..12).map(|i| i * (frames - 1) / 11).collect();
     for &k in &shown {
-        b.eval(
-            "const s = document.querySelector('#time'); s.value = arguments[0]; s.dispatchEvent(new Event('input', {bubbles: true}));",
-            json!([k]),
-        );
+        b.set_range("#time", k);
         b.wait_for(
             &format!(
                 "return window.wavedbTest.drawn.meshFrame === {}",
@@ -245,10 +226,7 @@ fn main() {
         .unwrap() as usize;
     for round in 0..3 {
         for &k in shown.iter().rev().skip(round) {
-            b.eval(
-                "const s = document.querySelector('#time'); s.value = arguments[0]; s.dispatchEvent(new Event('input', {bubbles: true}));",
-                json!([k]),
-            );
+            b.set_range("#time", k);
         }
     }
     let sw = b.eval("return window.wavedbTest.frameSwitches", json!([]));

@@ -117,10 +117,7 @@ fn the_page_edits_draws_scrubs_and_saves_as_the_batch_path_does() {
     // Scrub: every frame once (fetched), then back to one already fetched.
     let frames = state["frames"].as_array().unwrap().len();
     for k in (0..frames).rev() {
-        b.eval(
-            "const s = document.querySelector('#time'); s.value = arguments[0]; s.dispatchEvent(new Event('input', {bubbles: true}));",
-            json!([k]),
-        );
+        b.set_range("#time", k);
         b.wait_for(
             &format!(
                 "return window.wavedbTest.drawn.meshFrame === {}",
@@ -130,10 +127,7 @@ fn the_page_edits_draws_scrubs_and_saves_as_the_batch_path_does() {
             WAIT,
         );
     }
-    b.eval(
-        "const s = document.querySelector('#time'); s.value = arguments[0]; s.dispatchEvent(new Event('input', {bubbles: true}));",
-        json!([frames - 1]),
-    );
+    b.set_range("#time", frames - 1);
     let switches = b.wait_for(
         "return window.wavedbTest.frameSwitches.length",
         "a cached frame switch",

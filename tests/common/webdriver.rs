@@ -143,6 +143,15 @@ impl Browser {
         call(&self.addr, "POST", &self.at("/actions"), Some(&body));
     }
 
+    /// Sets the range input `css` to `value` as a user's move of it would: the value, then an
+    /// `input` event.
+    pub fn set_range(&self, css: &str, value: usize) {
+        self.eval(
+            "const s = document.querySelector(arguments[0]); s.value = arguments[1]; s.dispatchEvent(new Event('input', {bubbles: true}));",
+            json!([css, value]),
+        );
+    }
+
     /// Clicks the element `css`.
     pub fn click(&self, css: &str) {
         let el = call(
