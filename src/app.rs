@@ -560,6 +560,8 @@ pub fn edit(
     stop: &std::sync::atomic::AtomicBool,
     ready: &dyn Fn(&str),
 ) -> Result<(), AppError> {
+    // The address first: one in use is refused before anything is computed or created.
+    let listener = crate::edit::server::Server::listen(o.addr).map_err(AppError::Usage)?;
     let session =
         crate::edit::Session::open(c, o.variant.as_deref(), o.save_to.as_deref(), o.progress)?;
     if !o.addr.ip().is_loopback() {
@@ -568,8 +570,7 @@ pub fn edit(
             o.addr.ip()
         );
     }
-    let server = crate::edit::server::Server::bind(std::sync::Arc::new(session), o.addr)
-        .map_err(AppError::Usage)?;
+    let server = crate::edit::server::Server::new(std::sync::Arc::new(session), listener);
     ready(&server.url());
     server.serve(stop);
     Ok(())

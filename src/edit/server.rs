@@ -102,9 +102,16 @@ fn millis(t: Instant) -> String {
 }
 
 impl Server {
-    /// Binds `addr` (port 0: a free one) for `session`, with a new token.
-    pub fn bind(session: Arc<Session>, addr: SocketAddr) -> Result<Server, String> {
-        let http = Listener::bind(addr).map_err(|e| format!("cannot listen on {addr}: {e}"))?;
+    /// Binds `addr` (port 0: a free one), before anything is computed, so an address in use
+    /// is refused at once.
+    pub fn listen(addr: SocketAddr) -> Result<Listener, String> {
+        Listener::bind(addr).map_err(|e| {
+            format!("cannot listen on {addr}: {e}; choose another --port (0 picks a free one)")
+        })
+    }
+
+    /// The server of `session` on `http`, with a new token.
+    pub fn new(session: Arc<Session>, http: Listener) -> Server {
         let addr = http.addr();
         let port = addr.port();
         let mut hosts = vec![
@@ -115,13 +122,13 @@ impl Server {
         if !addr.ip().is_loopback() {
             hosts.push(addr.to_string());
         }
-        Ok(Server {
+        Server {
             http,
             session,
             token: random_hex(24),
             addr,
             hosts,
-        })
+        }
     }
 
     /// The page's address, token included.
