@@ -120,7 +120,11 @@ void main() {
   const FOVY = (36 * Math.PI) / 180;
 
   function create(canvas) {
-    const gl = canvas.getContext('webgl2', { antialias: true, alpha: false });
+    // No multisampling: where the browser renders WebGL in software, the multisample resolve
+    // made every frame a long task that held back the page (the end of a drag to its 3D frame
+    // took twice as long). Lines are drawn as quads of their own width, so only the mesh's
+    // silhouette shows the difference.
+    const gl = canvas.getContext('webgl2', { antialias: false, alpha: false });
     if (!gl) return null;
 
     const meshProg = program(gl, MESH_VS, MESH_FS);
