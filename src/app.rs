@@ -519,16 +519,8 @@ pub fn export(c: &Common, id: &str, format: &str, out: &Path) -> Result<Vec<Path
         )));
     }
     let output = output.map_err(AppError::Failed)?;
-    let ctx = crate::stages::Ctx {
-        node: &node.meta,
-        inputs: g.input_metas(i),
-        progress: &|_, _| {},
-        upstream_seconds: &|_| None,
-    };
-    let arts = node
-        .kind
-        .export(&ctx, &node.params, &output, format)
-        .map_err(|e| AppError::Failed(e.to_string()))?;
+    let arts =
+        export_artifacts(&g, i, &output, format).map_err(|e| AppError::Failed(e.to_string()))?;
     // A single-file export to a path with an extension writes that file; otherwise `out` is a
     // directory.
     if arts.len() == 1 && out.extension().is_some() {
@@ -537,6 +529,24 @@ pub fn export(c: &Common, id: &str, format: &str, out: &Path) -> Result<Vec<Path
         return Ok(vec![out.to_path_buf()]);
     }
     exec::write_artifacts(out, &arts).map_err(AppError::Failed)
+}
+
+/// Node `i`'s `output` in `format`, as `wavedb export` writes it (the editor answers with the
+/// same bytes).
+pub fn export_artifacts(
+    g: &Graph,
+    i: usize,
+    output: &crate::stages::Output,
+    format: &str,
+) -> Result<Vec<crate::stages::Artifact>, crate::stages::StageError> {
+    let node = &g.nodes[i];
+    let ctx = crate::stages::Ctx {
+        node: &node.meta,
+        inputs: g.input_metas(i),
+        progress: &|_, _| {},
+        upstream_seconds: &|_| None,
+    };
+    node.kind.export(&ctx, &node.params, output, format)
 }
 
 /// Options of `wavedb edit`.

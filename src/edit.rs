@@ -26,7 +26,7 @@ use crate::engine::exec::{self, Memo, Options, Status};
 use crate::engine::{Graph, Node};
 use crate::mesh::{Mesh, MeshParams};
 use crate::pipeline::Pipeline;
-use crate::stages::{self, Ctx, Output};
+use crate::stages::{self, Output};
 
 /// The `select` parameters a request may set (the page's controls).
 pub const EDITABLE: [&str; 7] = [
@@ -431,15 +431,7 @@ impl Session {
                 return Err(EditError::bad(format!("{}: {why}", node.meta.id)));
             }
         };
-        let ctx = Ctx {
-            node: &node.meta,
-            inputs: g.input_metas(i),
-            progress: &|_, _| {},
-            upstream_seconds: &|_| None,
-        };
-        let json = node
-            .kind
-            .export(&ctx, &node.params, &output, "json")
+        let json = app::export_artifacts(&g, i, &output, "json")
             .map_err(|e| EditError::new(500, e.to_string()))?
             .swap_remove(0)
             .bytes;
@@ -537,12 +529,8 @@ impl Session {
         }
     }
 
-    /// The `mesh` stage's mesh of frame `f` for `edit`, and its file format.
-    pub fn mesh(
-        &self,
-        edit: &Edit,
-        f: usize,
-    ) -> Result<(Mesh, crate::mesh::MeshFormat), EditError> {
+    /// The `mesh` stage's mesh of frame `f` for `edit`.
+    pub fn mesh(&self, edit: &Edit, f: usize) -> Result<Mesh, EditError> {
         let m = self
             .mesh
             .as_ref()
@@ -556,9 +544,8 @@ impl Session {
             )));
         }
         let inputs = vec![vec![edit.output.clone()], m.sdfs.clone()];
-        let mesh = stages::mesh_one_frame(&m.params, &inputs, f)
-            .map_err(|e| EditError::new(500, e.to_string()))?;
-        Ok((mesh, m.params.format))
+        stages::mesh_one_frame(&m.params, &inputs, f)
+            .map_err(|e| EditError::new(500, e.to_string()))
     }
 
     /// Writes the current edit into the `select` stage of the save target, keeping the file's
@@ -567,18 +554,13 @@ impl Session {
     pub fn save(&self) -> Result<(PathBuf, String, String), EditError> {
         let mut c = self.current.lock().expect("current");
         let in_place = self.save_to == self.file;
-        let g = Graph::build(Pipeline::parse(&self.file, &c.source, &[]).map_err(config)?)
-            .map_err(config)?;
-        let axes: Vec<_> = g
-            .axes
-            .iter()
-            .filter(|a| a.stage == self.stage)
-            .cloned()
-            .collect();
+        // The stage's sweeps as the text declares them: parsing finds them, no graph needed.
+        let source = Pipeline::parse(&self.file, &c.source, &[]).map_err(config)?;
+        let axes = source.stage(&self.stage).map_or(&[][..], |st| &st.axes);
         let text = save::edited_text(
             &c.source,
             &self.stage,
-            &axes,
+            axes,
             &c.source_params,
             &c.edit.params,
         )

@@ -338,7 +338,7 @@ impl Server {
             })?,
             None => self.session.current(),
         };
-        let (mesh, _) = self.session.mesh(&edit, frame)?;
+        let mesh = self.session.mesh(&edit, frame)?;
         // An edit that arrived while this frame was meshed makes it stale: drop it.
         superseded(seq)?;
         let time = self

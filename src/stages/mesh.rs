@@ -312,9 +312,9 @@ fn frame_of(p: &MeshParams, sel: &Selection, sdfs: &[&Fields], z: &[f64], f: usi
 }
 
 /// One frame of what the `mesh` stage makes for this selection and these distance fields
-/// (the stage's inputs, in port order): the mesh and its file's bytes in `format`, exactly as
-/// a run writes `frame_NNNN.<ext>`. `f` must be one of the frames `p.frames` selects. For the
-/// editor, which meshes frames on demand.
+/// (the stage's inputs, in port order): the mesh a run encodes into `frame_NNNN.<ext>`. `f`
+/// must be one of the frames `p.frames` selects. For the editor, which meshes frames on
+/// demand.
 pub fn one_frame(
     p: &MeshParams,
     inputs: &[Vec<Arc<Output>>],
