@@ -90,8 +90,27 @@ pub fn to_compute(c: &Common, g: &Graph, targets: &[usize]) -> Vec<usize> {
 /// Refuses, before anything is written, to compute `nodes` (see [`to_compute`]) when one could
 /// not fit in this machine's memory.
 pub fn fits_here(g: &Graph, nodes: &[usize]) -> Result<(), AppError> {
-    let here = MemoryLimit::this_machine();
+    let here = machine_memory().map(MemoryLimit::machine);
     Ok(g.check_memory(nodes, &|_| here.clone())?)
+}
+
+/// Bytes of physical memory of this machine, read once; `None` where that is unknown, and then
+/// no node is refused for its size. The command layer reads it so that stages, which check
+/// memory needs against it, never touch the file system.
+pub fn machine_memory() -> Option<f64> {
+    static MEMORY: std::sync::OnceLock<Option<f64>> = std::sync::OnceLock::new();
+    *MEMORY.get_or_init(|| {
+        std::fs::read_to_string("/proc/meminfo")
+            .ok()
+            .and_then(|t| mem_total(&t))
+    })
+}
+
+/// `MemTotal` of a `/proc/meminfo` text, in bytes.
+fn mem_total(meminfo: &str) -> Option<f64> {
+    let line = meminfo.lines().find(|l| l.starts_with("MemTotal:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024.0)
 }
 
 /// The nodes of the target stages (default: every sink).
@@ -765,5 +784,18 @@ mod tests {
         assert_eq!(super::first_few(&ids(1)), "n1");
         assert_eq!(super::first_few(&ids(3)), "n1, n2, n3");
         assert_eq!(super::first_few(&ids(4)), "n1, n2, n3, …");
+    }
+
+    #[test]
+    fn meminfo_gives_bytes() {
+        let text = "MemTotal:       24596472 kB\nMemFree:         1000 kB\n";
+        assert_eq!(super::mem_total(text), Some(24596472.0 * 1024.0));
+        assert_eq!(super::mem_total("MemFree: 1 kB\n"), None);
+        assert_eq!(super::mem_total("MemTotal: lots kB\n"), None);
+        #[cfg(target_os = "linux")]
+        {
+            let m = super::machine_memory().expect("/proc/meminfo gives MemTotal");
+            assert!(m > 256e6 && m < 64e12, "{m}");
+        }
     }
 }

@@ -165,18 +165,6 @@ impl Conflict {
     }
 }
 
-/// Bytes of physical memory of this machine (`MemTotal` in `/proc/meminfo`), read once; `None`
-/// where that is unknown, and then no node is refused for its size.
-pub fn machine_memory() -> Option<f64> {
-    static MEMORY: std::sync::OnceLock<Option<f64>> = std::sync::OnceLock::new();
-    *MEMORY.get_or_init(|| {
-        let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-        let line = text.lines().find(|l| l.starts_with("MemTotal:"))?;
-        let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-        Some(kib * 1024.0)
-    })
-}
-
 /// The memory a node may use when it runs: this machine's, or what its cluster job asks for.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MemoryLimit {
@@ -189,12 +177,12 @@ pub struct MemoryLimit {
 }
 
 impl MemoryLimit {
-    /// This machine's memory, if known.
-    pub fn this_machine() -> Option<MemoryLimit> {
-        machine_memory().map(|bytes| MemoryLimit {
+    /// The memory of the machine the command runs on, `bytes` as the command layer read it.
+    pub fn machine(bytes: f64) -> MemoryLimit {
+        MemoryLimit {
             bytes,
             request: None,
-        })
+        }
     }
 }
 
@@ -350,13 +338,5 @@ mod tests {
         let c = fits(2.0 * GIB + 1e6, Some(&job)).unwrap_err();
         assert!(c.message.contains("at least 2.01G"), "{}", c.message);
         assert_eq!(c.upstream, [up[0].clone(), request]);
-    }
-
-    #[cfg(target_os = "linux")]
-    #[test]
-    fn this_machines_memory_is_read() {
-        let m = machine_memory().expect("/proc/meminfo gives MemTotal");
-        // Between 256 MB and 64 TB: a real machine's, in bytes rather than KiB.
-        assert!(m > 256e6 && m < 64e12, "{m}");
     }
 }
