@@ -1,4 +1,4 @@
-//! Benchmarks of the field and features kernels at the paper's scale (METHOD.md §1, §6):
+//! Benchmarks of the field and features kernels at the paper's scale (docs/method.md §1, §6):
 //! gridding (eq. 3), `build_database` (eqs. 4–5) for 15 and 100 members, the signed distance
 //! field per frame (§5), and the stored size of one member's fields.
 //!

@@ -1,5 +1,5 @@
 //! Marching cubes throughput on a wave-like slice stack: dense (every cube) against the narrow
-//! band (only cube columns whose slice-end values change sign), METHOD.md §5; the `mesh`
+//! band (only cube columns whose slice-end values change sign), docs/method.md §5; the `mesh`
 //! stage's work per frame besides the files' fsync (mesh, PLY bytes, digest); and the re-edit
 //! latency of the paper's pipeline.
 //!

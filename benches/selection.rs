@@ -1,4 +1,4 @@
-//! Benchmarks of the `select` kernel (METHOD.md §4): the paper's size (N = 15 members,
+//! Benchmarks of the `select` kernel (docs/method.md §4): the paper's size (N = 15 members,
 //! L = 10 slices) and a large database (N = 1000, L = 200), greedy (eq. 8) and exact (eq. 7),
 //! all on one rayon thread. Goals: under 1 ms and under 1 s respectively.
 

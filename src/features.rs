@@ -1,4 +1,4 @@
-//! The database of members and its features (METHOD.md §3): wave heights `h_n(a, t)`, maximum
+//! The database of members and its features (docs/method.md §3): wave heights `h_n(a, t)`, maximum
 //! heights `H_n(a)` (eq. 4) and the dissimilarity between members `D` (eq. 5).
 //!
 //! [`build_database`] turns the density fields (eq. 3) of all members, gridded on one shared

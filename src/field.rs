@@ -1,4 +1,4 @@
-//! Regular 2D grids and per-frame scalar fields on them (METHOD.md §2, §5).
+//! Regular 2D grids and per-frame scalar fields on them (docs/method.md §2, §5).
 //!
 //! All members of a database are gridded onto the same [`Grid2`], so fields can be compared
 //! sample by sample (eq. 3, eq. 5).

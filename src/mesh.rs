@@ -1,4 +1,4 @@
-//! Triangle meshes from the interpolated 3D distance field (METHOD.md §5), and the `mesh`
+//! Triangle meshes from the interpolated 3D distance field (docs/method.md §5), and the `mesh`
 //! stage's parameters.
 //!
 //! The 3D field φ(x, y, z) is the linear interpolation along z of the slices' 2D signed distance

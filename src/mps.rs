@@ -1,5 +1,5 @@
 //! The `simulate` stage kernel: 2D MPS (Moving Particle Semi-implicit, Koshizuka & Oka 1996)
-//! simulation of incompressible free-surface flow in a tank (METHOD.md §1).
+//! simulation of incompressible free-surface flow in a tank (docs/method.md §1).
 //!
 //! [`simulate`] turns a validated [`Scene`] into a [`Simulation`]: the static wall and dummy
 //! particles once, then the fluid particles of every output frame. Each time step is the

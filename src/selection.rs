@@ -1,6 +1,6 @@
 //! The editing kernel: from a target shape drawn on a cross-section to one database member per
-//! slice (METHOD.md §4, eqs. 6–8), optionally time-aligned (beyond the paper, §7), with metrics
-//! that say how well the result realises the target (§6).
+//! slice (docs/method.md §4, eqs. 6–8), optionally time-aligned (beyond the paper, §7), with
+//! metrics that say how well the result realises the target (§6).
 //!
 //! The `select` stage's parameter table ([`SelectParams`]), for example:
 //!

@@ -1,4 +1,4 @@
-//! The dissimilarity between members, eq. 5 of METHOD.md §3, computed exactly and fast.
+//! The dissimilarity between members, eq. 5 of docs/method.md §3, computed exactly and fast.
 //!
 //! `D'_ij = Σ_t Σ_x (V_i(x,t) - V_j(x,t))²` is summed directly, in f64, over the differences:
 //! the shortcut `|V_i|² + |V_j|² - 2 V_i·V_j` cancels catastrophically when two members are

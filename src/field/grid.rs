@@ -1,4 +1,4 @@
-//! Particles to grid: the normalised MPS particle number density of eq. 3 (METHOD.md §2).
+//! Particles to grid: the normalised MPS particle number density of eq. 3 (docs/method.md §2).
 //!
 //! Every member of a database is splatted onto the same [`Grid2`] (see [`tank_grid`]), whatever
 //! its particle count, so members can be compared sample by sample (eq. 5).

@@ -1,4 +1,4 @@
-//! Water surface height per grid column: `h(a, t)` of METHOD.md §3, the input of eq. 4.
+//! Water surface height per grid column: `h(a, t)` of docs/method.md §3, the input of eq. 4.
 //!
 //! The surface is the iso contour of the normalised density `V` (eq. 3). In each column the
 //! height is the **highest** iso crossing, so that overturning water (a plunging jet over air)

@@ -1,4 +1,4 @@
-//! Signed distance fields of the water surface (METHOD.md §5): the per-slice fields that are
+//! Signed distance fields of the water surface (docs/method.md §5): the per-slice fields that are
 //! linearly interpolated between slices and meshed with marching cubes.
 //!
 //! The surface is the iso contour of the normalised density `V` (eq. 3), reconstructed by

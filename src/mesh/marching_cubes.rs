@@ -1,5 +1,5 @@
 //! Marching cubes on a node-sampled scalar field: the surface φ = 0, water where φ > 0
-//! (METHOD.md §5, last step; Lorensen & Cline's method with the consistent face rule of
+//! (docs/method.md §5, last step; Lorensen & Cline's method with the consistent face rule of
 //! the `table` module).
 //!
 //! The output is indexed: one vertex per crossed grid edge, shared by the (up to four) cubes

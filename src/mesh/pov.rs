@@ -1,5 +1,5 @@
 //! POV-Ray output: `mesh2` include files and a scene that renders them (the paper rendered its
-//! results with POV-Ray, METHOD.md §5).
+//! results with POV-Ray, docs/method.md §5).
 //!
 //! POV-Ray's frame is left-handed (x right, y up, z away from the viewer) while wavedb's is
 //! right-handed (x travel, y up, z lateral). Everything written here maps wavedb's (x, y, z) to

@@ -1,4 +1,4 @@
-//! The 3D field between slices (METHOD.md §5) and its narrow-band surface extraction.
+//! The 3D field between slices (docs/method.md §5) and its narrow-band surface extraction.
 //!
 //! Each slice i at lateral position z_i carries a 2D signed distance field φ_i(x, y) (world
 //! units, positive inside water). The 3D field is their linear interpolation along z:

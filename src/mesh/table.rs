@@ -1,8 +1,8 @@
 //! The marching-cubes case table, generated at first use from the cube's face segments.
 //!
 //! Instead of a transcribed 256-case table, every case is derived from one rule that makes
-//! neighbouring cubes agree by construction (METHOD.md §5 asks only for "marching cubes"; the
-//! resolution of ambiguous faces is wavedb's decision):
+//! neighbouring cubes agree by construction (the paper asks only for "marching cubes",
+//! docs/method.md §5; the resolution of ambiguous faces is wavedb's decision):
 //!
 //! 1. On each of the cube's six faces the iso-line is a set of segments joining the crossed
 //!    edges of that face. A face with two crossed edges has one segment. A face with four crossed

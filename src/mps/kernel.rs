@@ -2,7 +2,7 @@
 //! (Koshizuka & Oka 1996: number density n0 and the Laplacian's λ).
 
 /// MPS weight `w(r) = re / r − 1` for `0 < r < re`, else 0 (Koshizuka & Oka 1996, eq. 3 of
-/// METHOD.md uses the same kernel for gridding). The singular r = 0 is mapped to 0: two
+/// docs/method.md uses the same kernel for gridding). The singular r = 0 is mapped to 0: two
 /// particles never share a position while the collision model is active, and a 0 keeps a
 /// degenerate pair harmless instead of infinite.
 #[inline]

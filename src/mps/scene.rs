@@ -102,7 +102,8 @@ impl Default for Tank {
 pub struct Column {
     /// Width, m. Default 0.3, range [0, tank.length].
     pub width: f64,
-    /// Height, m. Default 0.4, range [0, tank.height]. This is the database axis of METHOD.md §1.
+    /// Height, m. Default 0.4, range [0, tank.height]. This is the database axis of
+    /// docs/method.md §1.
     pub height: f64,
 }
 

@@ -3,7 +3,7 @@
 //! The sequential map runs dark violet → blue → teal → green → yellow with lightness rising
 //! monotonically, so a value's order reads correctly in greyscale and for common colour-vision
 //! deficiencies (the design goals of matplotlib's viridis; the stops below sample that map).
-//! The diverging map is for signed distance fields (METHOD.md §5: positive inside water): blue
+//! The diverging map is for signed distance fields (docs/method.md §5: positive inside water): blue
 //! for water, white at the surface, brown for air.
 
 /// Stops of the sequential map at t = 0, 0.1, …, 1 (sRGB).

@@ -2,7 +2,7 @@
 //!
 //! Both draw in world coordinates with y up, in an axes frame with metre ticks, and a colour
 //! bar for the value. Particles are dots coloured by a per-particle value (e.g. speed or
-//! pressure of the MPS state, METHOD.md §2) with wall particles grey; fields are a grid's
+//! pressure of the MPS state, docs/method.md §1) with wall particles grey; fields are a grid's
 //! density (eq. 3) or signed distance (§5) with bilinear sampling between nodes.
 
 use super::Image;
@@ -57,7 +57,7 @@ fn resolve_domain(
 }
 
 /// The median distance from a sample of points to their nearest neighbour, as a guess of
-/// the particle spacing (MPS particles start on a lattice, METHOD.md §2), so dots can be
+/// the particle spacing (MPS particles start on a lattice, docs/method.md §1), so dots can be
 /// sized to just touch. `None` with fewer than two distinct finite points.
 fn typical_spacing(pts: &[(f64, f64)]) -> Option<f64> {
     let pts: Vec<(f64, f64)> = pts

@@ -1,4 +1,4 @@
-//! A shaded preview of a water mesh (METHOD.md §5: the marching-cubes surface), standing in
+//! A shaded preview of a water mesh (docs/method.md §5: the marching-cubes surface), standing in
 //! for the paper's POV-Ray renders: a perspective camera, a z-buffered triangle rasteriser
 //! with per-vertex normals interpolated perspective-correctly, Lambert plus a little ambient,
 //! specular and Fresnel sky reflection, 2×2 supersampling, and the tank box drawn as lines

@@ -1,5 +1,5 @@
 //! Choosing one member per slice: the shape term (eq. 6), the objective of eq. 7, the paper's
-//! greedy rule (eq. 8) and the exact optimum of eq. 7 by dynamic programming (METHOD.md §4).
+//! greedy rule (eq. 8) and the exact optimum of eq. 7 by dynamic programming (docs/method.md §4).
 //!
 //! Layouts: `shape` is N × L row-major by member (`shape[n * L + i]` = S_h(n, i));
 //! `dissimilarity` is N × N row-major (`D[n * N + m]` = D_nm, "m seen from n", not symmetric).

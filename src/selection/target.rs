@@ -1,4 +1,4 @@
-//! Target shapes along z: the curve the user draws on the cross-section plane (METHOD.md §4).
+//! Target shapes along z: the curve the user draws on the cross-section plane (docs/method.md §4).
 //!
 //! A target maps a lateral position z (metres, `0..=width` across the scene) to the height the
 //! wave should reach there, T(z). It is sampled at the slice positions to give T(i) of eq. 6.
@@ -22,7 +22,7 @@ use crate::params::{Invalid, check_positive};
 /// The most points a `{ points = [...] }` target may have.
 pub const MAX_POINTS: usize = 10_000;
 
-/// Target height along z (METHOD.md §4, T of eq. 6). All lengths and heights in metres.
+/// Target height along z (docs/method.md §4, T of eq. 6). All lengths and heights in metres.
 #[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
 #[serde(try_from = "RawTarget", into = "RawTarget")]
 pub enum Target {

@@ -1,5 +1,5 @@
-//! Time alignment of slices (beyond the paper: its future work, METHOD.md §7) and the quality
-//! metrics of a selection (what the paper judges by eye in its Fig. 7, METHOD.md §6).
+//! Time alignment of slices (beyond the paper: its future work, docs/method.md §7) and the quality
+//! metrics of a selection (what the paper judges by eye in its Fig. 7, docs/method.md §6).
 //!
 //! Members' waves travel at different speeds, so with every slice playing its member from t = 0
 //! the slices reach the cross-section at different instants and the drawn shape never appears
@@ -117,7 +117,7 @@ pub struct Metrics {
     /// slice pairs of `|h_{d(i)}(s, t + shift_i) - h_{d(i+1)}(s, t + shift_{i+1})|`, how far
     /// apart neighbouring slices' water surfaces are where the edit is judged (for a column of
     /// water the distance between their signed distance fields along the section line).
-    /// Interpolation (METHOD.md §5) must bridge this difference. 0 with a single slice.
+    /// Interpolation (docs/method.md §5) must bridge this difference. 0 with a single slice.
     pub seam: f64,
     /// The same over the whole tank: the mean over output frames, adjacent slice pairs and
     /// grid columns a of `|h_{d(i)}(a, t + shift_i) - h_{d(i+1)}(a, t + shift_{i+1})|`. Time

@@ -1,4 +1,4 @@
-//! `grid`, `features` and `sdf`: the database stages (METHOD.md §2, §3, §5), via
+//! `grid`, `features` and `sdf`: the database stages (docs/method.md §2, §3, §5), via
 //! [`crate::field`] and [`crate::features`].
 
 use std::sync::Arc;

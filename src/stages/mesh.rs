@@ -1,4 +1,4 @@
-//! `mesh`: interpolation between slices and marching cubes per frame (METHOD.md §5), via
+//! `mesh`: interpolation between slices and marching cubes per frame (docs/method.md §5), via
 //! [`crate::mesh`].
 //!
 //! Memory stays bounded by a few frames, not the sequence: frames are meshed in parallel and

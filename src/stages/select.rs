@@ -1,4 +1,4 @@
-//! `select`: the user's edit (METHOD.md §4, eqs. 6–8), via [`crate::selection`].
+//! `select`: the user's edit (docs/method.md §4, eqs. 6–8), via [`crate::selection`].
 
 use std::sync::Arc;
 

@@ -1,4 +1,4 @@
-//! `simulate`: one 2D MPS member of the database (METHOD.md §1), via [`crate::mps`].
+//! `simulate`: one 2D MPS member of the database (docs/method.md §1), via [`crate::mps`].
 
 use std::sync::Arc;
 
