@@ -19,7 +19,6 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use serde::{Deserialize, Serialize};
@@ -131,7 +130,6 @@ pub struct VerifyReport {
 }
 
 const ZSTD_LEVEL: i32 = 3;
-static TMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 
 impl Store {
     /// Opens (creating if needed) the store at `root` and checks that it is writable. On
@@ -533,67 +531,13 @@ impl Drop for LockGuard {
     }
 }
 
-/// A host name as it may appear in a file name.
-fn sanitize_host(h: &str) -> String {
-    h.chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect()
+fn hostname() -> &'static str {
+    crate::durable::hostname()
 }
 
-fn hostname() -> String {
-    static HOST: std::sync::OnceLock<String> = std::sync::OnceLock::new();
-    HOST.get_or_init(|| {
-        fs::read_to_string("/proc/sys/kernel/hostname")
-            .map(|s| s.trim().to_string())
-            .or_else(|_| std::env::var("HOSTNAME"))
-            .unwrap_or_else(|_| "localhost".into())
-    })
-    .clone()
-}
-
-/// Writes `bytes` to `path` atomically: a temporary file in the same directory, fsync, rename,
-/// fsync of the directory. Readers see either nothing or the whole file.
+/// Writes `bytes` to `path` atomically ([`crate::durable::write`], the directory fsynced).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CacheError> {
-    let dir = path.parent().expect("cache paths have a parent");
-    fs::create_dir_all(dir).map_err(io_err(dir))?;
-    let n = TMP_COUNTER.fetch_add(1, Ordering::Relaxed);
-    let nanos = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.subsec_nanos())
-        .unwrap_or(0);
-    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
-    // Writers on several hosts share the directory: the host name keeps their temporary names
-    // apart (process ids repeat across hosts), and `create_new` makes a collision an error
-    // rather than two writers interleaving bytes in one file.
-    let tmp = dir.join(format!(
-        ".{name}.{}.{}.{n}.{nanos}.tmp",
-        sanitize_host(&hostname()),
-        std::process::id()
-    ));
-    let result = (|| {
-        let mut f = fs::File::options()
-            .write(true)
-            .create_new(true)
-            .open(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        drop(f);
-        fs::rename(&tmp, path)?;
-        if let Ok(d) = fs::File::open(dir) {
-            let _ = d.sync_all();
-        }
-        Ok(())
-    })();
-    if result.is_err() {
-        let _ = fs::remove_file(&tmp);
-    }
-    result.map_err(io_err(path))
+    crate::durable::write(path, bytes, crate::durable::DirSync::Now).map_err(io_err(path))
 }
 
 /// Creates `dir` and its missing ancestors; returns the directories it created, outermost
@@ -661,6 +605,7 @@ pub fn now_secs() -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::sync::atomic::{AtomicU64, Ordering};
 
     #[test]
     fn create_dirs_reports_what_it_made_and_undoes_only_that() {

@@ -9,6 +9,7 @@
 pub mod app;
 pub mod cache;
 pub mod codec;
+pub mod durable;
 pub mod edit;
 pub mod engine;
 pub mod features;

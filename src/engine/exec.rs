@@ -810,28 +810,10 @@ fn write_through_pool<T>(
     (result, written, notices, missing)
 }
 
-static WRITE_COUNTER: AtomicUsize = AtomicUsize::new(0);
-
-/// Writes `bytes` to a temporary beside `path`, fsyncs it and renames it into place. Unlike
-/// [`write_atomic`] it leaves the directory's fsync to the caller, which does it once for many
-/// files.
+/// Writes `bytes` to `path` atomically; the caller fsyncs the directory once for many files.
 fn write_durable(path: &Path, bytes: &[u8]) -> Result<(), String> {
-    use std::io::Write;
-    let parent = path.parent().unwrap_or(Path::new("."));
-    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
-    let n = WRITE_COUNTER.fetch_add(1, Ordering::Relaxed);
-    let tmp = parent.join(format!(".{name}.{}.{n}.tmp", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        drop(f);
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(|e| format!("cannot write {}: {e}", path.display()))
+    crate::durable::write(path, bytes, crate::durable::DirSync::Later)
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
 /// Hands each artifact to the writer threads; collects the paths and notices.
