@@ -455,7 +455,7 @@ impl Store {
                 Ok(Some(LockGuard::new(path)))
             }
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                if lock_is_stale(&path, &host) {
+                if lock_is_stale(&path, host) {
                     tracing::warn!("breaking stale lock {}", path.display());
                     let _ = fs::remove_file(&path);
                 }
