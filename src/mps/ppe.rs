@@ -8,48 +8,10 @@
 //! per-chunk partial sums taken in chunk order, so the iterates are bit-identical for any
 //! number of threads.
 //!
-//! Tried and not kept (default scene, l0 = 0.005, 9.7k particles, 400 steps, 1 thread,
-//! release): a block symmetric Gauss–Seidel preconditioner per 256-row chunk (chunk-local, so
-//! still thread-count independent) cut CG from 43.6 to 31.4 iterations a step but made the
-//! solve 2.6× slower (2.54 → 6.52 s: a forward and a backward sweep over the chunk's entries
-//! per iteration, on top of the product); off-diagonal values stored as f32 (8 instead of 12
-//! bytes an entry) made it 10–20 % slower (2.48 → 2.83 s, the matrix is cache-resident at
-//! this size and the conversion costs more than the bandwidth saved). They were taken up
-//! again for the multigrid solver, whose fine-level product is the one large pass left: at
-//! 128k particles (1 thread) the product's share of the CPU samples grew from 26 % at 32k to
-//! 36 %, a capacity step (at 32k its time per row is the latency of the row's chain of adds,
-//! at 128k it is the matrix streamed from memory), and f32 cut the product's samples by 15 %
-//! there while 32k stayed within the noise (see README "MPS throughput"). Reading a chunk's
-//! columns as 16-bit offsets from its smallest (6 instead of 8 bytes an entry in the product;
-//! 82% of the chunks qualified at 128k, 89% at 512k, the others next to the walls, whose rows
-//! come first) changed the whole benchmark process by ×0.97 at 128k on 2 threads, ×0.98 on 1
-//! and ×1.00 at 512k on 2 (medians of 5–8 alternating pairs), for 11% more working memory (the
-//! 32-bit columns stay for the other readers): not kept. Warm-starting from the
-//! unclipped last solution instead of the clipped pressure changed nothing (default scene,
-//! l0 = 0.005, first 0.6 s: 121–138 iterations a step either way), and the linear
-//! extrapolation 2pⁿ − pⁿ⁻¹ added 3 %: the step-to-step change of the pressure is dominated
-//! by the source term's particle noise, not by a smooth evolution.
-//!
-//! Jacobi-PCG needs iterations in proportion to 1/l0 (√N at a fixed scene): 70 a step at
-//! l0 = 0.01, 130 at 0.005 in that run; 53, 109, 206, 309 at 2k, 8k, 32k, 128k particles of the
-//! default scene (steps 10–50). The multigrid preconditioner holds 19–20 at every size.
-//! Its variants, measured on that scene over the first 20 steps (CG iterations a step at
-//! 2k / 8k / 32k / 128k; times on 2 threads with another job on the machine, so compare
-//! within a line):
-//! - plain-aggregation V-cycle, one damped Jacobi sweep (ω = 0.7) before and after on every
-//!   level, coarsest ≤ 200 unknowns: 9.1 / 12.2 / 20.3 — grows with the number of levels
-//!   (plain aggregation's interpolation is too crude for a V-cycle); scaling the coarse
-//!   correction by 1.5: 17.4 at 32k; a coarsest system of 800 (fewer levels): 9.4 / 12.5 at
-//!   8k / 32k but its Cholesky costs 25–40 ms a step;
-//! - the same with a W-cycle (coarse levels solved by two cycles): 9.1 / 10.2 / 11.3 / 12.0,
-//!   flat; 3 × 3 instead of 2 × 2 blocks per level: 14.3 at 32k;
-//! - that W-cycle's fine level costs three fine-level products per CG iteration (CG's, the
-//!   residual after pre-smoothing, the one before post-smoothing). Adding the fine Jacobi term
-//!   to the coarse correction instead (kept) needs only CG's: 17.9 / 19.0 / 20.2 / 19.7
-//!   iterations, solve 18.8 against 18.2 ms at 32k (even), 1.6 against 2.2 ms at 2k and 146
-//!   against 179 ms at 128k (the large system is bound by memory traffic, the products);
-//! - coarse levels of at most 4096 rows run serially (dozens of tiny parallel loops a cycle
-//!   cost more in hand-offs between threads than their work): the solve at 32k 26 → 19 ms.
+//! Jacobi-PCG needs iterations in proportion to 1/l0 (√N at a fixed scene); the multigrid
+//! preconditioner holds about 20 a step at every size, so it is the default. The variants
+//! measured against the kept forms (other preconditioners and cycles, f32 storage, 16-bit
+//! columns, warm starts) are recorded in docs/performance.md, "Experiments".
 
 use rayon::prelude::*;
 
@@ -110,9 +72,8 @@ fn ordered_sum(parts: Vec<f64>) -> f64 {
 
 /// `Σ_k vals[k] x[cols[k]]`: four interleaved partial sums `(s0 + s1) + (s2 + s3)` over
 /// k mod 4, so the adds form four short chains instead of one long one (a row of about 26
-/// entries was one chain of 26 dependent adds). Measured at 32k particles on 1 thread, steps
-/// 10–50: the solve 20.0 → 15.8 and 19.5 → 16.7 ms a step (two alternating pairs), the same
-/// CG iterations.
+/// entries would be one chain of 26 dependent adds, whose latency bounds the product; the
+/// gain is in docs/performance.md, "Experiments").
 #[inline]
 fn coupled_sum<V: Value>(cols: &[u32], vals: &[V], x: &[f64]) -> f64 {
     let mut s = [0.0f64; 4];

@@ -9,8 +9,8 @@ use super::{
 use crate::mps::{self, Scene};
 use crate::params::Invalid;
 
-/// A lower bound on the solver's working memory per particle (its smallest measured figure is
-/// 396 bytes).
+/// A lower bound on the solver's working memory per particle (the smallest figure in
+/// docs/performance.md, "MPS throughput", is 413 bytes).
 const SOLVER_BYTES_PER_PARTICLE: f64 = 350.0;
 
 /// The `simulate` kind.
@@ -54,8 +54,8 @@ impl Kind for Simulate {
             return Ok(Facts::default());
         };
         // The output holds every stored frame of the fluid: x, y, vx, vy and p in f32; while
-        // it runs, the solver holds its own state besides (396–619 bytes a particle measured
-        // from 2k to 1M particles, README "MPS throughput"; wall particles not counted here).
+        // it runs, the solver holds its own state besides (413–660 bytes a particle from 2k to
+        // 1M particles, docs/performance.md "MPS throughput"; wall particles not counted here).
         let (fluid, frames) = (scene.fluid_particles(), scene.frames as usize + 1);
         let (stored, working) = (
             (fluid * frames) as f64 * 20.0,
