@@ -182,10 +182,8 @@ fn zero_gravity_keeps_water_still() {
 /// A fine spacing with many particles: l0 = 1 mm, 20 000 fluid particles, 4 ms. Sane: finite,
 /// nothing lost, and the solver's working memory (reported by its timings) stays below 1 KiB
 /// per particle. The tank-size guard refuses a lattice of more than 8 million sites up front,
-/// naming `l0`. Measured: 22 832 particles, 30 steps, 0.72 s (release), 14.0 MB of working
-/// memory, 611 bytes per particle (598 before the cell lists were counted, 568 before the
-/// neighbour lists came in two parts; `tests/mps_memory.rs` checks the report against the
-/// allocator). (It took 500 steps and 40 s while the step depended on the run's duration.)
+/// naming `l0`. The figures it prints are in docs/validation.md ("Stability at the
+/// extremes"); `tests/mps_memory.rs` checks the memory report against the allocator.
 #[test]
 fn fine_spacing_reports_its_memory() {
     let mut s = rest_scene(0.001, 0.4, 0.15, 0.1, 0.004);
@@ -217,10 +215,8 @@ fn fine_spacing_reports_its_memory() {
 /// deep. Sane: finite, nothing lost; the particles' mean displacement from the initial lattice
 /// stays below 0.75 l0 (they settle from the square lattice into a denser packing, but do not
 /// flow) and the free surface (mean of the top layer over the middle half) within 0.25 l0 of
-/// its level after the first second. Measured: 4960 steps in 8.0 s, max speed 0.026 √(g h),
-/// displacement max 2.06 l0, mean 0.46 l0 (0.37 l0 from 1 s to 10 s), surface −0.081 l0
-/// (simulate version 5: 1.72, 0.44, 0.34 l0, −0.101 l0)
-/// (with collisions once per step: 0.034 √(g h), 1.68, 0.46, 0.41 l0, −0.053 l0).
+/// its level after the first second. The figures it prints are in docs/validation.md
+/// ("Stability at the extremes").
 #[test]
 #[ignore = "about 30 s: 10 s simulated at rest"]
 fn long_rest_drift() {
@@ -1097,19 +1093,16 @@ fn lcg(state: &mut u64) -> f64 {
 
 /// Two dam-break members that differ by one particle row (column heights 0.14 and 0.15 m,
 /// l0 = 0.01, 7 frames over 0.3 s): the near-identical pair where D' is most sensitive.
-/// Measured, f32 storage against f64 (the largest over all frames and samples):
-/// - V: stored f32 against the f64 sum, 6.0e-8 (f32 rounding); from positions stored in f32
-///   instead of the solver's f64 (modelled as ±½ ulp), 4.1e-6; against V's own discretisation,
-///   its ripple over a lattice cell of 0.16 ([0.91, 1.07], `field::grid`);
-/// - h: 7.6e-9 m (V in f32), 4.4e-8 m (positions in f32), against 3.1 mm between cell = l0
-///   and cell = l0 / 2 at the same columns;
-/// - D' (eq. 5): relative 3.5e-9 (V in f32), 2.2e-7 (positions in f32), against 1.0 % between
-///   the two cells (D' · cell², the cell-independent integral);
-/// - the distance field: f32 storage 1.9e-9 m against 0.1 cell = 1 mm (the contour's own
-///   error, test `disk_distance_is_sub_cell_accurate` in `field::sdf`).
+/// Compared, f32 storage against f64 (the largest over all frames and samples): V stored in
+/// f32 against the f64 sum, and V from positions stored in f32 instead of the solver's f64
+/// (modelled as ±½ ulp), against V's ripple over a lattice cell ([0.91, 1.07], `field::grid`);
+/// h and D' (eq. 5) the same two ways, against their change from cell = l0 to cell = l0 / 2
+/// (for D', D' · cell², the cell-independent integral); the distance field against 0.1 cell,
+/// the contour's own error (test `disk_distance_is_sub_cell_accurate` in `field::sdf`).
 ///
 /// Every f32 effect is at least 1000 times below the discretisation error, so f32 storage is
-/// kept (it halves the cache and the memory of the largest outputs).
+/// kept (it halves the cache and the memory of the largest outputs). The figures are in
+/// docs/validation.md ("Stability at the extremes").
 #[test]
 fn f32_storage_is_far_below_the_discretisation_error() {
     let l0 = 0.01;

@@ -192,9 +192,8 @@ pub struct Solver {
     /// Default 0.2, range [0.01, 0.5]. The step is also limited by `0.2 l0² / ν` (viscous)
     /// and each output interval is split into equal steps no longer than that limit (an
     /// uneven step before a frame would put a pressure spike into the stored frame). Shorter
-    /// steps change the flow little: at l0 = a/10 the Martin & Moyce dam-break front moves by
-    /// at most 1.6 % of its distance from Courant 0.2 to 0.05 (12.1 % while collisions acted
-    /// once per step; see `collision_distance`).
+    /// steps change the flow little, because collisions act at a rate (see
+    /// `collision_distance`; docs/validation.md, "The time step and the collisions").
     pub courant: f64,
     /// Radius for number density and pressure gradient, in l0. Default 2.1, range [1.5, 4].
     /// The neighbour lists reach the larger of `re_laplacian` and `re_density + 1`.
@@ -213,13 +212,11 @@ pub struct Solver {
     /// lopsided). Default 0.2, range [0, 1]. A particle is on the free surface (Dirichlet
     /// p = 0) when the density test holds and one of these two holds.
     pub surface_asymmetry: f64,
-    /// PPE source term. Default `"mixed"`: in the hydrostatic tank (0.4 × 0.2 m, l0 = 0.01,
-    /// with the other defaults) it keeps its figures when the step is halved (courant 0.1:
-    /// worst max speed over √(g h) in 1–2 s 0.039, mean rms 0.008), while `"standard"`,
-    /// whose density term γ (ρ/Δt²)(n* − n0)/n0 pushes harder the shorter the step, goes
-    /// from 0.040 / 0.010 at courant 0.2 to 0.071 / 0.019 at courant 0.1. `"higher_order"`
-    /// (Khayyer & Gotoh 2009) over 2 s: max 0.051, rms 0.008 (mixed 0.045 / 0.009); the
-    /// dam-break front within 0.03 a of the mixed source's.
+    /// PPE source term. Default `"mixed"`: a tank at rest keeps its figures when the step is
+    /// halved, while under `"standard"`, whose density term γ (ρ/Δt²)(n* − n0)/n0 pushes
+    /// harder the shorter the step, it moves more. `"higher_order"` (Khayyer & Gotoh 2009)
+    /// holds the tank about as well as `"mixed"` (docs/validation.md, "The solver's
+    /// defaults").
     pub source: Source,
     /// Relaxation γ of the density term. Default depends on `source`: 0.2 for `standard`
     /// (the raw number-density source over-corrects: for w = re/r − 1 at re = 2.1 a uniform
@@ -237,25 +234,19 @@ pub struct Solver {
     pub cg_max_iterations: u32,
     /// CG preconditioner: `"jacobi"` or `"multigrid"`. Default `"multigrid"`. Both stop at
     /// the same relative residual `cg_tolerance`, so they give the same pressure within it.
-    /// Measured on the default scene (`cargo bench --bench mps -- --table`, 2 threads):
-    /// CG iterations a step 53 / 109 / 206 / 309 with Jacobi against 19 / 19 / 20 / 19 with
-    /// multigrid at 2k / 8k / 32k / 128k particles; a step 1.1× / 1.5× / 3.2× / 3.8× faster
-    /// with multigrid.
+    /// With Jacobi the CG iterations a step grow as √N; with multigrid they stay about 20 at
+    /// every size (docs/performance.md, "MPS throughput").
     pub preconditioner: Preconditioner,
     /// Particles closer than this (in l0) and approaching collide (Koshizuka et al. 1998
     /// style inelastic collision: the approaching normal relative velocity is removed,
     /// shared equally by two fluid particles, all of it taken by the fluid particle against a
     /// wall or dummy). Default 1.0, range [0, 1]; 0 switches collisions off. At 1.0 no pair
     /// keeps closing in below the lattice spacing, which stops the slow collapse of the
-    /// square lattice towards a denser packing that otherwise sets a tank at rest moving.
-    /// Measured at l0 = 0.01 in a 0.4 × 0.2 m tank at rest, worst max speed over √(g h) and
-    /// mean rms speed over 1–2 s (other settings at their defaults): 0.5 → 0.404 / 0.027,
-    /// 1.0 → 0.041 / 0.009 (with the former defaults, standard source and plain gradient:
-    /// 0.239 / 0.072 → 0.088 / 0.024). The dam-break front (Martin & Moyce n² = 2, a/20)
-    /// also improves: worst error for T ≤ 3 0.240 → 0.155 (former defaults 0.189 → 0.129).
-    /// Collisions act at a rate: a step of Δt removes `min(1, Δt / τ)` of a full collision,
-    /// τ = 0.2 l0 / √(2 g H), so steps shorter than the default one do not collide more (see
-    /// `solver.courant`); longer ones collide fully once a step.
+    /// square lattice towards a denser packing that otherwise sets a tank at rest moving
+    /// (docs/validation.md, "The solver's defaults"). Collisions act at a rate: a step of Δt
+    /// removes `min(1, Δt / τ)` of a full collision, τ = 0.2 l0 / √(2 g H), so steps shorter
+    /// than the default one do not collide more (see `solver.courant`); longer ones collide
+    /// fully once a step.
     pub collision_distance: f64,
     /// Restitution coefficient of that collision. Default 0.2, range [0, 1].
     pub collision_restitution: f64,
@@ -269,11 +260,7 @@ pub struct Solver {
     /// neighbourhood (Khayyer & Gotoh 2011), so a linear pressure field has the exact
     /// gradient even at the free surface and along walls. Default true; false gives the
     /// plain Koshizuka & Oka gradient, which holds a flat surface row with only about half
-    /// of ρ g. Measured at l0 = 0.01 in a 0.4 × 0.2 m tank at rest, worst max speed over
-    /// √(g h) and mean rms speed over 1–2 s with the other defaults: plain 0.088 / 0.024,
-    /// corrected 0.041 / 0.009 (over the first 0.4 s both are about 0.04 / 0.009: the plain
-    /// gradient's surface rows drift later); the dam-break front (as for `collision_distance`) leads
-    /// Martin & Moyce a little more, worst error 0.136 plain, 0.155 corrected.
+    /// of ρ g, so a tank at rest drifts more (docs/validation.md, "The solver's defaults").
     pub gradient_correction: bool,
 }
 
