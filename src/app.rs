@@ -631,7 +631,7 @@ pub fn gc(
     pipelines: &[PathBuf],
     sets: &[String],
     max_bytes: Option<u64>,
-) -> Result<(usize, usize, u64), AppError> {
+) -> Result<crate::cache::GcReport, AppError> {
     let store = Store::open_existing(cache_dir)?;
     let keep = if pipelines.is_empty() {
         None

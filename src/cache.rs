@@ -7,13 +7,17 @@
 //!   (node id, parameters, input digests, seconds, sizes, creation time). The file's
 //!   modification time is the entry's last use.
 //! - `locks/<key>.lock`: held while a process computes that key.
+//! - `quarantine/<time>-<host>-<pid>/`: damaged files moved aside by the process named, under
+//!   their paths in the store, with `why.txt` saying what was wrong with each; nothing reads
+//!   them, and `cache gc` removes them.
 //!
 //! Invariants: a blob is complete before any action entry names it (blob written and renamed
 //! first, then the entry); every file appears by an atomic rename of a fsynced temporary file
 //! in the same directory, followed by a fsync of the directory, so `kill -9` at any moment
-//! leaves no entry pointing at a missing or partial blob. Every read verifies the digest; a
-//! damaged blob is removed and reported, never returned. There is no global lock: writers on
-//! several hosts only ever rename complete files into place.
+//! leaves no entry pointing at a missing or partial blob. Every read verifies the digest, and a
+//! hit checks that its blob exists with the size recorded in the entry; a damaged file is
+//! moved to the quarantine and reported, never returned, so the next run recomputes it. There
+//! is no global lock: writers on several hosts only ever rename complete files into place.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
@@ -43,6 +47,16 @@ pub enum CacheError {
     )]
     Missing {
         /// The directory.
+        path: PathBuf,
+    },
+    /// The cache is read-only (a shared copy mounted so, or files without write permission):
+    /// it serves what it holds, but cannot store what must be computed.
+    #[error(
+        "cache {path} is read-only: it serves the outputs it holds but cannot store new ones; \
+         pass --cache-dir (or WAVEDB_CACHE) a writable directory to compute them"
+    )]
+    ReadOnly {
+        /// The cache directory.
         path: PathBuf,
     },
     /// An I/O error on one file.
@@ -99,7 +113,8 @@ pub struct ActionEntry {
 #[derive(Debug, Clone)]
 pub struct Store {
     root: PathBuf,
-    /// Opened by [`Store::read_only`]: lookups never remove a damaged entry.
+    /// Opened by [`Store::read_only`], or found not writable by [`Store::open`]: lookups move
+    /// nothing, and storing is refused with [`CacheError::ReadOnly`].
     read_only: bool,
 }
 
@@ -118,6 +133,21 @@ pub struct Stats {
     pub per_kind: BTreeMap<String, (usize, u64, u64)>,
 }
 
+/// What `wavedb cache gc` removed.
+#[derive(Debug, Default, Clone, PartialEq, Serialize)]
+pub struct GcReport {
+    /// Action entries.
+    pub entries: usize,
+    /// Blobs no entry named.
+    pub blobs: usize,
+    /// Temporaries left by crashed writers.
+    pub temporaries: usize,
+    /// Bytes of those blobs and temporaries.
+    pub bytes: u64,
+    /// Bytes of the quarantine, emptied.
+    pub quarantined_bytes: u64,
+}
+
 /// Findings of `wavedb cache verify`.
 #[derive(Debug, Default, Clone, Serialize)]
 pub struct VerifyReport {
@@ -127,6 +157,8 @@ pub struct VerifyReport {
     pub entries_checked: usize,
     /// What is damaged, one line each.
     pub problems: Vec<String>,
+    /// Where the damaged files were moved (empty when nothing was, or the store is read-only).
+    pub quarantine: Option<PathBuf>,
 }
 
 const ZSTD_LEVEL: i32 = 3;
@@ -161,6 +193,22 @@ impl Store {
                 },
                 created,
             )),
+            Err(source)
+                if created.is_empty()
+                    && matches!(
+                        source.kind(),
+                        std::io::ErrorKind::PermissionDenied
+                            | std::io::ErrorKind::ReadOnlyFilesystem
+                    )
+                    && root.join("actions").is_dir() =>
+            {
+                tracing::warn!(
+                    "cache {} is read-only ({source}): serving what it holds; a node that must \
+                     be computed fails",
+                    root.display()
+                );
+                Ok((Store::read_only(root), created))
+            }
             Err(source) => {
                 remove_created(&created);
                 Err(CacheError::Unusable {
@@ -221,21 +269,37 @@ impl Store {
             Ok(e) if e.key == key => Some(e),
             _ if self.read_only => None,
             _ => {
-                tracing::warn!(
-                    "damaged cache entry {} removed; it will be recomputed",
-                    path.display()
-                );
-                let _ = fs::remove_file(&path);
+                self.quarantine(&path, "unreadable entry, or one naming another key");
                 None
             }
         }
     }
 
-    /// The action entry for `key` when its output can be had: the blob is present, or the
-    /// entry is ephemeral (recomputed on demand).
+    /// The action entry for `key` when its output can be had: the blob is present with the
+    /// size the entry recorded, or the entry is ephemeral (recomputed on demand). One `stat`,
+    /// no read: a truncated or missing blob is caught here, damage of the same size when the
+    /// blob is read ([`Store::read_blob`]) or verified.
     pub fn lookup_usable(&self, key: &str) -> Option<ActionEntry> {
-        self.lookup(key)
-            .filter(|e| !e.stored || self.has_blob(&e.digest))
+        let e = self.lookup(key)?;
+        if !e.stored {
+            return Some(e);
+        }
+        let path = self.blob_path(&e.digest);
+        match fs::metadata(&path) {
+            Ok(m) if m.is_file() && (e.stored_bytes == 0 || m.len() == e.stored_bytes) => Some(e),
+            Ok(m) if m.is_file() => {
+                self.quarantine(
+                    &path,
+                    &format!(
+                        "{} bytes where entry {key} recorded {}",
+                        m.len(),
+                        e.stored_bytes
+                    ),
+                );
+                None
+            }
+            _ => None,
+        }
     }
 
     /// Marks an entry as used now (its file's modification time), for least-recently-used gc.
@@ -250,6 +314,14 @@ impl Store {
         self.blob_path(digest).is_file()
     }
 
+    /// True when `e`'s output can be had: it is ephemeral, or its blob exists with the size
+    /// the entry records (one `stat`, nothing moved; see [`Store::lookup_usable`]).
+    pub fn holds_output(&self, e: &ActionEntry) -> bool {
+        !e.stored
+            || fs::metadata(self.blob_path(&e.digest))
+                .is_ok_and(|m| m.is_file() && (e.stored_bytes == 0 || m.len() == e.stored_bytes))
+    }
+
     /// Reads and verifies a blob. A blob that fails to decompress or whose digest differs is
     /// reported, removed and returned as `None`, so the caller recomputes it.
     pub fn read_blob(&self, digest: &str) -> Option<Vec<u8>> {
@@ -258,32 +330,84 @@ impl Store {
         match zstd::decode_all(&compressed[..]) {
             Ok(raw) if blake3::hash(&raw).to_hex().as_str() == digest => Some(raw),
             _ => {
-                tracing::warn!(
-                    "damaged cache blob {} (digest mismatch or truncated) removed; it will be recomputed",
-                    path.display()
-                );
-                let _ = fs::remove_file(&path);
+                self.quarantine(&path, "digest mismatch or truncated");
                 None
             }
         }
     }
 
-    /// Stores `raw` (when given) and then the entry. Returns the compressed size written (0
-    /// when the blob was already present or not stored).
+    /// Stores `raw` (when given) and then the entry, recording the blob's size on disk in
+    /// `entry.stored_bytes`. A blob already present with that size is kept (it was refreshed so
+    /// that a concurrent `gc` spares it until the entry names it); one of another size is
+    /// replaced.
     pub fn put(&self, entry: &mut ActionEntry, raw: Option<&[u8]>) -> Result<(), CacheError> {
+        if self.read_only {
+            // An output recomputed because it is not kept (ephemeral) is already recorded.
+            return match self.lookup(&entry.key) {
+                Some(e) if e.digest == entry.digest && self.holds_output(&e) => Ok(()),
+                _ => Err(CacheError::ReadOnly {
+                    path: self.root.clone(),
+                }),
+            };
+        }
         if let Some(raw) = raw {
             let path = self.blob_path(&entry.digest);
-            if path.is_file() {
-                entry.stored_bytes = fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
-            } else {
-                let compressed = zstd::encode_all(raw, ZSTD_LEVEL).map_err(io_err(&path))?;
-                entry.stored_bytes = compressed.len() as u64;
+            let compressed = zstd::encode_all(raw, ZSTD_LEVEL).map_err(io_err(&path))?;
+            entry.stored_bytes = compressed.len() as u64;
+            let present = fs::metadata(&path)
+                .is_ok_and(|m| m.is_file() && m.len() == entry.stored_bytes)
+                && fs::File::options()
+                    .append(true)
+                    .open(&path)
+                    .and_then(|f| f.set_modified(SystemTime::now()))
+                    .is_ok();
+            if !present {
                 write_atomic(&path, &compressed)?;
             }
         }
         let path = self.action_path(&entry.key);
         let json = serde_json::to_vec_pretty(entry).expect("action entries serialize");
         write_atomic(&path, &json)
+    }
+
+    /// Moves a damaged file of the store to this process's quarantine directory and says so;
+    /// a read-only store leaves it. A file another process moved meanwhile is no matter.
+    fn quarantine(&self, path: &Path, why: &str) -> Option<PathBuf> {
+        if self.read_only {
+            return None;
+        }
+        let rel = path.strip_prefix(&self.root).ok()?;
+        let dir = self.root.join(QUARANTINE).join(quarantine_stamp());
+        let dest = dir.join(rel);
+        let moved = dest
+            .parent()
+            .map_or(Ok(()), fs::create_dir_all)
+            .and_then(|()| fs::rename(path, &dest));
+        match moved {
+            Ok(()) => {
+                if let Ok(mut f) = fs::File::options()
+                    .create(true)
+                    .append(true)
+                    .open(dir.join("why.txt"))
+                {
+                    let _ = writeln!(f, "{}: {why}", rel.display());
+                }
+                tracing::warn!(
+                    "damaged cache file {} ({why}) moved to {}; what it held is recomputed",
+                    path.display(),
+                    dest.display()
+                );
+                Some(dir)
+            }
+            Err(_) if !path.exists() => None,
+            Err(e) => {
+                tracing::warn!(
+                    "damaged cache file {} ({why}) cannot be moved aside: {e}",
+                    path.display()
+                );
+                None
+            }
+        }
     }
 
     /// Every readable action entry, in key order.
@@ -322,10 +446,19 @@ impl Store {
         s
     }
 
-    /// Reads every blob and entry, checks digests and references.
+    /// Reads every blob and entry and checks digests, sizes and references. What is damaged
+    /// (a blob that fails its digest; an entry that is unreadable, names another key, or
+    /// points at a blob that is missing, damaged or of another size) is reported and moved to
+    /// the quarantine, so that the next run recomputes it and `verify` then passes.
     pub fn verify(&self) -> VerifyReport {
         let mut r = VerifyReport::default();
-        let mut good = BTreeSet::new();
+        let mut good = BTreeMap::new();
+        let note = |r: &mut VerifyReport, path: &Path, problem: String, why: &str| {
+            r.problems.push(problem);
+            if let Some(q) = self.quarantine(path, why) {
+                r.quarantine = Some(q);
+            }
+        };
         for path in files_under(&self.root.join("blobs")) {
             let name = path
                 .file_name()
@@ -336,17 +469,19 @@ impl Store {
                 continue; // a temporary file of a writer still at work, or left by a crash
             }
             r.blobs_checked += 1;
-            let ok = fs::read(&path)
-                .ok()
-                .and_then(|c| zstd::decode_all(&c[..]).ok())
-                .is_some_and(|raw| blake3::hash(&raw).to_hex().as_str() == name);
-            if ok {
-                good.insert(name);
-            } else {
-                r.problems.push(format!(
-                    "blob {} is damaged (digest mismatch or truncated)",
-                    path.display()
-                ));
+            match blob_size_if_sound(&path, &name) {
+                Some(len) => {
+                    good.insert(name, len);
+                }
+                None => note(
+                    &mut r,
+                    &path,
+                    format!(
+                        "blob {} is damaged (digest mismatch or truncated)",
+                        path.display()
+                    ),
+                    "digest mismatch or truncated",
+                ),
             }
         }
         for path in files_under(&self.root.join("actions")) {
@@ -355,37 +490,51 @@ impl Store {
                 continue;
             }
             r.entries_checked += 1;
-            match fs::read(&path)
+            let entry = fs::read(&path)
                 .ok()
-                .and_then(|b| serde_json::from_slice::<ActionEntry>(&b).ok())
-            {
-                None => r
-                    .problems
-                    .push(format!("entry {} is unreadable", path.display())),
+                .and_then(|b| serde_json::from_slice::<ActionEntry>(&b).ok());
+            let problem = match entry {
+                None => Some(format!("entry {} is unreadable", path.display())),
                 Some(e) if format!("{}.json", e.key) != name => {
-                    r.problems
-                        .push(format!("entry {} names key {}", path.display(), e.key))
+                    Some(format!("entry {} names key {}", path.display(), e.key))
                 }
-                Some(e) if e.stored && !good.contains(&e.digest) => r.problems.push(format!(
-                    "entry {} ({}) points at blob {} which is missing or damaged",
-                    path.display(),
-                    e.node,
-                    e.digest
-                )),
-                Some(_) => {}
+                Some(e) if e.stored => {
+                    // A blob stored after the scan above (a run at work) is checked now.
+                    let len = good
+                        .get(&e.digest)
+                        .copied()
+                        .or_else(|| blob_size_if_sound(&self.blob_path(&e.digest), &e.digest));
+                    match len {
+                        None => Some(format!(
+                            "entry {} ({}) points at blob {} which is missing or damaged",
+                            path.display(),
+                            e.node,
+                            e.digest
+                        )),
+                        Some(len) if e.stored_bytes != 0 && len != e.stored_bytes => Some(format!(
+                            "entry {} ({}) records {} bytes for blob {} of {len}",
+                            path.display(),
+                            e.node,
+                            e.stored_bytes,
+                            e.digest
+                        )),
+                        Some(_) => None,
+                    }
+                }
+                Some(_) => None,
+            };
+            if let Some(p) = problem {
+                note(&mut r, &path, p, "damaged entry, or one whose blob is");
             }
         }
         r
     }
 
     /// Removes entries not in `keep` (when given) and then least recently used entries until
-    /// the blobs fit `max_bytes` (when given); then removes blobs no entry names. Returns
-    /// (entries removed, blobs removed, bytes freed).
-    pub fn gc(
-        &self,
-        keep: Option<&BTreeSet<String>>,
-        max_bytes: Option<u64>,
-    ) -> (usize, usize, u64) {
+    /// the blobs fit `max_bytes` (when given); then blobs no entry names and temporaries left
+    /// by crashes, both only once older than [`GC_GRACE`] (a run at work writes its blob a
+    /// moment before the entry that names it); then the quarantine.
+    pub fn gc(&self, keep: Option<&BTreeSet<String>>, max_bytes: Option<u64>) -> GcReport {
         let mut entries: Vec<(SystemTime, ActionEntry)> = self
             .entries()
             .into_iter()
@@ -396,12 +545,12 @@ impl Store {
                 (t, e)
             })
             .collect();
-        let mut removed = 0;
+        let mut r = GcReport::default();
         if let Some(keep) = keep {
             entries.retain(|(_, e)| {
                 let k = keep.contains(&e.key);
                 if !k && fs::remove_file(self.action_path(&e.key)).is_ok() {
-                    removed += 1;
+                    r.entries += 1;
                 }
                 k
             });
@@ -416,24 +565,44 @@ impl Store {
                 }
                 let k = total <= max;
                 if !k && fs::remove_file(self.action_path(&e.key)).is_ok() {
-                    removed += 1;
+                    r.entries += 1;
                 }
                 k
             });
         }
         let live: BTreeSet<String> = entries.iter().map(|(_, e)| e.digest.clone()).collect();
-        let (mut blobs, mut bytes) = (0, 0);
-        for path in files_under(&self.root.join("blobs")) {
-            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
-            if !name.starts_with('.') && !live.contains(name) {
-                let len = fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
-                if fs::remove_file(&path).is_ok() {
-                    blobs += 1;
-                    bytes += len;
+        let old = |m: &fs::Metadata| {
+            m.modified()
+                .ok()
+                .and_then(|t| SystemTime::now().duration_since(t).ok())
+                .is_some_and(|age| age > GC_GRACE)
+        };
+        for sub in ["blobs", "actions"] {
+            for path in files_under(&self.root.join(sub)) {
+                let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+                let temporary = crate::durable::is_temporary(name);
+                let orphan = sub == "blobs" && !name.starts_with('.') && !live.contains(name);
+                let Ok(meta) = fs::metadata(&path) else {
+                    continue;
+                };
+                if (temporary || orphan) && old(&meta) && fs::remove_file(&path).is_ok() {
+                    if orphan {
+                        r.blobs += 1;
+                    } else {
+                        r.temporaries += 1;
+                    }
+                    r.bytes += meta.len();
                 }
             }
         }
-        (removed, blobs, bytes)
+        let q = self.root.join(QUARANTINE);
+        for path in files_under(&q) {
+            r.quarantined_bytes += fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+        }
+        if q.exists() && fs::remove_dir_all(&q).is_err() {
+            r.quarantined_bytes = 0;
+        }
+        r
     }
 
     /// Tries to take the per-key lock. `Ok(Some(guard))` when taken, `Ok(None)` when another
@@ -442,6 +611,11 @@ impl Store {
     /// across hosts can at worst let two hosts compute the same key: harmless, since outputs are
     /// deterministic and stored by atomic rename.
     pub fn try_lock(&self, key: &str) -> Result<Option<LockGuard>, CacheError> {
+        if self.read_only {
+            return Err(CacheError::ReadOnly {
+                path: self.root.clone(),
+            });
+        }
         let path = self.root.join("locks").join(format!("{key}.lock"));
         let host = hostname();
         let me = format!("{host} {}\n", std::process::id());
@@ -465,6 +639,9 @@ impl Store {
         }
     }
 }
+
+/// How old a blob no entry names, or a temporary, must be before `gc` removes it.
+pub const GC_GRACE: Duration = Duration::from_secs(600);
 
 /// A lock whose holder has not refreshed it for this long is considered abandoned.
 pub const STALE_AFTER: Duration = Duration::from_secs(30);
@@ -576,6 +753,30 @@ pub fn remove_created(dirs: &[PathBuf]) {
     }
 }
 
+/// The size on disk of the blob at `path` when it decompresses to bytes whose blake3 is
+/// `digest`.
+fn blob_size_if_sound(path: &Path, digest: &str) -> Option<u64> {
+    let c = fs::read(path).ok()?;
+    let raw = zstd::decode_all(&c[..]).ok()?;
+    (blake3::hash(&raw).to_hex().as_str() == digest).then_some(c.len() as u64)
+}
+
+/// The store's quarantine directory.
+const QUARANTINE: &str = "quarantine";
+
+/// This process's directory name in the quarantine: time, host, process.
+fn quarantine_stamp() -> &'static str {
+    static STAMP: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    STAMP.get_or_init(|| {
+        format!(
+            "{}-{}-{}",
+            now_secs(),
+            crate::durable::file_safe(hostname()),
+            std::process::id()
+        )
+    })
+}
+
 fn files_under(dir: &Path) -> Vec<PathBuf> {
     let mut out = Vec::new();
     let mut stack = vec![dir.to_path_buf()];
@@ -673,7 +874,7 @@ mod tests {
     }
 
     #[test]
-    fn put_then_read_verifies_and_damage_is_removed() {
+    fn put_then_read_verifies_and_damage_is_quarantined() {
         let dir = tempfile::tempdir().unwrap();
         let s = Store::open(dir.path()).unwrap();
         let raw = vec![7u8; 10_000];
@@ -683,17 +884,109 @@ mod tests {
         assert_eq!(s.lookup(&e.key).unwrap(), e);
         assert_eq!(s.read_blob(&e.digest).unwrap(), raw);
         assert!(s.verify().problems.is_empty());
-        // Flip a byte: the read refuses it, removes it, verify reports the dangling entry.
+        // Flip a byte: the size still matches, so a hit cannot tell; a read refuses it.
         let p = s.blob_path(&e.digest);
         let mut bytes = fs::read(&p).unwrap();
         let last = bytes.len() - 1;
         bytes[last] ^= 0xff;
         fs::write(&p, &bytes).unwrap();
-        // The damaged blob and the entry that points at it.
-        assert_eq!(s.verify().problems.len(), 2);
+        assert!(s.lookup_usable(&e.key).is_some());
         assert!(s.read_blob(&e.digest).is_none());
+        assert!(!p.exists(), "moved aside");
+        // Verify finds the entry whose blob is gone and moves it aside too: then the key is a
+        // miss, and once the output is stored again the store verifies clean.
+        let v = s.verify();
+        assert_eq!(v.problems.len(), 1, "{:?}", v.problems);
+        let q = v.quarantine.expect("moved");
+        assert!(q.join("actions").is_dir() && q.join("blobs").is_dir());
+        let why = fs::read_to_string(q.join("why.txt")).unwrap();
+        assert_eq!(why.lines().count(), 2, "{why}");
+        assert!(s.lookup(&e.key).is_none());
+        assert!(s.verify().problems.is_empty());
+        s.put(&mut e, Some(&raw)).unwrap();
+        assert_eq!(s.read_blob(&e.digest).unwrap(), raw);
+        let r = s.gc(None, None);
+        assert!(r.quarantined_bytes > 0 && !dir.path().join(QUARANTINE).exists());
+        assert!(s.verify().problems.is_empty());
+    }
+
+    #[test]
+    fn a_truncated_blob_is_a_miss_and_is_replaced() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = Store::open(dir.path()).unwrap();
+        let raw: Vec<u8> = (0..50_000u32).map(|i| (i * 7 % 251) as u8).collect();
+        let mut e = entry(&"ac".repeat(32), &raw);
+        s.put(&mut e, Some(&raw)).unwrap();
+        let p = s.blob_path(&e.digest);
+        let bytes = fs::read(&p).unwrap();
+        fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
+        // A read-only store reports the miss and leaves the file.
+        assert!(Store::read_only(dir.path()).lookup_usable(&e.key).is_none());
+        assert!(p.exists());
+        // The hit check sees the size, without reading.
+        assert!(s.lookup_usable(&e.key).is_none());
         assert!(!p.exists());
-        assert_eq!(s.verify().problems.len(), 1, "{:?}", s.verify().problems);
+        // A put over a blob of the wrong size replaces it.
+        fs::write(&p, &bytes[..10]).unwrap();
+        s.put(&mut e, Some(&raw)).unwrap();
+        assert_eq!(fs::read(&p).unwrap(), bytes);
+        assert!(s.lookup_usable(&e.key).is_some());
+        assert!(s.verify().problems.is_empty());
+    }
+
+    #[test]
+    fn every_damage_to_an_entry_is_found_and_moved_aside() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = Store::open(dir.path()).unwrap();
+        let raw = vec![3u8; 5000];
+        type Damage = fn(&str) -> String;
+        let damages: [(&str, Damage); 5] = [
+            ("truncated", |t| t[..t.len() / 2].to_string()),
+            ("not JSON", |_| "\u{0}\u{1}garbage".to_string()),
+            ("another key", |t| {
+                t.replacen("\"key\": \"", "\"key\": \"0", 1)
+            }),
+            ("missing blob", |t| {
+                let d = blake3::hash(b"nothing stored").to_hex().to_string();
+                let start = t.find("\"digest\": \"").unwrap() + 11;
+                format!("{}{d}{}", &t[..start], &t[start + 64..])
+            }),
+            ("wrong size", |t| {
+                t.replacen("\"stored_bytes\": ", "\"stored_bytes\": 1", 1)
+            }),
+        ];
+        for (what, damage) in damages {
+            let mut e = entry(&"ad".repeat(32), &raw);
+            s.put(&mut e, Some(&raw)).unwrap();
+            let path = s.action_path(&e.key);
+            let text = fs::read_to_string(&path).unwrap();
+            fs::write(&path, damage(&text)).unwrap();
+            let v = s.verify();
+            assert_eq!(v.problems.len(), 1, "{what}: {:?}", v.problems);
+            assert!(!path.exists(), "{what}: moved aside");
+            assert!(s.lookup_usable(&e.key).is_none(), "{what}");
+            assert!(s.verify().problems.is_empty(), "{what}");
+        }
+    }
+
+    #[test]
+    fn gc_removes_old_temporaries_only() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = Store::open(dir.path()).unwrap();
+        let d = dir.path().join("blobs/ab");
+        fs::create_dir_all(&d).unwrap();
+        let (young, old) = (d.join(".x.h.1.2.3.tmp"), d.join(".y.h.1.2.3.tmp"));
+        fs::write(&young, b"at work").unwrap();
+        fs::write(&old, b"crashed").unwrap();
+        fs::File::options()
+            .append(true)
+            .open(&old)
+            .unwrap()
+            .set_modified(SystemTime::now() - GC_GRACE - Duration::from_secs(1))
+            .unwrap();
+        let r = s.gc(None, None);
+        assert_eq!((r.temporaries, r.bytes), (1, 7));
+        assert!(young.exists() && !old.exists());
     }
 
     #[test]
@@ -806,8 +1099,20 @@ mod tests {
         s.put(&mut ea, Some(&a)).unwrap();
         s.put(&mut eb, Some(&b)).unwrap();
         let keep: BTreeSet<String> = [ea.key.clone()].into();
-        let (entries, blobs, _) = s.gc(Some(&keep), None);
-        assert_eq!((entries, blobs), (1, 1));
+        // A blob no entry names is kept while young (a writer may be about to name it).
+        let r = s.gc(Some(&keep), None);
+        assert_eq!((r.entries, r.blobs), (1, 0));
+        let aged = SystemTime::now() - GC_GRACE - Duration::from_secs(5);
+        for p in files_under(&dir.path().join("blobs")) {
+            fs::File::options()
+                .append(true)
+                .open(&p)
+                .unwrap()
+                .set_modified(aged)
+                .unwrap();
+        }
+        let r = s.gc(Some(&keep), None);
+        assert_eq!((r.entries, r.blobs), (0, 1));
         assert!(s.lookup(&ea.key).is_some() && s.lookup(&eb.key).is_none());
         assert!(s.verify().problems.is_empty());
     }

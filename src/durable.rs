@@ -35,7 +35,7 @@ fn write_named(
     sync: DirSync,
     mut temp: impl FnMut() -> PathBuf,
 ) -> std::io::Result<()> {
-    let dir = path.parent().unwrap_or(Path::new("."));
+    let dir = dir_of(path);
     fs::create_dir_all(dir)?;
     // A name already taken (a crash's leftover under a reused pid, or a counter clash) is
     // never written into: another name is drawn.
@@ -65,6 +65,15 @@ fn write_named(
         let _ = fs::remove_file(&tmp);
     }
     result
+}
+
+/// The directory `path` is in; `.` for a bare file name, whose parent is the empty path (which
+/// cannot be opened to sync).
+fn dir_of(path: &Path) -> &Path {
+    match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    }
 }
 
 /// A fresh temporary name beside `path`.
@@ -101,7 +110,7 @@ pub fn hostname() -> &'static str {
 }
 
 /// A host name as it may appear in a file name.
-fn file_safe(h: &str) -> String {
+pub fn file_safe(h: &str) -> String {
     h.chars()
         .map(|c| {
             if c.is_ascii_alphanumeric() || c == '-' {
@@ -140,7 +149,17 @@ mod tests {
         write_named(&target, b"mine", DirSync::Now, || names.pop().unwrap()).unwrap();
         assert_eq!(fs::read(&target).unwrap(), b"mine");
         assert_eq!(fs::read(&taken).unwrap(), b"another writer's bytes");
-        assert!(!dir.path().join("sub/.out.bin.free.tmp").exists(), "renamed");
+        assert!(
+            !dir.path().join("sub/.out.bin.free.tmp").exists(),
+            "renamed"
+        );
+    }
+
+    #[test]
+    fn a_bare_file_name_is_in_the_working_directory() {
+        assert_eq!(dir_of(Path::new("bare.toml")), Path::new("."));
+        assert_eq!(dir_of(Path::new("a/b.toml")), Path::new("a"));
+        assert_eq!(dir_of(Path::new("/b.toml")), Path::new("/"));
     }
 
     #[test]

@@ -200,13 +200,15 @@ enum CacheCmd {
         #[arg(long)]
         json: bool,
     },
-    /// Read every blob and entry; exit 1 when anything is damaged.
+    /// Read every blob and entry; move what is damaged to the cache's quarantine (the next run
+    /// recomputes it) and exit 1 when anything was.
     Verify {
         #[command(flatten)]
         cache: CacheArg,
     },
     /// Remove entries: those the given pipelines do not reach, then least recently used ones
-    /// until the store fits --max-size.
+    /// until the store fits --max-size. Always empties the quarantine and removes blobs no entry
+    /// names and temporaries of crashed writers, once ten minutes old.
     Gc {
         #[command(flatten)]
         cache: CacheArg,
@@ -564,6 +566,13 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
                 for p in &r.problems {
                     println!("damaged: {p}");
                 }
+                if let Some(q) = &r.quarantine {
+                    println!(
+                        "moved what is damaged to {}: the next run recomputes it; \
+                         `wavedb cache gc` removes the quarantine",
+                        q.display()
+                    );
+                }
                 Ok(if r.problems.is_empty() { 0 } else { 1 })
             }
             CacheCmd::Gc {
@@ -577,13 +586,11 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
                     .map(app::parse_size)
                     .transpose()
                     .map_err(AppError::Usage)?;
-                if pipeline.is_empty() && max.is_none() {
-                    return Err(AppError::Usage(
-                        "cache gc needs --pipeline (what to keep) or --max-size".into(),
-                    ));
-                }
-                let (e, b, bytes) = app::gc(&cache.cache_dir, &pipeline, &sets, max)?;
-                println!("removed {e} entries and {b} blobs ({bytes} bytes)");
+                let r = app::gc(&cache.cache_dir, &pipeline, &sets, max)?;
+                println!(
+                    "removed {} entries, {} blobs and {} temporaries ({} bytes), and {} bytes of quarantine",
+                    r.entries, r.blobs, r.temporaries, r.bytes, r.quarantined_bytes
+                );
                 Ok(0)
             }
         },

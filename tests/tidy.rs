@@ -47,7 +47,14 @@ fn stages_never_touch_the_file_system() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
     let mut files = rust_files(&root.join("stages"));
     files.push(root.join("stages.rs"));
-    let forbidden = ["std::fs", "fs::", "File::", "/proc/", "/sys/", "OpenOptions"];
+    let forbidden = [
+        "std::fs",
+        "fs::",
+        "File::",
+        "/proc/",
+        "/sys/",
+        "OpenOptions",
+    ];
     let mut found = Vec::new();
     for f in &files {
         let text = std::fs::read_to_string(f).unwrap();

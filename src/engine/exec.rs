@@ -1016,7 +1016,7 @@ pub fn plan(graph: &Graph, store: &Store, targets: &[usize]) -> Vec<PlanRow> {
         };
         let key = node_key(node.kind.name(), node.kind.version(), &node.params, &inputs);
         match store.lookup(&key) {
-            Some(e) if !e.stored || store.has_blob(&e.digest) => {
+            Some(e) if store.holds_output(&e) => {
                 digest[i] = Some(e.digest);
                 rows.push(row(Some(key), "cached", String::new()));
             }
