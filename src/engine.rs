@@ -19,7 +19,7 @@ pub mod exec;
 pub mod key;
 pub mod stale;
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 
 use crate::pipeline::{Axis, ConfigError, Pipeline, Role, path_string, set_at};
 use crate::stages::facts::{MemoryLimit, MemoryNeed, fits_memory};
@@ -171,41 +171,36 @@ impl Graph {
             for (port, input) in ports.iter().zip(&stage.inputs) {
                 let ups = &by_stage[input];
                 let mut next = Vec::new();
+                // Joins look candidates up by the axes they share instead of trying every
+                // pair, which made wide sweeps quadratic.
+                let mut up_index = JoinIndex::new(ups.iter().map(|&u| nodes[u].coords.clone()));
+                let mut gathered = (port.mode == PortMode::Gather).then(|| {
+                    let groups = gather_groups(&nodes, &axes, ups);
+                    let index = JoinIndex::new(groups.iter().map(|g| g.0.clone()));
+                    (groups, index)
+                });
                 for (coords, ins) in &combos {
                     match port.mode {
                         PortMode::Map => {
-                            for &u in ups {
-                                if compatible(coords, &nodes[u].coords) {
-                                    let mut c = coords.clone();
-                                    c.extend(nodes[u].coords.iter().map(|(a, v)| (*a, *v)));
-                                    let mut i = ins.clone();
-                                    i.push(vec![u]);
-                                    next.push((c, i));
-                                }
+                            for k in up_index.matching(coords) {
+                                let u = ups[k];
+                                let mut c = coords.clone();
+                                c.extend(nodes[u].coords.iter().map(|(a, v)| (*a, *v)));
+                                let mut i = ins.clone();
+                                i.push(vec![u]);
+                                next.push((c, i));
                             }
                         }
                         PortMode::Gather => {
-                            let mut groups: Vec<(BTreeMap<usize, usize>, Vec<usize>)> = Vec::new();
-                            for &u in ups {
-                                let proj: BTreeMap<usize, usize> = nodes[u]
-                                    .coords
-                                    .iter()
-                                    .filter(|(a, _)| axes[**a].role == Role::Variant)
-                                    .map(|(a, v)| (*a, *v))
-                                    .collect();
-                                match groups.iter_mut().find(|g| g.0 == proj) {
-                                    Some(g) => g.1.push(u),
-                                    None => groups.push((proj, vec![u])),
-                                }
-                            }
-                            for (proj, members) in groups {
-                                if compatible(coords, &proj) {
-                                    let mut c = coords.clone();
-                                    c.extend(proj);
-                                    let mut i = ins.clone();
-                                    i.push(members);
-                                    next.push((c, i));
-                                }
+                            let (groups, group_index) =
+                                gathered.as_mut().expect("made for a gathering port");
+                            for k in group_index.matching(coords) {
+                                let (proj, members) = &groups[k];
+                                let mut c = coords.clone();
+                                c.extend(proj.iter().map(|(a, v)| (*a, *v)));
+                                let mut i = ins.clone();
+                                i.push(members.clone());
+                                next.push((c, i));
                             }
                         }
                         PortMode::All => {
@@ -221,6 +216,7 @@ impl Graph {
             let first_axis = axes.len();
             axes.extend(stage.axes.iter().cloned());
             let own: Vec<usize> = (first_axis..axes.len()).collect();
+            check_node_count(&pipeline, &key, &axes, &own, nodes.len(), combos.len())?;
             let variants = product(
                 &own.iter()
                     .map(|&a| axes[a].values.len())
@@ -412,8 +408,139 @@ fn conflict_error(p: &Pipeline, key: &str, id: &str, c: Conflict) -> ConfigError
 /// Axis index → value index: where a node sits in the sweeps.
 type Coords = BTreeMap<usize, usize>;
 
-fn compatible(a: &BTreeMap<usize, usize>, b: &BTreeMap<usize, usize>) -> bool {
+/// The members of a gathering port's upstream nodes grouped by their variant coordinates, in
+/// order of first appearance.
+fn gather_groups(nodes: &[Node], axes: &[Axis], ups: &[usize]) -> Vec<(Coords, Vec<usize>)> {
+    let mut groups: Vec<(Coords, Vec<usize>)> = Vec::new();
+    let mut at: HashMap<Coords, usize> = HashMap::new();
+    for &u in ups {
+        let proj: Coords = nodes[u]
+            .coords
+            .iter()
+            .filter(|(a, _)| axes[**a].role == Role::Variant)
+            .map(|(a, v)| (*a, *v))
+            .collect();
+        match at.get(&proj) {
+            Some(&g) => groups[g].1.push(u),
+            None => {
+                at.insert(proj.clone(), groups.len());
+                groups.push((proj, vec![u]));
+            }
+        }
+    }
+    groups
+}
+
+/// Coordinates `a` and `b` agree on every axis both have.
+#[cfg(test)]
+fn compatible(a: &Coords, b: &Coords) -> bool {
     b.iter().all(|(k, v)| a.get(k).is_none_or(|x| x == v))
+}
+
+/// The items (coordinates) compatible with a query, found through hash indexes on the axes
+/// they share with it, in item order: the same answer as testing every item, in time
+/// proportional to the answer.
+struct JoinIndex {
+    items: Vec<Coords>,
+    /// Items grouped by the axes they have.
+    by_axes: Vec<(Vec<usize>, Vec<usize>)>,
+    /// For (group, axes shared with a query): item positions by their values on those axes.
+    built: HashMap<(usize, Vec<usize>), ByValues>,
+}
+
+/// Item positions by their values on some axes.
+type ByValues = HashMap<Vec<usize>, Vec<usize>>;
+
+impl JoinIndex {
+    fn new(items: impl Iterator<Item = Coords>) -> JoinIndex {
+        let items: Vec<Coords> = items.collect();
+        let mut by_axes: Vec<(Vec<usize>, Vec<usize>)> = Vec::new();
+        for (k, c) in items.iter().enumerate() {
+            let axes: Vec<usize> = c.keys().copied().collect();
+            match by_axes.iter_mut().find(|g| g.0 == axes) {
+                Some(g) => g.1.push(k),
+                None => by_axes.push((axes, vec![k])),
+            }
+        }
+        JoinIndex {
+            items,
+            by_axes,
+            built: HashMap::new(),
+        }
+    }
+
+    /// Positions of the items compatible with `q`, ascending.
+    fn matching(&mut self, q: &Coords) -> Vec<usize> {
+        let mut out = Vec::new();
+        for (g, (axes, members)) in self.by_axes.iter().enumerate() {
+            let shared: Vec<usize> = axes.iter().copied().filter(|a| q.contains_key(a)).collect();
+            let items = &self.items;
+            let index = self.built.entry((g, shared.clone())).or_insert_with(|| {
+                let mut m = ByValues::new();
+                for &k in members {
+                    m.entry(shared.iter().map(|a| items[k][a]).collect())
+                        .or_default()
+                        .push(k);
+                }
+                m
+            });
+            let want: Vec<usize> = shared.iter().map(|a| q[a]).collect();
+            if let Some(found) = index.get(&want) {
+                out.extend_from_slice(found);
+            }
+        }
+        out.sort_unstable();
+        out
+    }
+}
+
+/// The most nodes a pipeline may expand to. Far above any useful sweep (a thousand-member
+/// database with a hundred variants downstream of it stays well below), it bounds the time and
+/// memory a mistyped sweep can cost before anything runs.
+pub const MAX_NODES: usize = 100_000;
+
+/// Refuses a stage whose sweeps would take the graph past [`MAX_NODES`], before any is made:
+/// `so_far` nodes exist, and each of the stage's `combos` of inputs gets one node per
+/// combination of its own axes `own`.
+fn check_node_count(
+    pipeline: &Pipeline,
+    key: &str,
+    axes: &[Axis],
+    own: &[usize],
+    so_far: usize,
+    combos: usize,
+) -> Result<(), ConfigError> {
+    let sizes: Vec<usize> = own.iter().map(|&a| axes[a].values.len()).collect();
+    let total = sizes
+        .iter()
+        .try_fold(combos, |n, &k| n.checked_mul(k))
+        .and_then(|n| n.checked_add(so_far));
+    if total.is_some_and(|t| t <= MAX_NODES) {
+        return Ok(());
+    }
+    let count = total.map_or_else(|| "more than 2^64".to_string(), |t| t.to_string());
+    let mut factors: Vec<String> = Vec::new();
+    if combos > 1 {
+        factors.push(format!("{combos} combinations of its inputs"));
+    }
+    factors.extend(
+        own.iter()
+            .map(|&a| format!("{} values of {}", axes[a].values.len(), axes[a].label)),
+    );
+    let at = own
+        .iter()
+        .max_by_key(|&&a| axes[a].values.len())
+        .map_or(key.to_string(), |&a| {
+            format!("{key}.{}", crate::pipeline::path_string(&axes[a].paths[0]))
+        });
+    Err(pipeline.error(
+        &at,
+        format!(
+            "the pipeline would expand to {count} nodes ({so_far} before this stage, then {}), \
+             more than the limit of {MAX_NODES}: sweep fewer values",
+            factors.join(" × ")
+        ),
+    ))
 }
 
 fn product(sizes: &[usize]) -> Vec<Vec<usize>> {
@@ -547,5 +674,41 @@ fn reject_non_finite(
             Ok(())
         }
         _ => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod join_tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn coords(pairs: &[(usize, usize)]) -> Coords {
+        pairs.iter().copied().collect()
+    }
+
+    proptest! {
+        /// The index answers what testing every item with [`compatible`] answers, in order,
+        /// for items and queries over overlapping, partly missing axes.
+        #[test]
+        fn the_join_index_finds_exactly_the_compatible_items(
+            items in proptest::collection::vec(
+                proptest::collection::btree_map(0usize..4, 0usize..3, 0..4), 0..40),
+            queries in proptest::collection::vec(
+                proptest::collection::btree_map(0usize..4, 0usize..3, 0..4), 1..10),
+        ) {
+            let mut index = JoinIndex::new(items.iter().cloned());
+            for q in &queries {
+                let brute: Vec<usize> = (0..items.len()).filter(|&k| compatible(q, &items[k])).collect();
+                prop_assert_eq!(index.matching(q), brute);
+            }
+        }
+    }
+
+    #[test]
+    fn an_item_without_shared_axes_matches_every_query() {
+        let mut index =
+            JoinIndex::new([coords(&[]), coords(&[(1, 0)]), coords(&[(1, 1)])].into_iter());
+        assert_eq!(index.matching(&coords(&[(1, 1)])), [0, 2]);
+        assert_eq!(index.matching(&coords(&[(2, 5)])), [0, 1, 2]);
     }
 }

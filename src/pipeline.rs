@@ -643,15 +643,18 @@ fn find_sweeps(
                     return Err(p.error(&format!("{k}.sweep[{i}]"), "sweeps do not nest"));
                 }
             }
-            let mut seen = Vec::new();
+            // Values are compared by `==` among those that print alike (a hash of TOML values
+            // is not defined), so a sweep of a million values is checked in linear time.
+            let mut seen: std::collections::HashMap<String, Vec<usize>> = Default::default();
             for (i, x) in values.iter().enumerate() {
-                if seen.contains(x) {
+                let alike = seen.entry(x.to_string()).or_default();
+                if alike.iter().any(|&j| values[j] == *x) {
                     return Err(p.error(
                         &format!("{k}.sweep[{i}]"),
                         format!("the value {x} appears twice in the sweep"),
                     ));
                 }
-                seen.push(x.clone());
+                alike.push(i);
             }
             *v = values[0].clone();
             let values: Vec<Vec<Value>> = values.into_iter().map(|x| vec![x]).collect();
