@@ -3,8 +3,9 @@
 //!
 //! The library does the work; the `wavedb` binary is a thin CLI over [`app`]. Layers, from the
 //! bottom: pure kernels ([`mps`], [`field`], [`features`], [`selection`], [`mesh`], [`render`]),
-//! stage kinds that adapt them ([`stages`]), the pipeline format ([`pipeline`]), the store
-//! ([`cache`]) and the engine that schedules nodes ([`engine`]). See ARCHITECTURE.md.
+//! stage kinds that adapt them ([`stages`]), the pipeline format ([`pipeline`]), atomic file writes
+//! ([`durable`]), the store ([`cache`]) and the engine that schedules nodes ([`engine`]). See
+//! ARCHITECTURE.md.
 
 pub mod app;
 pub mod cache;
