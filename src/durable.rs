@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{SystemTime, UNIX_EPOCH};
 
-/// Whether [`write`] fsyncs the directory after the rename.
+/// Whether [`write()`] fsyncs the directory after the rename.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DirSync {
     /// Now: the file survives a power cut once `write` returns.
@@ -93,7 +93,7 @@ fn temp_name(name: &str, host: &str, pid: u32, n: u64, nanos: u32) -> String {
     format!(".{name}.{}.{pid}.{n}.{nanos}.tmp", file_safe(host))
 }
 
-/// True for the name of a temporary of [`write`] (a writer at work, or a crash's leftover).
+/// True for the name of a temporary of [`write()`] (a writer at work, or a crash's leftover).
 pub fn is_temporary(name: &str) -> bool {
     name.starts_with('.') && name.ends_with(".tmp")
 }
