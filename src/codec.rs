@@ -1,7 +1,7 @@
 //! Serde adapters that store numeric arrays as one MessagePack `bin` of little-endian bytes.
 //!
-//! rmp-serde writes a `Vec<f32>` element by element (5 bytes each) and decodes it slowly; a
-//! single byte string keeps cache reads bound by zstd and blake3 instead (see PERF-FACTS).
+//! rmp-serde writes a `Vec<f32>` element by element (5 bytes each) and decodes it slowly
+//! (about 0.5 GB/s); a single byte string keeps cache reads bound by zstd and blake3 instead.
 //! Use as `#[serde(with = "crate::codec::f32s")]` on `Vec<f32>` fields (likewise `f64s`, `u32s`).
 
 macro_rules! le_vec_codec {

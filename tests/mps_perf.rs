@@ -1,9 +1,9 @@
 //! Throughput of the MPS kernel (ignored: run with
 //! `cargo test --release --test mps_perf -- --ignored --nocapture`; prints figures). The
-//! table of README (2k–128k particles, per phase, steady state) is
-//! `cargo bench --bench mps -- --table`. (Figures from before the time step stopped depending
-//! on the run's duration were taken at steps about 13× too short for these 30-step runs, with
-//! correspondingly few CG iterations.)
+//! table of docs/performance.md, "MPS throughput" (2k–128k particles, per phase, steady
+//! state) is `cargo bench --bench mps -- --table`. (Figures from before the time step stopped
+//! depending on the run's duration were taken at steps about 13× too short for these 30-step
+//! runs, with correspondingly few CG iterations.)
 
 use wavedb::mps::{Scene, simulate_with_timings};
 

@@ -297,15 +297,15 @@ fn dam_break_front_follows_martin_and_moyce() {
     //   (`dam_break_front_does_not_depend_on_the_time_step`; with a full collision every step,
     //   shorter steps damped it: −13 % at T = 2.95 at Courant 0.025);
     // - a gate lifted from the column's face at a constant speed (a prototype outside the
-    //   solver, README "Status of the validations"): slow gates make the early front faster
+    //   solver, docs/validation.md, "The dam break"): slow gates make the early front faster
     //   (the water jets out under the gate), a fast gate tends to no gate, and no speed
     //   brings it within 10 % at T = 1.21.
     // None is a solver artefact that a physically justified change removes. The modelled
     // problem is an instantaneous release of an inviscid column without surface tension;
     // the experiment's release was not instantaneous and its time origin is uncertain, and
     // numerical fronts are commonly reported ahead of Martin & Moyce early on. Measured as a
-    // time lead, the simulated front reaches the measured Z earlier by ΔT ≈ 0.13, 0.24,
-    // 0.18, 0.16 and 0.02 (printed below): not a constant shift, so the data are not moved.
+    // time lead, the simulated front reaches the measured Z earlier by ΔT ≈ 0.13, 0.23,
+    // 0.18, 0.14 and 0.01 (printed below): not a constant shift, so the data are not moved.
     assert!(err < 0.2, "front error {err}");
     let late = front_error_from(&sim, a, 2.0, 3.0);
     assert!(late < 0.1, "front error {late} for 2 ≤ T ≤ 3");

@@ -2,7 +2,7 @@
 'use strict';
 
 // Target curves T(z) across the wave, in the forms the `select` stage accepts
-// (METHOD.md §4): {points: [[z, h], ...]} or a flat / ramp / bump preset.
+// (docs/method.md §4): {points: [[z, h], ...]} or a flat / ramp / bump preset.
 const Targets = (() => {
   function isPreset(target) {
     return !!target && typeof target.preset === 'string';
