@@ -695,6 +695,62 @@ pub fn mesh_bin(frame: usize, m: &Mesh) -> Vec<u8> {
     out
 }
 
+/// Options of `wavedb edit`.
+#[derive(Debug, Clone)]
+pub struct EditOptions {
+    /// The `select` variant, by its sweep values (`alpha=0.7`); default the first.
+    pub variant: Option<String>,
+    /// Where to listen (port 0: a free one).
+    pub addr: std::net::SocketAddr,
+    /// Save into this file instead of the pipeline file.
+    pub save_to: Option<PathBuf>,
+    /// Draw progress bars while the database is computed.
+    pub progress: bool,
+}
+
+/// `wavedb edit`: computes or reads the database, serves the editor and calls `ready` with the
+/// page's address; returns when `stop` is set and the requests in progress are answered.
+pub fn command(
+    c: &Common,
+    o: &EditOptions,
+    stop: &std::sync::atomic::AtomicBool,
+    ready: &dyn Fn(&str),
+) -> Result<(), AppError> {
+    // The address first: one in use is refused before anything is computed or created.
+    let listener = server::Server::listen(o.addr).map_err(AppError::Usage)?;
+    let session = Session::open(c, o.variant.as_deref(), o.save_to.as_deref(), o.progress)?;
+    if !o.addr.ip().is_loopback() {
+        tracing::warn!(
+            "listening on {}, which is not a loopback address: anyone who can reach it and has the token can edit and save",
+            o.addr.ip()
+        );
+    }
+    let server = server::Server::new(std::sync::Arc::new(session), listener);
+    ready(&server.url());
+    server.serve(stop);
+    Ok(())
+}
+
+/// Opens `url` in the desktop's browser, or says how to open it by hand.
+pub fn open_browser(url: &str) {
+    let opener = if cfg!(target_os = "macos") {
+        "open"
+    } else if cfg!(windows) {
+        "explorer"
+    } else {
+        "xdg-open"
+    };
+    let spawned = std::process::Command::new(opener)
+        .arg(url)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn();
+    if let Err(e) = spawned {
+        eprintln!("note: cannot start a browser ({opener}: {e}): open the address above");
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -25,33 +25,7 @@ use crate::pipeline::{Axis, ConfigError, Pipeline, Role, path_string, set_at};
 use crate::stages::facts::{MemoryLimit, MemoryNeed, fits_memory};
 use crate::stages::{self, Conflict, Facts, Kind, PlanCtx, PortMode};
 
-/// What a node is, for kinds and reports.
-#[derive(Debug, Clone, PartialEq)]
-pub struct NodeMeta {
-    /// Readable, stable id, e.g. `select[alpha=0.7]`.
-    pub id: String,
-    /// Stage name.
-    pub stage: String,
-    /// Axis label and value text of every sweep the node is indexed by, in axis order.
-    pub coords: Vec<(String, String)>,
-    /// Where each of `coords`' sweeps is declared, in the same order.
-    pub sweeps: Vec<SweepSite>,
-    /// Directory name of the node's variant (its variant axes only), e.g. `alpha-0.7`;
-    /// `default` when it has none. Safe as a file name.
-    pub variant: String,
-    /// Directory name of its member axes, e.g. `column_height-0.35`; empty when none.
-    pub member: String,
-}
-
-/// Where a sweep is declared: for messages that point at it.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SweepSite {
-    /// The stage that sweeps it.
-    pub stage: String,
-    /// Full dotted key of each swept parameter (several for sweeps zipped together), e.g.
-    /// `stages.simulate.l0`.
-    pub keys: Vec<String>,
-}
+pub use crate::node::{NodeMeta, SweepSite, sanitize};
 
 /// One node of the graph.
 pub struct Node {
@@ -573,28 +547,6 @@ pub fn value_text(v: &toml::Value) -> String {
     }
 }
 
-/// Keeps letters, digits, `.`, `=`, `-` and `_`; anything else becomes `_`. Never yields `..`
-/// or an empty name.
-pub fn sanitize(s: &str) -> String {
-    let mut out: String = s
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || ".=-_".contains(c) {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect();
-    while out.contains("..") {
-        out = out.replace("..", "_");
-    }
-    if out.is_empty() || out == "." {
-        out = "_".into();
-    }
-    out
-}
-
 fn meta_for(stage: &str, axes: &[Axis], coords: &BTreeMap<usize, usize>) -> NodeMeta {
     let c: Vec<(String, String)> = coords
         .iter()
@@ -710,5 +662,57 @@ mod join_tests {
             JoinIndex::new([coords(&[]), coords(&[(1, 0)]), coords(&[(1, 1)])].into_iter());
         assert_eq!(index.matching(&coords(&[(1, 1)])), [0, 2]);
         assert_eq!(index.matching(&coords(&[(2, 5)])), [0, 1, 2]);
+    }
+}
+
+#[cfg(test)]
+mod facts_tests {
+    use super::*;
+    use std::path::Path;
+
+    const TINY: &str = include_str!("../tests/data/tiny.toml");
+
+    fn build(text: &str, sets: &[&str]) -> Result<Graph, crate::pipeline::ConfigError> {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        Graph::build(Pipeline::parse(Path::new("tiny.toml"), text, &sets).unwrap())
+    }
+
+    /// Facts flow through the graph in dependency order: `select`, two stages below `simulate`,
+    /// checks against the tank; every variant of a sweep upstream is checked.
+    #[test]
+    fn the_graph_checks_each_node_against_the_scene_upstream() {
+        let g = build(TINY, &[]).unwrap();
+        let sel = g.find("select[alpha=1]").unwrap();
+        let grid = g.nodes[sel].facts.grid.as_ref().unwrap();
+        assert_eq!((grid.grid.nx, grid.grid.ny), (31, 16));
+        let mesh = g.find("mesh[alpha=1]").unwrap();
+        assert_eq!(g.nodes[mesh].facts.meshes.as_ref().unwrap().kept, 4);
+        // The section is 0.25 m: a variant with a 0.2 m tank cannot hold it.
+        let e = build(
+            TINY,
+            &["stages.simulate.tank={ length = { sweep = [0.6, 0.2], role = \"variant\" }, height = 0.3 }"],
+        )
+        .err()
+        .unwrap();
+        assert_eq!(e.key, "stages.select.section");
+        let line = TINY
+            .lines()
+            .position(|l| l.starts_with("section ="))
+            .unwrap()
+            + 1;
+        assert_eq!(e.location, format!("tiny.toml:{line}:1"));
+        assert!(
+            e.message.contains("node `select[tank_length=0.2,alpha=1]`")
+                && e.message.contains("`stages.simulate.tank` of `simulate[column_height=0.1,tank_length=0.2]` is set at --set stages.simulate.tank"),
+            "{}",
+            e.message
+        );
+        // A default upstream value is named as such, with the stage's place in the file.
+        let e = build(TINY, &["stages.select.section=0.7"]).err().unwrap();
+        assert!(
+            e.message.contains("`stages.grid.cell` of `grid[column_height=0.1]` is not set in the file, so its default applies (see tiny.toml:"),
+            "{}",
+            e.message
+        );
     }
 }

@@ -17,6 +17,7 @@ pub mod features;
 pub mod field;
 pub mod mesh;
 pub mod mps;
+pub mod node;
 pub mod params;
 pub mod pipeline;
 pub mod render;

@@ -485,18 +485,18 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
             let flag = stop.clone();
             ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst))
                 .map_err(|e| AppError::Failed(format!("cannot watch for Ctrl-C: {e}")))?;
-            let opts = app::EditOptions {
+            let opts = wavedb::edit::EditOptions {
                 variant,
                 addr: std::net::SocketAddr::new(bind, port),
                 save_to,
                 progress: !quiet && std::io::stderr().is_terminal(),
             };
-            app::edit(&common(&p), &opts, &stop, &|url| {
+            wavedb::edit::command(&common(&p), &opts, &stop, &|url| {
                 use std::io::Write;
                 println!("wavedb edit: {url}");
                 let _ = std::io::stdout().flush();
                 if !no_open {
-                    app::open_browser(url);
+                    wavedb::edit::open_browser(url);
                 }
             })?;
             Ok(0)

@@ -36,7 +36,7 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize, de::DeserializeOwned};
 
-use crate::engine::NodeMeta;
+use crate::node::NodeMeta;
 use crate::params::Invalid;
 
 pub use database::Density;

@@ -36,8 +36,8 @@ use serde::Serialize;
 
 use crate::app::{self, AppError, Common};
 use crate::cache::Store;
-use crate::engine::key::{KEY_FORMAT, hash_value};
-use crate::engine::{Graph, exec, sanitize};
+use crate::engine::key::recipes;
+use crate::engine::{exec, sanitize};
 use crate::pipeline::{ConfigError, Pipeline, StageDef};
 use crate::stages::facts::{MemoryLimit, Source};
 
@@ -170,38 +170,6 @@ fn time_limit(v: &toml::Value) -> Option<String> {
     ok.then(|| s.to_string())
 }
 
-/// Every node's recipe: a blake3 hash of the engine version, the key format, the node's kind,
-/// kind version and canonical parameters, and its inputs' recipes per port. It names what a
-/// node computes without its input *data*, so the submitter can compute it for nodes whose
-/// inputs do not exist yet; a task whose binary yields another recipe runs other code or
-/// another pipeline. Nodes are in dependency order, so one pass suffices.
-pub fn recipes(g: &Graph) -> Vec<String> {
-    let mut out: Vec<String> = Vec::with_capacity(g.nodes.len());
-    for node in &g.nodes {
-        let mut h = blake3::Hasher::new();
-        h.update(b"wavedb-recipe");
-        let engine = env!("CARGO_PKG_VERSION");
-        h.update(&(engine.len() as u64).to_le_bytes());
-        h.update(engine.as_bytes());
-        h.update(&KEY_FORMAT.to_le_bytes());
-        let kind = node.kind.name();
-        h.update(&(kind.len() as u64).to_le_bytes());
-        h.update(kind.as_bytes());
-        h.update(&node.kind.version().to_le_bytes());
-        hash_value(&mut h, &node.params);
-        h.update(&(node.inputs.len() as u64).to_le_bytes());
-        for (ups, port) in node.inputs.iter().zip(node.kind.ports()) {
-            h.update(&[port.mode.tag()]);
-            h.update(&(ups.len() as u64).to_le_bytes());
-            for &u in ups {
-                h.update(out[u].as_bytes());
-            }
-        }
-        out.push(h.finalize().to_hex().to_string());
-    }
-    out
-}
-
 /// Options of `wavedb submit`.
 #[derive(Debug, Clone, Default)]
 pub struct SubmitOptions {
@@ -228,7 +196,7 @@ pub struct Task {
     pub stage: String,
     /// Kind.
     pub kind: String,
-    /// The node's recipe ([`recipes`]).
+    /// The node's recipe ([`crate::engine::key::recipes`]).
     pub recipe: String,
     /// The node key, when every input was cached at submission.
     pub key: Option<String>,
@@ -604,6 +572,7 @@ fn script(p: &ScriptParts) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::engine::Graph;
 
     const TINY: &str = include_str!("../tests/data/tiny.toml");
 

@@ -8,6 +8,8 @@
 
 use serde_json::Value;
 
+use super::Graph;
+
 /// Version of the key format; bump when the encoding below changes.
 pub const KEY_FORMAT: u32 = 1;
 
@@ -82,6 +84,38 @@ pub fn node_key(
         }
     }
     h.finalize().to_hex().to_string()
+}
+
+/// Every node's recipe: a blake3 hash of the engine version, the key format, the node's kind,
+/// kind version and canonical parameters, and its inputs' recipes per port. It names what a
+/// node computes without its input *data*, so `submit` can compute it for nodes whose
+/// inputs do not exist yet; a task whose binary yields another recipe runs other code or
+/// another pipeline. Nodes are in dependency order, so one pass suffices.
+pub fn recipes(g: &Graph) -> Vec<String> {
+    let mut out: Vec<String> = Vec::with_capacity(g.nodes.len());
+    for node in &g.nodes {
+        let mut h = blake3::Hasher::new();
+        h.update(b"wavedb-recipe");
+        let engine = env!("CARGO_PKG_VERSION");
+        h.update(&(engine.len() as u64).to_le_bytes());
+        h.update(engine.as_bytes());
+        h.update(&KEY_FORMAT.to_le_bytes());
+        let kind = node.kind.name();
+        h.update(&(kind.len() as u64).to_le_bytes());
+        h.update(kind.as_bytes());
+        h.update(&node.kind.version().to_le_bytes());
+        hash_value(&mut h, &node.params);
+        h.update(&(node.inputs.len() as u64).to_le_bytes());
+        for (ups, port) in node.inputs.iter().zip(node.kind.ports()) {
+            h.update(&[port.mode.tag()]);
+            h.update(&(ups.len() as u64).to_le_bytes());
+            for &u in ups {
+                h.update(out[u].as_bytes());
+            }
+        }
+        out.push(h.finalize().to_hex().to_string());
+    }
+    out
 }
 
 #[cfg(test)]

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use super::facts::{Conflict, PlanCtx, SceneFacts, Source, agreed};
 use super::{Artifact, Ctx, Facts, Kind, Output, Port, PortMode, StageError, params_of, typed};
-use crate::engine::NodeMeta;
+use crate::node::NodeMeta;
 use crate::params::{Invalid, check_range};
 use crate::render::{Chart, Series, Style, line_chart};
 use crate::study::compare::{self, Experiment, FrontSettings};
@@ -482,7 +482,7 @@ impl Kind for Compare {
         output: &Output,
     ) -> Result<Vec<Artifact>, StageError> {
         let c = output.comparison()?;
-        let dir = PathBuf::from(crate::engine::sanitize(&ctx.node.stage));
+        let dir = PathBuf::from(crate::node::sanitize(&ctx.node.stage));
         let seconds: Vec<Option<f64>> = c
             .rows
             .iter()
@@ -500,7 +500,7 @@ impl Kind for Compare {
         }
         for (k, p) in c.parameters.iter().enumerate() {
             out.push(Artifact::new(
-                dir.join(format!("convergence_{}.png", crate::engine::sanitize(p))),
+                dir.join(format!("convergence_{}.png", crate::node::sanitize(p))),
                 convergence_plot(c, k, &ctx.node.id),
             ));
         }
@@ -735,7 +735,7 @@ mod tests {
     /// sweep them.
     #[test]
     fn a_sweep_without_a_finest_variant_points_at_its_keys() {
-        use crate::engine::SweepSite;
+        use crate::node::SweepSite;
         let meta = |l0: &str, cell: &str| NodeMeta {
             id: format!("sdf[l0={l0},cell={cell}]"),
             stage: "sdf".into(),

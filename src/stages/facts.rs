@@ -14,8 +14,8 @@
 //! best effort: a kind that knows nothing returns [`Facts::default`], and every check skips
 //! what it cannot see; the checks when a node runs stay as a second line of defence.
 
-use crate::engine::NodeMeta;
 use crate::field::Grid2;
+use crate::node::NodeMeta;
 
 /// Where an upstream value comes from: the node and the full dotted key of its parameter.
 #[derive(Debug, Clone, PartialEq)]
@@ -259,7 +259,7 @@ pub fn agreed<'f, T: ?Sized + 'f>(
 }
 
 #[cfg(test)]
-mod checks;
+mod checks_tests;
 
 #[cfg(test)]
 mod tests {

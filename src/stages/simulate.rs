@@ -159,7 +159,7 @@ fn scene_facts(ctx: &PlanCtx, s: &Scene) -> SceneFacts {
 /// `members/<member axes>` (or `members/<stage>` for an unswept member).
 pub(super) fn member_dir(ctx: &Ctx) -> std::path::PathBuf {
     let m = if ctx.node.member.is_empty() {
-        crate::engine::sanitize(&ctx.node.stage)
+        crate::node::sanitize(&ctx.node.stage)
     } else {
         ctx.node.member.clone()
     };
@@ -173,7 +173,7 @@ pub(super) fn member_dir(ctx: &Ctx) -> std::path::PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::NodeMeta;
+    use crate::node::NodeMeta;
 
     /// The facts' tank and frame count are what a run yields, for tanks that are and are not
     /// whole multiples of l0.

@@ -1,12 +1,9 @@
 //! Unit tests of every kind's plan-time check ([`super::super::Kind::facts`]), each against
-//! facts built by hand, and of the propagation through a whole graph.
-
-use std::path::Path;
+//! facts built by hand (the propagation through a whole graph is tested with the graph, in
+//! `engine`).
 
 use super::*;
-use crate::engine::Graph;
 use crate::field::grid::{GridParams, tank_grid};
-use crate::pipeline::Pipeline;
 use crate::stages::kind;
 
 fn meta(id: &str) -> NodeMeta {
@@ -517,52 +514,6 @@ fn compare_section_and_heights_check_the_variants() {
     assert!(facts("compare", heights, &[vec![fine.clone(), short]]).is_ok());
     let c = facts("compare", heights, &[vec![fine, three]]).unwrap_err();
     assert!(c.message.contains("(2 and 3)"), "{}", c.message);
-}
-
-const TINY: &str = include_str!("../../../tests/data/tiny.toml");
-
-fn build(text: &str, sets: &[&str]) -> Result<Graph, crate::pipeline::ConfigError> {
-    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    Graph::build(Pipeline::parse(Path::new("tiny.toml"), text, &sets).unwrap())
-}
-
-/// Facts flow through the graph in dependency order: `select`, two stages below `simulate`,
-/// checks against the tank; every variant of a sweep upstream is checked.
-#[test]
-fn the_graph_checks_each_node_against_the_scene_upstream() {
-    let g = build(TINY, &[]).unwrap();
-    let sel = g.find("select[alpha=1]").unwrap();
-    let grid = g.nodes[sel].facts.grid.as_ref().unwrap();
-    assert_eq!((grid.grid.nx, grid.grid.ny), (31, 16));
-    let mesh = g.find("mesh[alpha=1]").unwrap();
-    assert_eq!(g.nodes[mesh].facts.meshes.as_ref().unwrap().kept, 4);
-    // The section is 0.25 m: a variant with a 0.2 m tank cannot hold it.
-    let e = build(
-        TINY,
-        &["stages.simulate.tank={ length = { sweep = [0.6, 0.2], role = \"variant\" }, height = 0.3 }"],
-    )
-    .err()
-    .unwrap();
-    assert_eq!(e.key, "stages.select.section");
-    let line = TINY
-        .lines()
-        .position(|l| l.starts_with("section ="))
-        .unwrap()
-        + 1;
-    assert_eq!(e.location, format!("tiny.toml:{line}:1"));
-    assert!(
-        e.message.contains("node `select[tank_length=0.2,alpha=1]`")
-            && e.message.contains("`stages.simulate.tank` of `simulate[column_height=0.1,tank_length=0.2]` is set at --set stages.simulate.tank"),
-        "{}",
-        e.message
-    );
-    // A default upstream value is named as such, with the stage's place in the file.
-    let e = build(TINY, &["stages.select.section=0.7"]).err().unwrap();
-    assert!(
-        e.message.contains("`stages.grid.cell` of `grid[column_height=0.1]` is not set in the file, so its default applies (see tiny.toml:"),
-        "{}",
-        e.message
-    );
 }
 
 /// Runs kind `k` on `inputs` as the engine would, for the runtime half of the agreement
