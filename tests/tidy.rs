@@ -67,3 +67,71 @@ fn stages_never_touch_the_file_system() {
     }
     assert!(found.is_empty(), "{}", found.join("\n"));
 }
+
+/// Each module's layer, from the bottom: a module imports only modules of lower layers, so the
+/// layers read bottom-up with no arrow climbing (ARCHITECTURE.md, and `lib.rs`'s list).
+const LAYERS: &[(&str, u32)] = &[
+    ("codec", 0),
+    ("params", 0),
+    ("node", 0),
+    ("durable", 0),
+    ("mps", 1),
+    ("field", 1),
+    ("selection", 1),
+    ("features", 2),
+    ("mesh", 2),
+    ("render", 3),
+    ("study", 3),
+    ("stages", 4),
+    ("pipeline", 5),
+    ("cache", 5),
+    ("engine", 6),
+    ("app", 7),
+    ("edit", 8),
+    ("submit", 8),
+];
+
+#[test]
+fn no_module_imports_one_above_it() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let layer = |m: &str| LAYERS.iter().find(|(n, _)| *n == m).map(|(_, l)| *l);
+    let mut found = Vec::new();
+    for e in std::fs::read_dir(&root).unwrap() {
+        let p = e.unwrap().path();
+        let Some(m) = p.file_stem().and_then(|s| s.to_str()) else {
+            continue;
+        };
+        if p.is_dir() || matches!(m, "lib" | "main") {
+            continue;
+        }
+        let own = layer(m).unwrap_or_else(|| panic!("module {m} has no layer in LAYERS"));
+        let mut files = vec![p.clone()];
+        if root.join(m).is_dir() {
+            files.extend(rust_files(&root.join(m)));
+        }
+        for f in files {
+            let text = std::fs::read_to_string(&f).unwrap();
+            for (n, line) in text.lines().enumerate() {
+                let code = line.split("//").next().unwrap_or("");
+                for part in code.split("crate::").skip(1) {
+                    let used: String = part
+                        .chars()
+                        .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                        .collect();
+                    if used == m {
+                        continue;
+                    }
+                    match layer(&used) {
+                        Some(l) if l < own => {}
+                        _ => found.push(format!(
+                            "{}:{}: {m} (layer {own}) uses crate::{used}",
+                            f.display(),
+                            n + 1
+                        )),
+                    }
+                }
+            }
+        }
+    }
+    assert!(found.is_empty(), "{}", found.join("\n"));
+}
