@@ -1,12 +1,15 @@
-//! Diagnostics (not validations): `diag_hydro` prints hydrostatic tank figures over time,
-//! `diag_dam` the dam-break front against Martin & Moyce. Run with
-//! `cargo test --test mps_diag -- --ignored --nocapture`; settings by environment variables
-//! (L0, DEPTH, LEN, DUR, FPS, HF, SOURCE=standard/mixed/higher_order, GAMMA, COURANT, COLL, COLLE, BETA, VISC,
-//! ASYM, SNB,
-//! CORR=0/1 plain/corrected gradient, DUMP=frame and DX = x centre of the dumped band).
-mod common;
+//! Diagnostics of the MPS solver (not validations): each prints figures for a scene. Run with
+//! `cargo run --release --example mps_diag -- NAME`, NAME one of `hydro`, `dam`, `default`, `front`, `profile`, `wet`.
+//! `hydro` prints hydrostatic tank figures over time, `dam` the dam-break front against Martin &
+//! Moyce. Settings by environment variables
+//! (L0, DEPTH, LEN, DUR, FPS, HF, SOURCE=standard/mixed/higher_order, GAMMA, COURANT, COLL,
+//! COLLE, BETA, VISC, ASYM, SNB, CORR=0/1 plain/corrected gradient, DUMP=frame and DX = x
+//! centre of the dumped band).
+#[path = "../tests/common/mps.rs"]
+#[allow(dead_code)]
+mod mps;
 
-use common::mps::{G, bulk_front, dam_break_scene, martin_moyce, neighbours_within};
+use mps::{G, bulk_front, dam_break_scene, martin_moyce, neighbours_within};
 use wavedb::mps::{Scene, simulate_with_timings};
 
 fn env(k: &str, d: f64) -> f64 {
@@ -38,8 +41,6 @@ fn solver_from_env(s: &mut Scene) {
     }
 }
 
-#[test]
-#[ignore]
 fn diag_hydro() {
     let l0 = env("L0", 0.01);
     let depth = env("DEPTH", 0.2);
@@ -142,8 +143,6 @@ fn diag_hydro() {
 /// Dam break (Martin & Moyce n² = 2, a = 0.1 m, l0 = a/20) with the environment's solver
 /// settings: prints the bulk surge front Z = x/a against T = t √(2g/a) and the worst relative
 /// error against the repository's Martin & Moyce points for T ≤ 3.
-#[test]
-#[ignore]
 fn diag_dam() {
     let a = 0.1;
     let scale = (2.0 * G / a).sqrt();
@@ -171,8 +170,6 @@ fn diag_dam() {
 /// The default breaking-wave scene with the environment's solver settings: prints per frame
 /// the furthest particle, the furthest particle above 0.1 m (the jet tip), and the highest
 /// particle beyond x = 0.4 m, and the CG iterations per step (L0 sets the spacing).
-#[test]
-#[ignore]
 fn diag_default() {
     let dur = env("DUR", 0.6);
     let mut s = Scene {
@@ -206,8 +203,6 @@ fn diag_default() {
 /// front by several definitions (Z = x/a): the furthest particle, the furthest with ≥ 3
 /// neighbours within 2.1 l0 (the validation's), the furthest with a neighbour within 1.5 l0,
 /// and where the layer (particle volume per l0 column) first thins below half a spacing.
-#[test]
-#[ignore]
 fn diag_front() {
     let a = env("A", 0.1);
     let n = env("N", 20.0);
@@ -277,8 +272,6 @@ fn diag_front() {
 
 /// Dam break as in `diag_front`; at the frame nearest T = PROFT prints the water height
 /// (top particle + l0/2, in units of a) in 1 l0 wide columns over the last 0.6 a of the surge.
-#[test]
-#[ignore]
 fn diag_profile() {
     let a = env("A", 0.1);
     let n = env("N", 20.0);
@@ -316,8 +309,6 @@ fn diag_profile() {
 /// [0.005]): per frame, the depth profile (particle volume per 2 l0 bin) in 0.05 m steps and
 /// the bore by two definitions: the first bin from the dam below the mid level, and the last
 /// bin (scanning back from the far end) at or above it.
-#[test]
-#[ignore]
 fn diag_wet() {
     let (h0, h1, l0) = (env("H0", 0.3), env("H1", 0.03), env("L0", 0.005));
     let mut s = Scene {
@@ -361,4 +352,22 @@ fn diag_wet() {
         );
     }
     eprintln!("steps {}", tm.steps);
+}
+
+fn main() {
+    let name = std::env::args().nth(1).unwrap_or_default();
+    match name.as_str() {
+        "hydro" => diag_hydro(),
+        "dam" => diag_dam(),
+        "default" => diag_default(),
+        "front" => diag_front(),
+        "profile" => diag_profile(),
+        "wet" => diag_wet(),
+        _ => {
+            eprintln!(
+                "usage: mps_diag NAME, NAME one of: hydro, dam, default, front, profile, wet"
+            );
+            std::process::exit(2);
+        }
+    }
 }
