@@ -514,13 +514,8 @@ mod tests {
             .enumerate()
             .map(|(k, f)| (format!("m{k}"), f))
             .collect();
-        let run = |threads| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap()
-                .install(|| build_database(&named, 0.5).unwrap())
-        };
+        let run =
+            |threads| crate::testing::on_threads(threads, || build_database(&named, 0.5).unwrap());
         let (one, two) = (run(1), run(2));
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&one.dissimilarity_raw), bits(&two.dissimilarity_raw));

@@ -25,3 +25,17 @@ pub mod selection;
 pub mod stages;
 pub mod study;
 pub mod submit;
+
+/// What unit tests share.
+#[cfg(test)]
+pub(crate) mod testing {
+    /// Runs `f` on a pool of `threads` threads: kernels are checked to give the same bits on
+    /// one thread as on two.
+    pub(crate) fn on_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("a thread pool")
+            .install(f)
+    }
+}

@@ -388,13 +388,7 @@ mod tests {
 
     #[test]
     fn every_kernel_gives_the_same_bytes_across_runs_and_thread_counts() {
-        let on = |threads| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap()
-                .install(all_kernel_digests)
-        };
+        let on = |threads| crate::testing::on_threads(threads, all_kernel_digests);
         let one = on(1);
         assert_eq!(one, on(2));
         assert_eq!(one, all_kernel_digests());

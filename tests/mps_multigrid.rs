@@ -1,6 +1,8 @@
 //! The multigrid preconditioner of the pressure solve (`solver.preconditioner`) against
 //! Jacobi on real systems of the default breaking-wave scene.
 
+mod common;
+
 use wavedb::mps::{Preconditioner, Scene, Simulation, Timings, simulate, simulate_with_timings};
 
 /// Velocity scale of the default scene, `sqrt(2 g H)` with H = 0.4 m.
@@ -77,13 +79,7 @@ fn bits(sim: &Simulation) -> Vec<u32> {
 fn multigrid_frames_are_identical_for_one_and_two_threads() {
     let mut s = scene(0.006, 30.0, Preconditioner::Multigrid);
     s.frames = 3;
-    let run = |n: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()
-            .unwrap()
-            .install(|| simulate_with_timings(&s, &|_| {}).unwrap())
-    };
+    let run = |n: usize| common::on_threads(n, || simulate_with_timings(&s, &|_| {}).unwrap());
     let ((a, ta), (b, _)) = (run(1), run(2));
     assert!(iterations_per_step(&ta) < 30.0, "multigrid in use: {ta:?}");
     assert_eq!(bits(&a), bits(&b));

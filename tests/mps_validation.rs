@@ -359,13 +359,7 @@ fn thread_counts_agree(corrected: bool) {
     let mut s = dam_break_scene(0.1, 0.01, 0.1);
     s.frames = 4;
     s.solver.gradient_correction = corrected;
-    let run = |n: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()
-            .unwrap()
-            .install(|| simulate(&s, &|_| {}).unwrap())
-    };
+    let run = |n: usize| common::on_threads(n, || simulate(&s, &|_| {}).unwrap());
     let (a, b) = (run(1), run(2));
     let bits = |sim: &Simulation| -> Vec<u32> {
         sim.frames

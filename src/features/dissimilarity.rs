@@ -307,13 +307,7 @@ mod tests {
         let len = (BATCH + 1) * MIN_CHUNK + 17;
         let members: Vec<Vec<f32>> = (0..4).map(|m| field(m + 10, len)).collect();
         let refs: Vec<&[f32]> = members.iter().map(|m| m.as_slice()).collect();
-        let run = |threads| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap()
-                .install(|| dissimilarity_raw(&refs))
-        };
+        let run = |threads| crate::testing::on_threads(threads, || dissimilarity_raw(&refs));
         let (a, b) = (run(1), run(2));
         assert_eq!(
             a.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),

@@ -523,13 +523,8 @@ mod tests {
             .enumerate()
             .map(|(k, (x, y))| (k as f64, x.as_slice(), y.as_slice()))
             .collect();
-        let run = |threads| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap()
-                .install(|| density_frames(&g, &frames, L0, &p))
-        };
+        let run =
+            |threads| crate::testing::on_threads(threads, || density_frames(&g, &frames, L0, &p));
         let (a, b) = (run(1), run(2));
         let bits = |f: &Fields| f.data.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&a), bits(&b));

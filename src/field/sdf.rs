@@ -364,13 +364,7 @@ mod tests {
             data: [a.clone(), b.clone(), vec![0.0; g.len()]].concat(),
         };
         let p = SdfParams::default();
-        let run = |threads| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap()
-                .install(|| sdf_frames(&density, 0.5, &p))
-        };
+        let run = |threads| crate::testing::on_threads(threads, || sdf_frames(&density, 0.5, &p));
         let (one, two) = (run(1), run(2));
         assert_eq!(one, two);
         assert_eq!(one.grid, g);

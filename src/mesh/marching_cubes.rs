@@ -768,11 +768,7 @@ pub(crate) mod tests {
     #[test]
     fn identical_for_one_and_two_threads() {
         let run = |threads: usize| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap()
-                .install(|| sphere(40, 0.55, [0.1, 0.0, -0.05]).0)
+            crate::testing::on_threads(threads, || sphere(40, 0.55, [0.1, 0.0, -0.05]).0)
         };
         let (a, b) = (run(1), run(2));
         assert!(a.triangle_count() > 1000);

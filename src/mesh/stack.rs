@@ -539,13 +539,7 @@ mod tests {
         let fields = wave_slices(&g, 4);
         let z = [0.0, 0.1, 0.2, 0.3];
         let st = SliceStack::new(g, &z, fields.iter().map(|f| f.as_slice()).collect(), 4).unwrap();
-        let run = |threads: usize| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap()
-                .install(|| extract(&st, true))
-        };
+        let run = |threads: usize| crate::testing::on_threads(threads, || extract(&st, true));
         assert_eq!(run(1), run(2));
     }
 

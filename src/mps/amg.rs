@@ -763,18 +763,13 @@ mod tests {
         let m = a.diag.len();
         let b = rhs(m);
         let run = |threads: usize| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap()
-                .install(|| {
-                    let mut h = Hierarchy::default();
-                    assert!(h.setup(&a, &coords, dims));
-                    let mut x = vec![0.0; m];
-                    let r =
-                        solve_multigrid(&a, &b, &mut x, 1e-9, 500, &mut CgWork::default(), &mut h);
-                    (x, r.iterations)
-                })
+            crate::testing::on_threads(threads, || {
+                let mut h = Hierarchy::default();
+                assert!(h.setup(&a, &coords, dims));
+                let mut x = vec![0.0; m];
+                let r = solve_multigrid(&a, &b, &mut x, 1e-9, 500, &mut CgWork::default(), &mut h);
+                (x, r.iterations)
+            })
         };
         let (x1, i1) = run(1);
         let (x2, i2) = run(2);

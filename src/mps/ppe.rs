@@ -351,11 +351,7 @@ mod tests {
         let mut b = vec![0.0; m];
         apply(&a, &want, &mut b);
         let run = |threads: usize| {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
-            pool.install(|| {
+            crate::testing::on_threads(threads, || {
                 let mut x = vec![0.0; m];
                 let res = solve(&a, &b, &mut x, 1e-10, 5000, &mut CgWork::default());
                 (x, res)

@@ -1229,11 +1229,9 @@ mod tests {
         let m = wave(4.0, 2.0, 0.5, 60, 30);
         let c = Camera::looking_at_box([0.0; 3], [4.0, 1.5, 2.0], 200, 120);
         let run = |threads| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap()
-                .install(|| shade_mesh(&m, &c, Some(([0.0; 3], [4.0, 1.5, 2.0])), "t").to_png())
+            crate::testing::on_threads(threads, || {
+                shade_mesh(&m, &c, Some(([0.0; 3], [4.0, 1.5, 2.0])), "t").to_png()
+            })
         };
         assert_eq!(run(1), run(2));
     }

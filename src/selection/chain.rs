@@ -472,13 +472,7 @@ mod tests {
         let t: Vec<f64> = (0..l).map(|_| rnd()).collect();
         let d = normalise((0..n * n).map(|_| rnd()).collect(), n);
         let shape = shape_terms(&h, &t);
-        let run = |threads| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap()
-                .install(|| optimal(&shape, &d, n, 0.7))
-        };
+        let run = |threads| crate::testing::on_threads(threads, || optimal(&shape, &d, n, 0.7));
         let one = run(1);
         assert_eq!(one, run(2));
         let s_opt = objective(&shape, &d, n, 0.7, &one);

@@ -772,13 +772,7 @@ fn select_is_identical_for_any_thread_count() {
             12,
         )
     };
-    let run = |threads| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| select(&p, &db.inputs()).unwrap())
-    };
+    let run = |threads| crate::testing::on_threads(threads, || select(&p, &db.inputs()).unwrap());
     let a = run(1);
     let b = run(2);
     assert_eq!(

@@ -13,6 +13,15 @@ use std::process::Command;
 /// A small but complete pipeline: two members of a dam break onto still water, a few frames.
 pub const TINY: &str = include_str!("../data/tiny.toml");
 
+/// Runs `f` on a pool of `threads` threads (results are checked equal on one and two).
+pub fn on_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("a thread pool")
+        .install(f)
+}
+
 /// The numbers of a JSON array (panics on anything else).
 pub fn f64s(v: &serde_json::Value) -> Vec<f64> {
     v.as_array()
