@@ -68,9 +68,10 @@ fn stages_never_touch_the_file_system() {
     assert!(found.is_empty(), "{}", found.join("\n"));
 }
 
-/// Each module's layer, from the bottom: a module imports only modules of lower layers, so the
+/// Each module's layer, from the bottom (`testing` is the unit tests' helpers, in `lib.rs`): a module imports only modules of lower layers, so the
 /// layers read bottom-up with no arrow climbing (ARCHITECTURE.md, and `lib.rs`'s list).
 const LAYERS: &[(&str, u32)] = &[
+    ("testing", 0),
     ("codec", 0),
     ("params", 0),
     ("node", 0),
