@@ -63,12 +63,12 @@ pub fn load(c: &Common) -> Result<Graph, AppError> {
 
 /// The plan of `targets` against the cache, read only: without a cache yet, every node of
 /// their closure must run.
-fn planned(c: &Common, g: &Graph, targets: &[usize]) -> Vec<exec::PlanRow> {
-    exec::plan(g, &Store::read_only(&c.cache_dir), targets)
+fn planned(c: &Common, g: &Graph, targets: &[usize]) -> Vec<crate::engine::plan::PlanRow> {
+    crate::engine::plan::plan(g, &Store::read_only(&c.cache_dir), targets)
 }
 
 /// The nodes that plan `rows` (see [`planned`]) must compute.
-fn computed_of(g: &Graph, rows: &[exec::PlanRow]) -> Vec<usize> {
+fn computed_of(g: &Graph, rows: &[crate::engine::plan::PlanRow]) -> Vec<usize> {
     let index: std::collections::HashMap<&str, usize> = g
         .nodes
         .iter()
@@ -375,7 +375,7 @@ fn check_node(g: &Graph, store: &Store, i: usize, check: &NodeCheck) -> Result<(
     let start = Instant::now();
     let mut pause = Duration::from_millis(200);
     let rows = loop {
-        let rows = exec::plan(g, store, &[i]);
+        let rows = crate::engine::plan::plan(g, store, &[i]);
         let inputs_cached = rows
             .iter()
             .all(|r| r.id == node.meta.id || r.status == "cached");
@@ -403,7 +403,7 @@ fn check_node(g: &Graph, store: &Store, i: usize, check: &NodeCheck) -> Result<(
 }
 
 /// `wavedb plan`.
-pub fn plan(c: &Common, stages: &[String]) -> Result<Vec<exec::PlanRow>, AppError> {
+pub fn plan(c: &Common, stages: &[String]) -> Result<Vec<crate::engine::plan::PlanRow>, AppError> {
     let g = load(c)?;
     let tg = targets(&g, stages)?;
     let rows = planned(c, &g, &tg);
@@ -416,7 +416,7 @@ pub fn explain(c: &Common, id: &str) -> Result<String, AppError> {
     let g = load(c)?;
     let i = find_node(&g, id)?;
     let store = Store::read_only(&c.cache_dir);
-    let rows = exec::plan(&g, &store, &[i]);
+    let rows = crate::engine::plan::plan(&g, &store, &[i]);
     let node = &g.nodes[i];
     let mut s = String::new();
     s.push_str(&format!(
@@ -461,12 +461,12 @@ pub fn explain(c: &Common, id: &str) -> Result<String, AppError> {
         }
     }
     let hist = store.entries();
-    match exec::last_run(&hist, node) {
+    match crate::engine::plan::last_run(&hist, node) {
         Some(e) if me.key.as_deref() == Some(e.key.as_str()) => {
             s.push_str("last run this very node (cached)\n")
         }
         Some(e) => {
-            let d = exec::diff_params(&e.params, &node.params, "");
+            let d = crate::engine::plan::diff_params(&e.params, &node.params, "");
             s.push_str(&format!(
                 "last run {} (key {}): {}\n",
                 e.node,
@@ -586,7 +586,8 @@ pub fn gc(
                 sets: sets.to_vec(),
                 cache_dir: cache_dir.to_path_buf(),
             })?;
-            for r in exec::plan(&g, &store, &(0..g.nodes.len()).collect::<Vec<_>>()) {
+            for r in crate::engine::plan::plan(&g, &store, &(0..g.nodes.len()).collect::<Vec<_>>())
+            {
                 if let Some(k) = r.key {
                     keep.insert(k);
                 }

@@ -23,7 +23,7 @@ use serde_json::{Map, Value};
 use crate::app::{self, AppError, Common};
 use crate::cache::Store;
 use crate::engine::exec::{self, Memo, Options, Status};
-use crate::engine::{Graph, Node};
+use crate::engine::{Graph, Node, plan};
 use crate::mesh::{Mesh, MeshParams};
 use crate::pipeline::Pipeline;
 use crate::stages::{self, Output};
@@ -571,7 +571,7 @@ impl Session {
             })?)
             .map_err(|e| EditError::new(409, format!("the saved pipeline would not load: {e}")))?;
         let nodes = saved.stage_nodes(&self.stage);
-        let rows = exec::plan(&saved, &Store::read_only(self.store.root()), &nodes);
+        let rows = plan::plan(&saved, &Store::read_only(self.store.root()), &nodes);
         let Some(row) = rows
             .iter()
             .find(|r| r.key.as_deref() == Some(c.edit.key.as_str()))

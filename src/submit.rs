@@ -37,7 +37,7 @@ use serde::Serialize;
 use crate::app::{self, AppError, Common};
 use crate::cache::Store;
 use crate::engine::key::recipes;
-use crate::engine::{exec, sanitize};
+use crate::engine::{plan, sanitize};
 use crate::pipeline::{ConfigError, Pipeline, StageDef};
 use crate::stages::facts::{MemoryLimit, Source};
 
@@ -360,7 +360,7 @@ pub fn submit(
             HashMap::new()
         })
     };
-    let rows = exec::plan(&g, &store, &tg);
+    let rows = plan::plan(&g, &store, &tg);
     let recipe = recipes(&g);
     let index: HashMap<&str, usize> = g
         .nodes
@@ -734,14 +734,14 @@ mod tests {
         let g = app::load(&c).unwrap();
         let store = Store::open(&c.cache_dir).unwrap();
         let sims = g.stage_nodes("simulate");
-        let opts_run = exec::Options {
+        let opts_run = crate::engine::exec::Options {
             out_dir: dir.path().join("out"),
             progress: false,
             only: None,
             files: true,
             memo: None,
         };
-        let ran = exec::run(&g, &store, &sims, &opts_run);
+        let ran = crate::engine::exec::run(&g, &store, &sims, &opts_run);
         assert!(!ran.failed());
         let mut third = Fake::default();
         let r3 = submit(&c, &opts(dir.path()), &mut third).unwrap();
