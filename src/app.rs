@@ -547,7 +547,7 @@ pub fn export(c: &Common, id: &str, format: &str, out: &Path) -> Result<Vec<Path
             .map_err(|e| AppError::Failed(e.to_string()))?;
         return Ok(vec![out.to_path_buf()]);
     }
-    exec::write_artifacts(out, &arts).map_err(AppError::Failed)
+    crate::engine::outdir::write_artifacts(out, &arts).map_err(AppError::Failed)
 }
 
 /// Node `i`'s `output` in `format`, as `wavedb export` writes it (the editor answers with the

@@ -17,6 +17,7 @@
 
 pub mod exec;
 pub mod key;
+pub mod outdir;
 pub mod plan;
 pub mod stale;
 

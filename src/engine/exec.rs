@@ -2,16 +2,17 @@
 //! demand-driven execution on rayon, artifacts written into the output directory.
 
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
+use super::outdir::{Manifest, on_path, write_through_pool};
 use super::{Graph, key::node_key};
 use crate::cache::{ActionEntry, Store, now_secs, write_atomic};
-use crate::stages::{Artifact, ArtifactSink, Ctx, Output, StageError};
+use crate::stages::{ArtifactSink, Ctx, Output, StageError};
 
 /// How a node ended in a run.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
@@ -737,206 +738,6 @@ impl<'a> Runner<'a> {
             }
         }
     }
-}
-
-/// Threads that write a streaming node's files, and how many files may wait for them.
-const WRITERS: usize = 8;
-const WRITE_QUEUE: usize = 4;
-
-/// Runs `f` with a sink whose files are written by a few writer threads, so the kind keeps
-/// computing while files reach the disk (a mesh sequence is mostly fsync time otherwise); the
-/// bounded queue keeps memory to a few files. Each file is a fsynced temporary renamed into
-/// place; each directory written into is fsynced once at the end, before the caller records
-/// the files in the manifest. Returns `f`'s result (or the first write error), the relative
-/// paths sent, and the notices.
-fn write_through_pool<T>(
-    dir: &Path,
-    node: &str,
-    f: impl FnOnce(&dyn ArtifactSink) -> Result<T, String>,
-) -> (Result<T, String>, Vec<String>, Vec<String>, Vec<Missing>) {
-    let failed: Mutex<Option<String>> = Mutex::new(None);
-    let dirs: Mutex<std::collections::BTreeSet<PathBuf>> = Mutex::default();
-    let (tx, rx) = std::sync::mpsc::sync_channel::<(PathBuf, Vec<u8>)>(WRITE_QUEUE);
-    let rx = Mutex::new(rx);
-    let (result, written, notices, missing) = std::thread::scope(|sc| {
-        for _ in 0..WRITERS {
-            sc.spawn(|| {
-                loop {
-                    let job = rx.lock().expect("queue").recv();
-                    let Ok((path, bytes)) = job else { break };
-                    if let Err(e) = write_durable(&path, &bytes) {
-                        failed.lock().expect("flag").get_or_insert(e);
-                    }
-                }
-            });
-        }
-        let sink = FileSink {
-            dir,
-            node,
-            queue: tx,
-            failed: &failed,
-            dirs: &dirs,
-            written: Mutex::new(Vec::new()),
-            notices: Mutex::new(Vec::new()),
-            missing: Mutex::new(Vec::new()),
-        };
-        let result = f(&sink);
-        let FileSink {
-            queue,
-            written,
-            notices,
-            missing,
-            ..
-        } = sink;
-        // Closing the queue lets the writers finish what is queued and stop; the scope joins
-        // them.
-        drop(queue);
-        (
-            result,
-            written.into_inner().expect("sink"),
-            notices.into_inner().expect("sink"),
-            missing.into_inner().expect("sink"),
-        )
-    });
-    let mut result = match failed.into_inner().expect("flag") {
-        Some(e) => result.and(Err(e)),
-        None => result,
-    };
-    for d in dirs.into_inner().expect("dirs") {
-        if let Err(e) = std::fs::File::open(&d).and_then(|f| f.sync_all()) {
-            result = result.and(Err(format!("cannot sync {}: {e}", d.display())));
-        }
-    }
-    (result, written, notices, missing)
-}
-
-/// Writes `bytes` to `path` atomically; the caller fsyncs the directory once for many files.
-fn write_durable(path: &Path, bytes: &[u8]) -> Result<(), String> {
-    crate::durable::write(path, bytes, crate::durable::DirSync::Later)
-        .map_err(|e| format!("cannot write {}: {e}", path.display()))
-}
-
-/// Hands each artifact to the writer threads; collects the paths and notices.
-struct FileSink<'r> {
-    dir: &'r Path,
-    node: &'r str,
-    queue: std::sync::mpsc::SyncSender<(PathBuf, Vec<u8>)>,
-    failed: &'r Mutex<Option<String>>,
-    dirs: &'r Mutex<std::collections::BTreeSet<PathBuf>>,
-    written: Mutex<Vec<String>>,
-    notices: Mutex<Vec<String>>,
-    missing: Mutex<Vec<Missing>>,
-}
-
-impl ArtifactSink for FileSink<'_> {
-    fn write(&self, a: Artifact) -> Result<(), StageError> {
-        if let Some(e) = self.failed.lock().expect("flag").clone() {
-            return Err(StageError(e));
-        }
-        let rel = a.path.to_string_lossy().into_owned();
-        crate::pipeline::safe_relative_path(&rel)
-            .map_err(|e| StageError(format!("refusing to write output {rel}: {e}")))?;
-        let path = self.dir.join(&a.path);
-        let parent = path.parent().unwrap_or(self.dir).to_path_buf();
-        {
-            let mut dirs = self.dirs.lock().expect("dirs");
-            if !dirs.contains(&parent) {
-                std::fs::create_dir_all(&parent)
-                    .map_err(|e| StageError(format!("cannot create {}: {e}", parent.display())))?;
-                dirs.insert(parent);
-            }
-        }
-        self.queue
-            .send((path, a.bytes))
-            .map_err(|_| StageError("internal: the file writers stopped".into()))?;
-        self.written.lock().expect("sink").push(rel);
-        Ok(())
-    }
-    fn notice(&self, text: String) {
-        tracing::warn!(node = %self.node, "{text}");
-        self.notices.lock().expect("sink").push(text);
-    }
-    fn program_missing(&self, program: &str, text: String) {
-        self.missing.lock().expect("sink").push(Missing {
-            program: program.to_string(),
-            notice: text.clone(),
-        });
-        self.notice(text);
-    }
-}
-
-/// What the output directory holds for one node: the key its files were written for, the
-/// files, and the optional programs that were missing then, with their notices.
-#[derive(serde::Serialize, serde::Deserialize, Default)]
-pub(super) struct Manifest {
-    /// The node's id (absent from manifests written before it was recorded).
-    #[serde(default, skip_serializing_if = "String::is_empty")]
-    pub(super) node: String,
-    /// The name of the pipeline that wrote it (absent from manifests written before it was
-    /// recorded).
-    #[serde(default, skip_serializing_if = "String::is_empty")]
-    pub(super) pipeline: String,
-    pub(super) key: String,
-    /// [`crate::stages::Kind::files_version`] of the code that wrote the files.
-    #[serde(default, skip_serializing_if = "is_zero")]
-    pub(super) files_version: u32,
-    /// The files, relative to the output directory.
-    pub(super) files: Vec<String>,
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    missing: Vec<Missing>,
-}
-
-impl Manifest {
-    /// Where the manifest of node `id` lives in the output directory `out_dir`.
-    pub(super) fn path(out_dir: &Path, id: &str) -> PathBuf {
-        out_dir
-            .join(MANIFESTS)
-            .join(format!("{}.json", super::sanitize(id)))
-    }
-
-    /// The manifest at `path`, if it is one.
-    pub(super) fn read(path: &Path) -> Option<Manifest> {
-        std::fs::read_to_string(path)
-            .ok()
-            .and_then(|t| serde_json::from_str::<Manifest>(&t).ok())
-    }
-}
-
-/// The directory of the output directory that holds the nodes' manifests.
-pub(super) const MANIFESTS: &str = ".wavedb";
-
-/// The lock file in [`MANIFESTS`]: `run` holds it shared while it writes, `clean` exclusively.
-pub(super) const LOCK: &str = "lock";
-
-fn is_zero(v: &u32) -> bool {
-    *v == 0
-}
-
-/// An optional program a node's files were written without, and the notice it gave.
-#[derive(serde::Serialize, serde::Deserialize, Clone, Debug, PartialEq)]
-struct Missing {
-    program: String,
-    notice: String,
-}
-
-/// True when `program` is an existing file in one of the `PATH`'s directories.
-fn on_path(program: &str) -> bool {
-    std::env::var_os("PATH")
-        .is_some_and(|p| std::env::split_paths(&p).any(|d| d.join(program).is_file()))
-}
-
-/// Writes artifacts under `dir`, each atomically. Paths must be relative and free of `..`.
-pub fn write_artifacts(dir: &Path, arts: &[Artifact]) -> Result<Vec<PathBuf>, String> {
-    let mut out = Vec::new();
-    for a in arts {
-        let s = a.path.to_string_lossy();
-        crate::pipeline::safe_relative_path(&s)
-            .map_err(|e| format!("refusing to write output {s}: {e}"))?;
-        let p = dir.join(&a.path);
-        write_atomic(&p, &a.bytes).map_err(|e| e.to_string())?;
-        out.push(p);
-    }
-    Ok(out)
 }
 
 fn panic_text(p: &Box<dyn std::any::Any + Send>) -> String {

@@ -13,7 +13,7 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 
 use super::Graph;
-use super::exec::{LOCK, MANIFESTS, Manifest};
+use super::outdir::{LOCK, MANIFESTS, Manifest};
 
 /// One stale node's files.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
