@@ -23,7 +23,7 @@ pub mod stale;
 
 use std::collections::{BTreeMap, HashMap};
 
-use crate::pipeline::{Axis, ConfigError, Pipeline, Role, path_string, set_at};
+use crate::pipeline::{Axis, ConfigError, Pipeline, Role, StageDef, path_string, set_at};
 use crate::stages::facts::{MemoryLimit, MemoryNeed, fits_memory};
 use crate::stages::{self, Conflict, Facts, Kind, PlanCtx, PortMode};
 
@@ -68,69 +68,7 @@ impl Graph {
         let mut by_stage: BTreeMap<String, Vec<usize>> = BTreeMap::new();
         for stage in &pipeline.stages {
             let key = format!("stages.{}", stage.name);
-            let Some(kind) = stages::kind(&stage.kind) else {
-                return Err(pipeline.error(
-                    &format!("{key}.kind"),
-                    format!(
-                        "unknown kind `{}`; kinds are: {}",
-                        stage.kind,
-                        stages::kind_names().join(", ")
-                    ),
-                ));
-            };
-            let ports = kind.ports();
-            let takes = || {
-                let want: Vec<String> = ports
-                    .iter()
-                    .map(|p| format!("a `{}` stage", p.kinds.join("` or `")))
-                    .collect();
-                format!(
-                    "kind `{}` takes {} input(s): [{}]",
-                    stage.kind,
-                    ports.len(),
-                    if want.is_empty() {
-                        "none".to_string()
-                    } else {
-                        want.join(", ")
-                    }
-                )
-            };
-            // `input = [...]` and the like: a misspelling of `inputs`, which would otherwise
-            // read as a missing list.
-            if stage.inputs.is_empty()
-                && !ports.is_empty()
-                && let Some(k) = stage
-                    .params
-                    .keys()
-                    .find(|k| k.to_ascii_lowercase().starts_with("input"))
-            {
-                return Err(pipeline.error(
-                    &format!("{key}.{k}"),
-                    format!(
-                        "unknown key `{k}`: upstream stages go in `inputs = [...]`; {}",
-                        takes()
-                    ),
-                ));
-            }
-            if stage.inputs.len() != ports.len() {
-                return Err(pipeline.error(&format!("{key}.inputs"), takes()));
-            }
-            for (i, (port, input)) in ports.iter().zip(&stage.inputs).enumerate() {
-                let up = pipeline
-                    .stage(input)
-                    .expect("inputs were checked by the parser");
-                if !port.kinds.contains(&up.kind.as_str()) {
-                    return Err(pipeline.error(
-                        &format!("{key}.inputs[{i}]"),
-                        format!(
-                            "input `{}` ({}) must be a stage of kind `{}`",
-                            port.name,
-                            up.kind,
-                            port.kinds.join("` or `")
-                        ),
-                    ));
-                }
-            }
+            let kind = stage_kind(&pipeline, stage, &key)?;
             let input_kinds: Vec<&str> = stage
                 .inputs
                 .iter()
@@ -142,143 +80,18 @@ impl Graph {
                         .as_str()
                 })
                 .collect();
-            // Combine upstream nodes port by port.
-            let mut combos: Vec<(Coords, Vec<Vec<usize>>)> = vec![(BTreeMap::new(), vec![])];
-            for (port, input) in ports.iter().zip(&stage.inputs) {
-                let ups = &by_stage[input];
-                let mut next = Vec::new();
-                // Joins look candidates up by the axes they share instead of trying every
-                // pair, which made wide sweeps quadratic.
-                let mut up_index = JoinIndex::new(ups.iter().map(|&u| nodes[u].coords.clone()));
-                let mut gathered = (port.mode == PortMode::Gather).then(|| {
-                    let groups = gather_groups(&nodes, &axes, ups);
-                    let index = JoinIndex::new(groups.iter().map(|g| g.0.clone()));
-                    (groups, index)
-                });
-                for (coords, ins) in &combos {
-                    match port.mode {
-                        PortMode::Map => {
-                            for k in up_index.matching(coords) {
-                                let u = ups[k];
-                                let mut c = coords.clone();
-                                c.extend(nodes[u].coords.iter().map(|(a, v)| (*a, *v)));
-                                let mut i = ins.clone();
-                                i.push(vec![u]);
-                                next.push((c, i));
-                            }
-                        }
-                        PortMode::Gather => {
-                            let (groups, group_index) =
-                                gathered.as_mut().expect("made for a gathering port");
-                            for k in group_index.matching(coords) {
-                                let (proj, members) = &groups[k];
-                                let mut c = coords.clone();
-                                c.extend(proj.iter().map(|(a, v)| (*a, *v)));
-                                let mut i = ins.clone();
-                                i.push(members.clone());
-                                next.push((c, i));
-                            }
-                        }
-                        PortMode::All => {
-                            let mut i = ins.clone();
-                            i.push(ups.clone());
-                            next.push((coords.clone(), i));
-                        }
-                    }
-                }
-                combos = next;
-            }
+            let combos = combine_inputs(kind, stage, &by_stage, &nodes, &axes);
             // The stage's own sweeps.
             let first_axis = axes.len();
             axes.extend(stage.axes.iter().cloned());
             let own: Vec<usize> = (first_axis..axes.len()).collect();
             check_node_count(&pipeline, &key, &axes, &own, nodes.len(), combos.len())?;
-            let variants = product(
-                &own.iter()
-                    .map(|&a| axes[a].values.len())
-                    .collect::<Vec<_>>(),
+            let (variants, checked) =
+                check_variants(&pipeline, &key, kind, stage, &axes, &own, &input_kinds)?;
+            let ids = make_nodes(
+                &mut nodes, kind, stage, &axes, &own, &combos, &variants, &checked,
             );
-            let mut checked: Vec<serde_json::Value> = Vec::with_capacity(variants.len());
-            for v in &variants {
-                let mut params = stage.params.clone();
-                for (&a, &vi) in own.iter().zip(v) {
-                    for (path, x) in axes[a].paths.iter().zip(&axes[a].values[vi]) {
-                        set_at(&mut params, path, x.clone());
-                    }
-                }
-                let params = toml::Value::Table(params);
-                reject_non_finite(&pipeline, &key, &params, &mut Vec::new())?;
-                let canon = kind
-                    .check(&params)
-                    .and_then(|c| kind.check_inputs(&c, &input_kinds).map(|()| c))
-                    .map_err(|inv| {
-                        let path = if inv.path.is_empty() {
-                            key.clone()
-                        } else {
-                            format!("{key}.{}", inv.path)
-                        };
-                        let mut msg = inv.message;
-                        if !own.is_empty() {
-                            let label: Vec<String> = own
-                                .iter()
-                                .zip(v)
-                                .map(|(&a, &vi)| {
-                                    format!(
-                                        "{}={}",
-                                        axes[a].label,
-                                        values_text(&axes[a].values[vi])
-                                    )
-                                })
-                                .collect();
-                            msg = format!("{msg} (in the sweep variant {})", label.join(","));
-                        }
-                        pipeline.error(&path, msg)
-                    })?;
-                checked.push(canon);
-            }
-            let mut ids = Vec::new();
-            for (coords, ins) in &combos {
-                for (v, canon) in variants.iter().zip(&checked) {
-                    let mut c = coords.clone();
-                    c.extend(own.iter().zip(v).map(|(a, vi)| (*a, *vi)));
-                    let meta = meta_for(&stage.name, &axes, &c);
-                    ids.push(nodes.len());
-                    nodes.push(Node {
-                        meta,
-                        kind,
-                        params: canon.clone(),
-                        inputs: ins.clone(),
-                        ephemeral: stage.ephemeral || kind.ephemeral(),
-                        facts: Facts::default(),
-                        memory: None,
-                        coords: c,
-                    });
-                }
-            }
-            // Cross-stage checks: each node's facts from its inputs' (already derived, since
-            // inputs come first), so every member and variant of every sweep is checked.
-            for &i in &ids {
-                let n = &nodes[i];
-                let inputs: Vec<Vec<&Facts>> = n
-                    .inputs
-                    .iter()
-                    .map(|ups| ups.iter().map(|&u| &nodes[u].facts).collect())
-                    .collect();
-                let ctx = PlanCtx {
-                    node: &n.meta,
-                    inputs: n
-                        .inputs
-                        .iter()
-                        .map(|ups| ups.iter().map(|&u| &nodes[u].meta).collect())
-                        .collect(),
-                };
-                let mut facts = n
-                    .kind
-                    .facts(&ctx, &n.params, &inputs)
-                    .map_err(|c| conflict_error(&pipeline, &key, &n.meta.id, c))?;
-                nodes[i].memory = facts.memory.take();
-                nodes[i].facts = facts;
-            }
+            derive_facts(&pipeline, &key, &mut nodes, &ids)?;
             by_stage.insert(stage.name.clone(), ids);
         }
         Ok(Graph {
@@ -383,6 +196,259 @@ fn conflict_error(p: &Pipeline, key: &str, id: &str, c: Conflict) -> ConfigError
 
 /// Axis index → value index: where a node sits in the sweeps.
 type Coords = BTreeMap<usize, usize>;
+
+/// Phase 1 of [`Graph::build`]: the stage's kind, and its inputs against the kind's ports.
+fn stage_kind(
+    pipeline: &Pipeline,
+    stage: &StageDef,
+    key: &str,
+) -> Result<&'static dyn Kind, ConfigError> {
+    let Some(kind) = stages::kind(&stage.kind) else {
+        return Err(pipeline.error(
+            &format!("{key}.kind"),
+            format!(
+                "unknown kind `{}`; kinds are: {}",
+                stage.kind,
+                stages::kind_names().join(", ")
+            ),
+        ));
+    };
+    let ports = kind.ports();
+    let takes = || {
+        let want: Vec<String> = ports
+            .iter()
+            .map(|p| format!("a `{}` stage", p.kinds.join("` or `")))
+            .collect();
+        format!(
+            "kind `{}` takes {} input(s): [{}]",
+            stage.kind,
+            ports.len(),
+            if want.is_empty() {
+                "none".to_string()
+            } else {
+                want.join(", ")
+            }
+        )
+    };
+    // `input = [...]` and the like: a misspelling of `inputs`, which would otherwise
+    // read as a missing list.
+    if stage.inputs.is_empty()
+        && !ports.is_empty()
+        && let Some(k) = stage
+            .params
+            .keys()
+            .find(|k| k.to_ascii_lowercase().starts_with("input"))
+    {
+        return Err(pipeline.error(
+            &format!("{key}.{k}"),
+            format!(
+                "unknown key `{k}`: upstream stages go in `inputs = [...]`; {}",
+                takes()
+            ),
+        ));
+    }
+    if stage.inputs.len() != ports.len() {
+        return Err(pipeline.error(&format!("{key}.inputs"), takes()));
+    }
+    for (i, (port, input)) in ports.iter().zip(&stage.inputs).enumerate() {
+        let up = pipeline
+            .stage(input)
+            .expect("inputs were checked by the parser");
+        if !port.kinds.contains(&up.kind.as_str()) {
+            return Err(pipeline.error(
+                &format!("{key}.inputs[{i}]"),
+                format!(
+                    "input `{}` ({}) must be a stage of kind `{}`",
+                    port.name,
+                    up.kind,
+                    port.kinds.join("` or `")
+                ),
+            ));
+        }
+    }
+    Ok(kind)
+}
+
+/// Phase 2 of [`Graph::build`]: the combinations of upstream nodes, port by port, each with
+/// the coordinates it fixes.
+fn combine_inputs(
+    kind: &dyn Kind,
+    stage: &StageDef,
+    by_stage: &BTreeMap<String, Vec<usize>>,
+    nodes: &[Node],
+    axes: &[Axis],
+) -> Vec<(Coords, Vec<Vec<usize>>)> {
+    let ports = kind.ports();
+    let mut combos: Vec<(Coords, Vec<Vec<usize>>)> = vec![(BTreeMap::new(), vec![])];
+    for (port, input) in ports.iter().zip(&stage.inputs) {
+        let ups = &by_stage[input];
+        let mut next = Vec::new();
+        // Joins look candidates up by the axes they share instead of trying every
+        // pair, which made wide sweeps quadratic.
+        let mut up_index = JoinIndex::new(ups.iter().map(|&u| nodes[u].coords.clone()));
+        let mut gathered = (port.mode == PortMode::Gather).then(|| {
+            let groups = gather_groups(nodes, axes, ups);
+            let index = JoinIndex::new(groups.iter().map(|g| g.0.clone()));
+            (groups, index)
+        });
+        for (coords, ins) in &combos {
+            match port.mode {
+                PortMode::Map => {
+                    for k in up_index.matching(coords) {
+                        let u = ups[k];
+                        let mut c = coords.clone();
+                        c.extend(nodes[u].coords.iter().map(|(a, v)| (*a, *v)));
+                        let mut i = ins.clone();
+                        i.push(vec![u]);
+                        next.push((c, i));
+                    }
+                }
+                PortMode::Gather => {
+                    let (groups, group_index) =
+                        gathered.as_mut().expect("made for a gathering port");
+                    for k in group_index.matching(coords) {
+                        let (proj, members) = &groups[k];
+                        let mut c = coords.clone();
+                        c.extend(proj.iter().map(|(a, v)| (*a, *v)));
+                        let mut i = ins.clone();
+                        i.push(members.clone());
+                        next.push((c, i));
+                    }
+                }
+                PortMode::All => {
+                    let mut i = ins.clone();
+                    i.push(ups.clone());
+                    next.push((coords.clone(), i));
+                }
+            }
+        }
+        combos = next;
+    }
+    combos
+}
+
+/// Phase 3 of [`Graph::build`]: every combination of the stage's own sweep values, with its
+/// parameters checked into canonical form.
+fn check_variants(
+    pipeline: &Pipeline,
+    key: &str,
+    kind: &dyn Kind,
+    stage: &StageDef,
+    axes: &[Axis],
+    own: &[usize],
+    input_kinds: &[&str],
+) -> Result<(Vec<Vec<usize>>, Vec<serde_json::Value>), ConfigError> {
+    let variants = product(
+        &own.iter()
+            .map(|&a| axes[a].values.len())
+            .collect::<Vec<_>>(),
+    );
+    let mut checked: Vec<serde_json::Value> = Vec::with_capacity(variants.len());
+    for v in &variants {
+        let mut params = stage.params.clone();
+        for (&a, &vi) in own.iter().zip(v) {
+            for (path, x) in axes[a].paths.iter().zip(&axes[a].values[vi]) {
+                set_at(&mut params, path, x.clone());
+            }
+        }
+        let params = toml::Value::Table(params);
+        reject_non_finite(pipeline, key, &params, &mut Vec::new())?;
+        let canon = kind
+            .check(&params)
+            .and_then(|c| kind.check_inputs(&c, input_kinds).map(|()| c))
+            .map_err(|inv| {
+                let path = if inv.path.is_empty() {
+                    key.to_string()
+                } else {
+                    format!("{key}.{}", inv.path)
+                };
+                let mut msg = inv.message;
+                if !own.is_empty() {
+                    let label: Vec<String> = own
+                        .iter()
+                        .zip(v)
+                        .map(|(&a, &vi)| {
+                            format!("{}={}", axes[a].label, values_text(&axes[a].values[vi]))
+                        })
+                        .collect();
+                    msg = format!("{msg} (in the sweep variant {})", label.join(","));
+                }
+                pipeline.error(&path, msg)
+            })?;
+        checked.push(canon);
+    }
+    Ok((variants, checked))
+}
+
+/// Phase 4 of [`Graph::build`]: one node per input combination and variant; returns their
+/// indices.
+#[allow(clippy::too_many_arguments)]
+fn make_nodes(
+    nodes: &mut Vec<Node>,
+    kind: &'static dyn Kind,
+    stage: &StageDef,
+    axes: &[Axis],
+    own: &[usize],
+    combos: &[(Coords, Vec<Vec<usize>>)],
+    variants: &[Vec<usize>],
+    checked: &[serde_json::Value],
+) -> Vec<usize> {
+    let mut ids = Vec::new();
+    for (coords, ins) in combos {
+        for (v, canon) in variants.iter().zip(checked) {
+            let mut c = coords.clone();
+            c.extend(own.iter().zip(v).map(|(a, vi)| (*a, *vi)));
+            let meta = meta_for(&stage.name, axes, &c);
+            ids.push(nodes.len());
+            nodes.push(Node {
+                meta,
+                kind,
+                params: canon.clone(),
+                inputs: ins.clone(),
+                ephemeral: stage.ephemeral || kind.ephemeral(),
+                facts: Facts::default(),
+                memory: None,
+                coords: c,
+            });
+        }
+    }
+    ids
+}
+
+/// Phase 5 of [`Graph::build`]: each new node's facts from its inputs' (already derived,
+/// since inputs come first), so every member and variant of every sweep is checked.
+fn derive_facts(
+    pipeline: &Pipeline,
+    key: &str,
+    nodes: &mut [Node],
+    ids: &[usize],
+) -> Result<(), ConfigError> {
+    // Cross-stage checks: each node's facts from its inputs' (already derived, since
+    // inputs come first), so every member and variant of every sweep is checked.
+    for &i in ids {
+        let n = &nodes[i];
+        let inputs: Vec<Vec<&Facts>> = n
+            .inputs
+            .iter()
+            .map(|ups| ups.iter().map(|&u| &nodes[u].facts).collect())
+            .collect();
+        let ctx = PlanCtx {
+            node: &n.meta,
+            inputs: n
+                .inputs
+                .iter()
+                .map(|ups| ups.iter().map(|&u| &nodes[u].meta).collect())
+                .collect(),
+        };
+        let mut facts = n
+            .kind
+            .facts(&ctx, &n.params, &inputs)
+            .map_err(|c| conflict_error(pipeline, key, &n.meta.id, c))?;
+        nodes[i].memory = facts.memory.take();
+        nodes[i].facts = facts;
+    }
+    Ok(())
+}
 
 /// The members of a gathering port's upstream nodes grouped by their variant coordinates, in
 /// order of first appearance.
