@@ -1,11 +1,13 @@
 //! wavedb: editing water animation with a database of 2D simulations, after Chiba, Dobashi &
 //! Yamamoto, "Editing Water Animation by Using Database".
 //!
-//! The library does the work; the `wavedb` binary is a thin CLI over [`app`]. Layers, from the
-//! bottom: pure kernels ([`mps`], [`field`], [`features`], [`selection`], [`mesh`], [`render`]),
-//! stage kinds that adapt them ([`stages`]), the pipeline format ([`pipeline`]), atomic file writes
-//! ([`durable`]), the store ([`cache`]) and the engine that schedules nodes ([`engine`]). See
-//! ARCHITECTURE.md.
+//! The library does the work; the `wavedb` binary is a thin CLI over [`app`], [`edit`] and
+//! [`submit`]. Layers, from the bottom, each importing only those below it (ARCHITECTURE.md;
+//! `tests/tidy.rs` checks it): helpers ([`codec`], [`params`], [`node`], [`durable`]); pure
+//! kernels ([`mps`], [`field`], [`selection`], [`features`], [`mesh`], [`render`], [`study`]);
+//! stage kinds that adapt them ([`stages`]); the pipeline format ([`pipeline`]) and the store
+//! ([`cache`]); the engine that expands and schedules nodes ([`engine`]); the commands
+//! ([`app`]); the editor ([`edit`]) and the cluster submitter ([`submit`]).
 
 pub mod app;
 pub mod cache;
