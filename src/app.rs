@@ -558,14 +558,7 @@ pub fn export_artifacts(
     output: &crate::stages::Output,
     format: &str,
 ) -> Result<Vec<crate::stages::Artifact>, crate::stages::StageError> {
-    let node = &g.nodes[i];
-    let ctx = crate::stages::Ctx {
-        node: &node.meta,
-        inputs: g.input_metas(i),
-        progress: &|_, _| {},
-        upstream_seconds: &|_| None,
-    };
-    node.kind.export(&ctx, &node.params, output, format)
+    g.nodes[i].kind.export(output, format)
 }
 
 /// `wavedb cache gc`: keeps what `pipelines` reach (when given), then trims to `max_bytes`.

@@ -266,23 +266,30 @@ pub trait Kind: Sync {
         }
         Ok(())
     }
-    /// Formats `wavedb export` can write for this kind.
-    fn export_formats(&self) -> &'static [&'static str] {
+    /// The open formats `wavedb export` writes this kind's output in, each with its writer.
+    fn exporters(&self) -> &'static [Exporter] {
         &[]
     }
-    /// Writes the output in an open format; paths relative to the `--out` directory.
-    fn export(
-        &self,
-        _ctx: &Ctx,
-        _params: &serde_json::Value,
-        _output: &Output,
-        format: &str,
-    ) -> Result<Vec<Artifact>, StageError> {
-        Err(StageError(format!(
-            "kind `{}` has no export format `{format}`",
-            self.name()
-        )))
+    /// The names of [`Kind::exporters`].
+    fn export_formats(&self) -> Vec<&'static str> {
+        self.exporters().iter().map(|e| e.format).collect()
     }
+    /// Writes the output in `format`, one of [`Kind::exporters`]; paths relative to the
+    /// `--out` directory.
+    fn export(&self, output: &Output, format: &str) -> Result<Vec<Artifact>, StageError> {
+        match self.exporters().iter().find(|e| e.format == format) {
+            Some(e) => (e.write)(output),
+            None => Err(unknown_format(self.name(), &self.export_formats(), format)),
+        }
+    }
+}
+
+/// One format `wavedb export` writes: its name and its writer.
+pub struct Exporter {
+    /// The `--format` value.
+    pub format: &'static str,
+    /// The files, from the node's output.
+    pub write: fn(&Output) -> Result<Vec<Artifact>, StageError>,
 }
 
 static KINDS: &[&dyn Kind] = &[
@@ -337,15 +344,10 @@ pub struct NoParams {}
 
 /// The error for an export format outside a kind's [`Kind::export_formats`] (the CLI checks the
 /// list before calling [`Kind::export`]; this answers library callers the same way).
-fn unknown_format(kind: &dyn Kind, format: &str) -> StageError {
-    let formats: Vec<String> = kind
-        .export_formats()
-        .iter()
-        .map(|f| format!("`{f}`"))
-        .collect();
+fn unknown_format(kind: &str, formats: &[&str], format: &str) -> StageError {
+    let formats: Vec<String> = formats.iter().map(|f| format!("`{f}`")).collect();
     StageError(format!(
-        "kind `{}` exports {}, not `{format}`",
-        kind.name(),
+        "kind `{kind}` exports {}, not `{format}`",
         formats.join(" or ")
     ))
 }
@@ -405,7 +407,10 @@ mod export_tests {
 
     #[test]
     fn an_unknown_format_lists_the_kinds_formats() {
-        let msg = |k: &str| unknown_format(kind(k).unwrap(), "x").to_string();
+        let msg = |k: &str| {
+            let kind = kind(k).unwrap();
+            unknown_format(kind.name(), &kind.export_formats(), "x").to_string()
+        };
         assert_eq!(
             msg("features"),
             "kind `features` exports `json` or `csv`, not `x`"

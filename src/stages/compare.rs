@@ -8,7 +8,9 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use super::facts::{Conflict, PlanCtx, SceneFacts, Source, agreed};
-use super::{Artifact, Ctx, Facts, Kind, Output, Port, PortMode, StageError, params_of, typed};
+use super::{
+    Artifact, Ctx, Exporter, Facts, Kind, Output, Port, PortMode, StageError, params_of, typed,
+};
 use crate::node::NodeMeta;
 use crate::params::{Invalid, check_range};
 use crate::render::{Chart, Series, Style, line_chart};
@@ -506,25 +508,21 @@ impl Kind for Compare {
         }
         Ok(out)
     }
-    fn export_formats(&self) -> &'static [&'static str] {
-        &["csv"]
+    fn exporters(&self) -> &'static [Exporter] {
+        &[Exporter {
+            format: "csv",
+            write: comparison_csv,
+        }]
     }
-    fn export(
-        &self,
-        _ctx: &Ctx,
-        _params: &serde_json::Value,
-        output: &Output,
-        format: &str,
-    ) -> Result<Vec<Artifact>, StageError> {
-        let c = output.comparison()?;
-        match format {
-            "csv" => Ok(vec![
-                Artifact::new("compare.csv", table_csv(c, &vec![None; c.rows.len()])),
-                Artifact::new("orders.csv", orders_csv(c)),
-            ]),
-            _ => Err(super::unknown_format(self, format)),
-        }
-    }
+}
+
+/// `wavedb export … --format csv` of a comparison: the table and the observed orders.
+fn comparison_csv(output: &Output) -> Result<Vec<Artifact>, StageError> {
+    let c = output.comparison()?;
+    Ok(vec![
+        Artifact::new("compare.csv", table_csv(c, &vec![None; c.rows.len()])),
+        Artifact::new("orders.csv", orders_csv(c)),
+    ])
 }
 
 fn err(e: CompareError) -> StageError {

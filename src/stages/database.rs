@@ -7,7 +7,8 @@ use serde::{Deserialize, Serialize};
 
 use super::facts::{Conflict, GridFacts, MemoryNeed, PlanCtx, agreed};
 use super::{
-    Artifact, Ctx, Facts, Kind, NoParams, Output, Port, PortMode, StageError, params_of, typed,
+    Artifact, Ctx, Exporter, Facts, Kind, NoParams, Output, Port, PortMode, StageError, params_of,
+    typed,
 };
 use crate::features;
 use crate::field::{self, Fields, grid::GridParams, sdf::SdfParams};
@@ -144,21 +145,11 @@ impl Kind for Grid {
         let fields = field::grid::density_frames(&grid, &frames, sim.l0, &p);
         Ok(Output::Density(Box::new(Density { iso: p.iso, fields })))
     }
-    fn export_formats(&self) -> &'static [&'static str] {
-        &["vtk"]
-    }
-    fn export(
-        &self,
-        _ctx: &Ctx,
-        _p: &serde_json::Value,
-        output: &Output,
-        format: &str,
-    ) -> Result<Vec<Artifact>, StageError> {
-        let d = output.density()?;
-        if format != "vtk" {
-            return Err(super::unknown_format(self, format));
-        }
-        Ok(fields_vtk(&d.fields, "density"))
+    fn exporters(&self) -> &'static [Exporter] {
+        &[Exporter {
+            format: "vtk",
+            write: density_vtk,
+        }]
     }
 }
 
@@ -350,28 +341,17 @@ impl Kind for Features {
             Artifact::new(dir.join("max_heights.csv"), features::heights_csv(db)),
         ])
     }
-    fn export_formats(&self) -> &'static [&'static str] {
-        &["json", "csv"]
-    }
-    fn export(
-        &self,
-        _ctx: &Ctx,
-        _p: &serde_json::Value,
-        output: &Output,
-        format: &str,
-    ) -> Result<Vec<Artifact>, StageError> {
-        let db = output.database()?;
-        match format {
-            "json" => Ok(vec![Artifact::new(
-                "features.json",
-                serde_json::to_vec_pretty(&features::to_json(db)).expect("json"),
-            )]),
-            "csv" => Ok(vec![Artifact::new(
-                "max_heights.csv",
-                features::heights_csv(db),
-            )]),
-            _ => Err(super::unknown_format(self, format)),
-        }
+    fn exporters(&self) -> &'static [Exporter] {
+        &[
+            Exporter {
+                format: "json",
+                write: features_json,
+            },
+            Exporter {
+                format: "csv",
+                write: features_csv,
+            },
+        ]
     }
 }
 
@@ -444,20 +424,37 @@ impl Kind for Sdf {
             png,
         )])
     }
-    fn export_formats(&self) -> &'static [&'static str] {
-        &["vtk"]
+    fn exporters(&self) -> &'static [Exporter] {
+        &[Exporter {
+            format: "vtk",
+            write: sdf_vtk,
+        }]
     }
-    fn export(
-        &self,
-        _ctx: &Ctx,
-        _p: &serde_json::Value,
-        output: &Output,
-        format: &str,
-    ) -> Result<Vec<Artifact>, StageError> {
-        let f = output.sdf()?;
-        if format != "vtk" {
-            return Err(super::unknown_format(self, format));
-        }
-        Ok(fields_vtk(f, "sdf"))
-    }
+}
+
+/// `wavedb export … --format vtk` of a `grid` node: a `.vti` per frame and the `.pvd`.
+fn density_vtk(output: &Output) -> Result<Vec<Artifact>, StageError> {
+    Ok(fields_vtk(&output.density()?.fields, "density"))
+}
+
+/// `wavedb export … --format json` of the database's features.
+fn features_json(output: &Output) -> Result<Vec<Artifact>, StageError> {
+    let db = output.database()?;
+    Ok(vec![Artifact::new(
+        "features.json",
+        serde_json::to_vec_pretty(&features::to_json(db)).expect("json"),
+    )])
+}
+
+/// `wavedb export … --format csv` of the database's maximum heights.
+fn features_csv(output: &Output) -> Result<Vec<Artifact>, StageError> {
+    Ok(vec![Artifact::new(
+        "max_heights.csv",
+        features::heights_csv(output.database()?),
+    )])
+}
+
+/// `wavedb export … --format vtk` of an `sdf` node.
+fn sdf_vtk(output: &Output) -> Result<Vec<Artifact>, StageError> {
+    Ok(fields_vtk(output.sdf()?, "sdf"))
 }

@@ -3,7 +3,9 @@
 use std::sync::Arc;
 
 use super::facts::{Conflict, PlanCtx};
-use super::{Artifact, Ctx, Facts, Kind, Output, Port, PortMode, StageError, params_of, typed};
+use super::{
+    Artifact, Ctx, Exporter, Facts, Kind, Output, Port, PortMode, StageError, params_of, typed,
+};
 use crate::field::Grid2;
 use crate::params::Invalid;
 use crate::selection::{self, Inputs, SelectParams};
@@ -144,28 +146,17 @@ impl Kind for Select {
             ),
         ])
     }
-    fn export_formats(&self) -> &'static [&'static str] {
-        &["json", "csv"]
-    }
-    fn export(
-        &self,
-        _ctx: &Ctx,
-        _p: &serde_json::Value,
-        output: &Output,
-        format: &str,
-    ) -> Result<Vec<Artifact>, StageError> {
-        let sel = output.selection()?;
-        match format {
-            "json" => Ok(vec![Artifact::new(
-                "selection.json",
-                serde_json::to_vec_pretty(&selection::to_json(sel)).expect("json"),
-            )]),
-            "csv" => Ok(vec![Artifact::new(
-                "selection.csv",
-                selection::slices_csv(sel),
-            )]),
-            _ => Err(super::unknown_format(self, format)),
-        }
+    fn exporters(&self) -> &'static [Exporter] {
+        &[
+            Exporter {
+                format: "json",
+                write: selection_json,
+            },
+            Exporter {
+                format: "csv",
+                write: selection_csv,
+            },
+        ]
     }
 }
 
@@ -178,4 +169,21 @@ fn section_in_grid(g: &Grid2, s: f64) -> bool {
     }
     let a = (s - g.origin[0]) / g.cell;
     a >= -1e-9 && a <= (g.nx - 1) as f64 + 1e-9
+}
+
+/// `wavedb export … --format json` of a selection.
+fn selection_json(output: &Output) -> Result<Vec<Artifact>, StageError> {
+    let sel = output.selection()?;
+    Ok(vec![Artifact::new(
+        "selection.json",
+        serde_json::to_vec_pretty(&selection::to_json(sel)).expect("json"),
+    )])
+}
+
+/// `wavedb export … --format csv` of a selection: a row a slice.
+fn selection_csv(output: &Output) -> Result<Vec<Artifact>, StageError> {
+    Ok(vec![Artifact::new(
+        "selection.csv",
+        selection::slices_csv(output.selection()?),
+    )])
 }

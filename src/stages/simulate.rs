@@ -4,7 +4,8 @@ use std::sync::Arc;
 
 use super::facts::{MemoryNeed, SceneFacts};
 use super::{
-    Artifact, Conflict, Ctx, Facts, Kind, Output, PlanCtx, Port, StageError, params_of, typed,
+    Artifact, Conflict, Ctx, Exporter, Facts, Kind, Output, PlanCtx, Port, StageError, params_of,
+    typed,
 };
 use crate::mps::{self, Scene};
 use crate::params::Invalid;
@@ -102,41 +103,46 @@ impl Kind for Simulate {
             png,
         )])
     }
-    fn export_formats(&self) -> &'static [&'static str] {
-        &["csv", "vtk"]
+    fn exporters(&self) -> &'static [Exporter] {
+        &[
+            Exporter {
+                format: "csv",
+                write: particles_csv,
+            },
+            Exporter {
+                format: "vtk",
+                write: particles_vtk,
+            },
+        ]
     }
-    fn export(
-        &self,
-        _ctx: &Ctx,
-        _p: &serde_json::Value,
-        output: &Output,
-        format: &str,
-    ) -> Result<Vec<Artifact>, StageError> {
-        let sim = output.simulation()?;
-        let mut out = Vec::new();
-        match format {
-            "csv" => {
-                for f in 0..sim.frames.len() {
-                    out.push(Artifact::new(
-                        format!("frame_{f:04}.csv"),
-                        mps::export::frame_csv(sim, f),
-                    ));
-                }
-                out.push(Artifact::new("index.csv", mps::export::index_csv(sim)));
-            }
-            "vtk" => {
-                let mut entries = Vec::new();
-                for (f, fr) in sim.frames.iter().enumerate() {
-                    let name = format!("frame_{f:04}.vtu");
-                    out.push(Artifact::new(name.clone(), mps::export::frame_vtu(sim, f)));
-                    entries.push((fr.time, name));
-                }
-                out.push(Artifact::new("particles.pvd", mps::export::pvd(&entries)));
-            }
-            _ => return Err(super::unknown_format(self, format)),
-        }
-        Ok(out)
+}
+
+/// `wavedb export … --format csv`: a CSV per frame and an index.
+fn particles_csv(output: &Output) -> Result<Vec<Artifact>, StageError> {
+    let sim = output.simulation()?;
+    let mut out = Vec::new();
+    for f in 0..sim.frames.len() {
+        out.push(Artifact::new(
+            format!("frame_{f:04}.csv"),
+            mps::export::frame_csv(sim, f),
+        ));
     }
+    out.push(Artifact::new("index.csv", mps::export::index_csv(sim)));
+    Ok(out)
+}
+
+/// `wavedb export … --format vtk`: a `.vtu` per frame and the `.pvd` collection.
+fn particles_vtk(output: &Output) -> Result<Vec<Artifact>, StageError> {
+    let sim = output.simulation()?;
+    let mut out = Vec::new();
+    let mut entries = Vec::new();
+    for (f, fr) in sim.frames.iter().enumerate() {
+        let name = format!("frame_{f:04}.vtu");
+        out.push(Artifact::new(name.clone(), mps::export::frame_vtu(sim, f)));
+        entries.push((fr.time, name));
+    }
+    out.push(Artifact::new("particles.pvd", mps::export::pvd(&entries)));
+    Ok(out)
 }
 
 /// The plan-time facts of a scene. The tank and the column are the lattice's, as the solver
