@@ -373,6 +373,11 @@ impl Store {
     /// Moves a damaged file of the store to this process's quarantine directory and says so;
     /// a read-only store leaves it. A file another process moved meanwhile is no matter.
     fn quarantine(&self, path: &Path, why: &str) -> Option<PathBuf> {
+        self.move_aside(path, why, true)
+    }
+
+    /// [`Store::quarantine`]; `verify`, which lists what it moved itself, says nothing here.
+    fn move_aside(&self, path: &Path, why: &str, tell: bool) -> Option<PathBuf> {
         if self.read_only {
             return None;
         }
@@ -392,11 +397,13 @@ impl Store {
                 {
                     let _ = writeln!(f, "{}: {why}", rel.display());
                 }
-                tracing::warn!(
-                    "damaged cache file {} ({why}) moved to {}; what it held is recomputed",
-                    path.display(),
-                    dest.display()
-                );
+                if tell {
+                    tracing::warn!(
+                        "damaged cache file {} ({why}) moved to {}; what it held is recomputed",
+                        path.display(),
+                        dest.display()
+                    );
+                }
                 Some(dir)
             }
             Err(_) if !path.exists() => None,
@@ -455,7 +462,7 @@ impl Store {
         let mut good = BTreeMap::new();
         let note = |r: &mut VerifyReport, path: &Path, problem: String, why: &str| {
             r.problems.push(problem);
-            if let Some(q) = self.quarantine(path, why) {
+            if let Some(q) = self.move_aside(path, why, false) {
                 r.quarantine = Some(q);
             }
         };
