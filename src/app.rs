@@ -202,7 +202,8 @@ pub fn run(
         check_node(&g, &store, i, check).map_err(undo)?;
     }
     // Held while files are written, so a `clean` cannot remove them meanwhile.
-    let _lock = stale::lock(&out_dir, false).map_err(|e| undo(AppError::Usage(e.to_string())))?;
+    let _lock = crate::engine::outdir::lock(&out_dir, false)
+        .map_err(|e| undo(AppError::Usage(e.to_string())))?;
     let opts = Options {
         out_dir: out_dir.clone(),
         progress,
@@ -307,13 +308,13 @@ pub fn clean(c: &Common, out: Option<&Path>, dry_run: bool) -> Result<CleanRepor
         .map(Path::to_path_buf)
         .unwrap_or_else(|| g.pipeline.output.clone());
     let shown = out_dir.display().to_string();
-    if !stale::holds_outputs(&out_dir) {
+    if !crate::engine::outdir::holds_outputs(&out_dir) {
         return Err(AppError::Usage(format!(
             "{shown} holds no wavedb outputs (it has no .wavedb folder): give the output directory a run of {} wrote (its `output`, or the run's --out)",
             c.pipeline.display()
         )));
     }
-    let _lock = stale::lock(&out_dir, true)
+    let _lock = crate::engine::outdir::lock(&out_dir, true)
         .map_err(|e| AppError::Usage(format!("{e}: clean it after the other process ends")))?;
     let unwritten = stale::unwritten(&g, &out_dir);
     if !dry_run && !unwritten.is_empty() {

@@ -2,6 +2,7 @@
 //! computes, and its manifest (`.wavedb/<node>.json`: the key and the files). The layout of
 //! `.wavedb/` is known here; the scheduler (`exec`) and `stale` go through this module.
 
+use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
@@ -163,6 +164,20 @@ impl Manifest {
             .join(format!("{}.json", super::sanitize(id)))
     }
 
+    /// The paths of every manifest in `out_dir`, sorted.
+    pub(super) fn all(out_dir: &Path) -> Vec<PathBuf> {
+        let Ok(dir) = std::fs::read_dir(out_dir.join(MANIFESTS)) else {
+            return Vec::new();
+        };
+        let mut paths: Vec<PathBuf> = dir
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|e| e == "json"))
+            .collect();
+        paths.sort();
+        paths
+    }
+
     /// The manifest at `path`, if it is one.
     pub(super) fn read(path: &Path) -> Option<Manifest> {
         std::fs::read_to_string(path)
@@ -175,7 +190,7 @@ impl Manifest {
 pub(super) const MANIFESTS: &str = ".wavedb";
 
 /// The lock file in [`MANIFESTS`]: `run` holds it shared while it writes, `clean` exclusively.
-pub(super) const LOCK: &str = "lock";
+const LOCK: &str = "lock";
 
 fn is_zero(v: &u32) -> bool {
     *v == 0
@@ -206,4 +221,48 @@ pub fn write_artifacts(dir: &Path, arts: &[Artifact]) -> Result<Vec<PathBuf>, St
         out.push(p);
     }
     Ok(out)
+}
+
+/// True when `out_dir` holds wavedb outputs: a run wrote its manifest directory.
+pub fn holds_outputs(out_dir: &Path) -> bool {
+    out_dir.join(MANIFESTS).is_dir()
+}
+
+/// Why the output directory cannot be locked.
+#[derive(Debug, thiserror::Error)]
+pub enum LockError {
+    /// Another process holds it the other way.
+    #[error("another wavedb process is using {0}")]
+    Busy(String),
+    /// The lock file cannot be opened or locked.
+    #[error("cannot lock {0}: {1}")]
+    Io(String, std::io::Error),
+}
+
+/// Locks `out_dir` (creating its manifest directory): shared, waiting for a `clean` to end,
+/// for a run that writes files; exclusive, without waiting, for `clean`. The lock lasts as
+/// long as the returned file is open.
+pub fn lock(out_dir: &Path, exclusive: bool) -> Result<File, LockError> {
+    let dir = out_dir.join(MANIFESTS);
+    let path = dir.join(LOCK);
+    let io = |e| LockError::Io(path.display().to_string(), e);
+    std::fs::create_dir_all(&dir).map_err(io)?;
+    let f = File::options()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(io)?;
+    if exclusive {
+        match f.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                return Err(LockError::Busy(out_dir.display().to_string()));
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(io(e)),
+        }
+    } else {
+        f.lock_shared().map_err(io)?;
+    }
+    Ok(f)
 }

@@ -3,17 +3,18 @@
 //! keeps `clean` from removing files while a run writes.
 //!
 //! Each node's files are listed in its manifest (`<output>/.wavedb/<node>.json`,
-//! [`super::exec`]); a manifest of this pipeline that no node of the graph owns is stale. Only
+//! [`super::outdir`]); a manifest of this pipeline that no node of the graph owns is stale. Only
 //! paths a stale manifest lists are ever removed, and never one that a current node's
 //! manifest also lists, nor one reached through a symbolic link, so files the user put there
 //! (or linked from elsewhere) stay.
 
 use std::collections::BTreeSet;
-use std::fs::File;
 use std::path::{Path, PathBuf};
 
 use super::Graph;
-use super::outdir::{LOCK, MANIFESTS, Manifest};
+#[cfg(test)]
+use super::outdir::MANIFESTS;
+use super::outdir::Manifest;
 
 /// One stale node's files.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -60,15 +61,10 @@ pub fn find(g: &Graph, out_dir: &Path) -> Vec<StaleNode> {
         .iter()
         .map(|n| Manifest::path(out_dir, &n.meta.id))
         .collect();
-    let Ok(dir) = std::fs::read_dir(out_dir.join(MANIFESTS)) else {
-        return Vec::new();
-    };
-    let mut paths: Vec<PathBuf> = dir
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|e| e == "json") && !owned.contains(p))
+    let paths: Vec<PathBuf> = Manifest::all(out_dir)
+        .into_iter()
+        .filter(|p| !owned.contains(p))
         .collect();
-    paths.sort();
     // Files a current node lists are never another's to remove.
     let kept: BTreeSet<String> = owned
         .iter()
@@ -106,11 +102,6 @@ pub fn find(g: &Graph, out_dir: &Path) -> Vec<StaleNode> {
             })
         })
         .collect()
-}
-
-/// True when `out_dir` holds wavedb outputs: a run wrote its manifest directory.
-pub fn holds_outputs(out_dir: &Path) -> bool {
-    out_dir.join(MANIFESTS).is_dir()
 }
 
 /// The nodes of `g` that write files but have no manifest in `out_dir` yet: their files are
@@ -190,45 +181,6 @@ pub fn remove(out_dir: &Path, stale: &[StaleNode]) -> Removed {
         }
     }
     r
-}
-
-/// Why the output directory cannot be locked.
-#[derive(Debug, thiserror::Error)]
-pub enum LockError {
-    /// Another process holds it the other way.
-    #[error("another wavedb process is using {0}")]
-    Busy(String),
-    /// The lock file cannot be opened or locked.
-    #[error("cannot lock {0}: {1}")]
-    Io(String, std::io::Error),
-}
-
-/// Locks `out_dir` (creating its manifest directory): shared, waiting for a `clean` to end,
-/// for a run that writes files; exclusive, without waiting, for `clean`. The lock lasts as
-/// long as the returned file is open.
-pub fn lock(out_dir: &Path, exclusive: bool) -> Result<File, LockError> {
-    let dir = out_dir.join(MANIFESTS);
-    let path = dir.join(LOCK);
-    let io = |e| LockError::Io(path.display().to_string(), e);
-    std::fs::create_dir_all(&dir).map_err(io)?;
-    let f = File::options()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(&path)
-        .map_err(io)?;
-    if exclusive {
-        match f.try_lock() {
-            Ok(()) => {}
-            Err(std::fs::TryLockError::WouldBlock) => {
-                return Err(LockError::Busy(out_dir.display().to_string()));
-            }
-            Err(std::fs::TryLockError::Error(e)) => return Err(io(e)),
-        }
-    } else {
-        f.lock_shared().map_err(io)?;
-    }
-    Ok(f)
 }
 
 #[cfg(test)]
