@@ -281,32 +281,26 @@ impl Store {
     /// blob is read ([`Store::read_blob`]) or verified.
     pub fn lookup_usable(&self, key: &str) -> Option<ActionEntry> {
         let e = self.lookup(key)?;
-        if !e.stored {
+        if self.holds_output(&e) {
             return Some(e);
         }
         let path = self.blob_path(&e.digest);
-        match fs::metadata(&path) {
-            Ok(m) if m.is_file() && (e.stored_bytes == 0 || m.len() == e.stored_bytes) => Some(e),
-            Ok(m) if m.is_file() => {
-                self.quarantine(
-                    &path,
-                    &format!(
-                        "{} bytes where entry {key} recorded {}",
-                        m.len(),
-                        e.stored_bytes
-                    ),
-                );
-                None
-            }
-            _ => None,
+        if let Ok(m) = fs::metadata(&path)
+            && m.is_file()
+        {
+            let why = format!(
+                "{} bytes where entry {key} recorded {}",
+                m.len(),
+                e.stored_bytes
+            );
+            self.quarantine(&path, &why);
         }
+        None
     }
 
     /// Marks an entry as used now (its file's modification time), for least-recently-used gc.
     pub fn touch(&self, key: &str) {
-        if let Ok(f) = fs::File::options().append(true).open(self.action_path(key)) {
-            let _ = f.set_modified(SystemTime::now());
-        }
+        let _ = mark_now(&self.action_path(key));
     }
 
     /// True when the blob file exists (not verified).
@@ -327,13 +321,11 @@ impl Store {
     pub fn read_blob(&self, digest: &str) -> Option<Vec<u8>> {
         let path = self.blob_path(digest);
         let compressed = fs::read(&path).ok()?;
-        match zstd::decode_all(&compressed[..]) {
-            Ok(raw) if blake3::hash(&raw).to_hex().as_str() == digest => Some(raw),
-            _ => {
-                self.quarantine(&path, "digest mismatch or truncated");
-                None
-            }
+        let raw = decode_verified(&compressed, digest);
+        if raw.is_none() {
+            self.quarantine(&path, "digest mismatch or truncated");
         }
+        raw
     }
 
     /// Stores `raw` (when given) and then the entry, recording the blob's size on disk in
@@ -356,11 +348,7 @@ impl Store {
             entry.stored_bytes = compressed.len() as u64;
             let present = fs::metadata(&path)
                 .is_ok_and(|m| m.is_file() && m.len() == entry.stored_bytes)
-                && fs::File::options()
-                    .append(true)
-                    .open(&path)
-                    .and_then(|f| f.set_modified(SystemTime::now()))
-                    .is_ok();
+                && mark_now(&path).is_ok();
             if !present {
                 write_atomic(&path, &compressed)?;
             }
@@ -584,7 +572,7 @@ impl Store {
                 .and_then(|t| SystemTime::now().duration_since(t).ok())
                 .is_some_and(|age| age > GC_GRACE)
         };
-        for sub in ["blobs", "actions"] {
+        for sub in ["blobs", "actions", "locks"] {
             for path in files_under(&self.root.join(sub)) {
                 let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
                 let temporary = crate::durable::is_temporary(name);
@@ -624,18 +612,13 @@ impl Store {
             });
         }
         let path = self.root.join("locks").join(format!("{key}.lock"));
-        let host = hostname();
+        let host = crate::durable::hostname();
         let me = format!("{host} {}\n", std::process::id());
-        match fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&path)
-        {
-            Ok(mut f) => {
-                f.write_all(me.as_bytes()).map_err(io_err(&path))?;
-                Ok(Some(LockGuard::new(path)))
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+        // Created with its holder written in, so a holder killed at any moment leaves a lock
+        // that names its process and is broken at once.
+        match crate::durable::create_new_with(&path, me.as_bytes()) {
+            Ok(true) => Ok(Some(LockGuard::new(path))),
+            Ok(false) => {
                 if lock_is_stale(&path, host) {
                     tracing::warn!("breaking stale lock {}", path.display());
                     let _ = fs::remove_file(&path);
@@ -692,9 +675,7 @@ impl LockGuard {
             while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) =
                 stopped.recv_timeout(HEARTBEAT)
             {
-                if let Ok(f) = fs::File::options().append(true).open(&p) {
-                    let _ = f.set_modified(SystemTime::now());
-                }
+                let _ = mark_now(&p);
             }
         });
         LockGuard {
@@ -713,10 +694,6 @@ impl Drop for LockGuard {
         }
         let _ = fs::remove_file(&self.path);
     }
-}
-
-fn hostname() -> &'static str {
-    crate::durable::hostname()
 }
 
 /// Writes `bytes` to `path` atomically ([`crate::durable::write`], the directory fsynced).
@@ -764,8 +741,23 @@ pub fn remove_created(dirs: &[PathBuf]) {
 /// `digest`.
 fn blob_size_if_sound(path: &Path, digest: &str) -> Option<u64> {
     let c = fs::read(path).ok()?;
-    let raw = zstd::decode_all(&c[..]).ok()?;
-    (blake3::hash(&raw).to_hex().as_str() == digest).then_some(c.len() as u64)
+    decode_verified(&c, digest).map(|_| c.len() as u64)
+}
+
+/// The uncompressed bytes of a blob when they decompress and their blake3 is `digest`.
+fn decode_verified(compressed: &[u8], digest: &str) -> Option<Vec<u8>> {
+    zstd::decode_all(compressed)
+        .ok()
+        .filter(|raw| blake3::hash(raw).to_hex().as_str() == digest)
+}
+
+/// Sets a file's modification time to now: an entry's last use, a present blob's refresh, a
+/// lock's heartbeat.
+fn mark_now(path: &Path) -> std::io::Result<()> {
+    fs::File::options()
+        .append(true)
+        .open(path)?
+        .set_modified(SystemTime::now())
 }
 
 /// The store's quarantine directory.
@@ -778,7 +770,7 @@ fn quarantine_stamp() -> &'static str {
         format!(
             "{}-{}-{}",
             now_secs(),
-            crate::durable::file_safe(hostname()),
+            crate::durable::file_safe(crate::durable::hostname()),
             std::process::id()
         )
     })
@@ -1014,7 +1006,7 @@ mod tests {
         let key = "ef".repeat(32);
         let path = dir.path().join("locks").join(format!("{key}.lock"));
         // No live process has a pid this large on Linux (pid_max is at most 2^22).
-        fs::write(&path, format!("{} 999999999\n", hostname())).unwrap();
+        fs::write(&path, format!("{} 999999999\n", crate::durable::hostname())).unwrap();
         assert!(
             s.try_lock(&key).unwrap().is_none(),
             "first attempt breaks the stale lock"

@@ -67,6 +67,30 @@ fn write_named(
     result
 }
 
+/// Creates `path` holding `bytes`, unless it exists (`Ok(false)`): a temporary with the bytes
+/// is hard-linked into place, so the file never exists empty, even when its writer is killed
+/// between creating and writing it (a lock whose holder cannot be read could only be judged by
+/// its age). Where hard links are not supported, the file is created exclusively and written.
+pub fn create_new_with(path: &Path, bytes: &[u8]) -> std::io::Result<bool> {
+    let tmp = temp_path(path);
+    let linked = fs::File::options()
+        .write(true)
+        .create_new(true)
+        .open(&tmp)
+        .and_then(|mut f| f.write_all(bytes))
+        .and_then(|()| fs::hard_link(&tmp, path));
+    let _ = fs::remove_file(&tmp);
+    match linked {
+        Ok(()) => Ok(true),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Ok(false),
+        Err(_) => match fs::File::options().write(true).create_new(true).open(path) {
+            Ok(mut f) => f.write_all(bytes).map(|()| true),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Ok(false),
+            Err(e) => Err(e),
+        },
+    }
+}
+
 /// The directory `path` is in; `.` for a bare file name, whose parent is the empty path (which
 /// cannot be opened to sync).
 fn dir_of(path: &Path) -> &Path {
@@ -152,6 +176,20 @@ mod tests {
         assert!(
             !dir.path().join("sub/.out.bin.free.tmp").exists(),
             "renamed"
+        );
+    }
+
+    #[test]
+    fn a_file_created_new_is_whole_or_left_alone() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("k.lock");
+        assert!(create_new_with(&p, b"host 1\n").unwrap());
+        assert!(!create_new_with(&p, b"host 2\n").unwrap());
+        assert_eq!(fs::read(&p).unwrap(), b"host 1\n");
+        assert_eq!(
+            fs::read_dir(dir.path()).unwrap().count(),
+            1,
+            "no temporary left"
         );
     }
 
