@@ -283,43 +283,34 @@ fn combine_inputs(
     for (port, input) in ports.iter().zip(&stage.inputs) {
         let ups = &by_stage[input];
         let mut next = Vec::new();
-        // Joins look candidates up by the axes they share instead of trying every
-        // pair, which made wide sweeps quadratic.
-        let mut up_index = JoinIndex::new(ups.iter().map(|&u| nodes[u].coords.clone()));
-        let mut gathered = (port.mode == PortMode::Gather).then(|| {
-            let groups = gather_groups(nodes, axes, ups);
-            let index = JoinIndex::new(groups.iter().map(|g| g.0.clone()));
-            (groups, index)
-        });
+        if port.mode == PortMode::All {
+            for (coords, ins) in &combos {
+                let mut i = ins.clone();
+                i.push(ups.clone());
+                next.push((coords.clone(), i));
+            }
+            combos = next;
+            continue;
+        }
+        // What a combination may join: each upstream node (map), or each group of members
+        // (gather), with the coordinates it fixes. Candidates are looked up by the axes they
+        // share instead of trying every pair, which made wide sweeps quadratic.
+        let candidates: Vec<(Coords, Vec<usize>)> = match port.mode {
+            PortMode::Gather => gather_groups(nodes, axes, ups),
+            _ => ups
+                .iter()
+                .map(|&u| (nodes[u].coords.clone(), vec![u]))
+                .collect(),
+        };
+        let mut index = JoinIndex::new(candidates.iter().map(|c| c.0.clone()));
         for (coords, ins) in &combos {
-            match port.mode {
-                PortMode::Map => {
-                    for k in up_index.matching(coords) {
-                        let u = ups[k];
-                        let mut c = coords.clone();
-                        c.extend(nodes[u].coords.iter().map(|(a, v)| (*a, *v)));
-                        let mut i = ins.clone();
-                        i.push(vec![u]);
-                        next.push((c, i));
-                    }
-                }
-                PortMode::Gather => {
-                    let (groups, group_index) =
-                        gathered.as_mut().expect("made for a gathering port");
-                    for k in group_index.matching(coords) {
-                        let (proj, members) = &groups[k];
-                        let mut c = coords.clone();
-                        c.extend(proj.iter().map(|(a, v)| (*a, *v)));
-                        let mut i = ins.clone();
-                        i.push(members.clone());
-                        next.push((c, i));
-                    }
-                }
-                PortMode::All => {
-                    let mut i = ins.clone();
-                    i.push(ups.clone());
-                    next.push((coords.clone(), i));
-                }
+            for k in index.matching(coords) {
+                let (fixed, members) = &candidates[k];
+                let mut c = coords.clone();
+                c.extend(fixed.iter().map(|(a, v)| (*a, *v)));
+                let mut i = ins.clone();
+                i.push(members.clone());
+                next.push((c, i));
             }
         }
         combos = next;
