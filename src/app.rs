@@ -539,8 +539,10 @@ pub fn export(c: &Common, id: &str, format: &str, out: &Path) -> Result<Vec<Path
         )));
     }
     let output = output.map_err(AppError::Failed)?;
-    let arts =
-        export_artifacts(&g, i, &output, format).map_err(|e| AppError::Failed(e.to_string()))?;
+    let arts = node
+        .kind
+        .export(&output, format)
+        .map_err(|e| AppError::Failed(e.to_string()))?;
     // A single-file export to a path with an extension writes that file; otherwise `out` is a
     // directory.
     if arts.len() == 1 && out.extension().is_some() {
@@ -549,17 +551,6 @@ pub fn export(c: &Common, id: &str, format: &str, out: &Path) -> Result<Vec<Path
         return Ok(vec![out.to_path_buf()]);
     }
     crate::engine::outdir::write_artifacts(out, &arts).map_err(AppError::Failed)
-}
-
-/// Node `i`'s `output` in `format`, as `wavedb export` writes it (the editor answers with the
-/// same bytes).
-pub fn export_artifacts(
-    g: &Graph,
-    i: usize,
-    output: &crate::stages::Output,
-    format: &str,
-) -> Result<Vec<crate::stages::Artifact>, crate::stages::StageError> {
-    g.nodes[i].kind.export(output, format)
 }
 
 /// `wavedb cache gc`: keeps what `pipelines` reach (when given), then trims to `max_bytes`.

@@ -431,7 +431,10 @@ impl Session {
                 return Err(EditError::bad(format!("{}: {why}", node.meta.id)));
             }
         };
-        let json = app::export_artifacts(&g, i, &output, "json")
+        // The bytes `wavedb export … select --format json` writes.
+        let json = node
+            .kind
+            .export(&output, "json")
             .map_err(|e| EditError::new(500, e.to_string()))?
             .swap_remove(0)
             .bytes;
