@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use crate::cache::{CacheError, Store};
+use crate::durable::DirSync;
 use crate::engine::Graph;
 use crate::engine::exec::{self, Options, RunReport, Status};
 use crate::engine::stale::{self, StaleNode};
@@ -221,7 +222,7 @@ pub fn run(
         let record = RunRecord::new(c, &g, stages, &report);
         let _ = write_html_report(&g, &report, &record, &out_dir);
         if let Ok(bytes) = serde_json::to_vec_pretty(&record) {
-            let _ = crate::cache::write_atomic(&out_dir.join(RUN_RECORD), &bytes);
+            let _ = crate::durable::write(&out_dir.join(RUN_RECORD), &bytes, DirSync::Now);
         }
     }
     Ok(report)
@@ -546,8 +547,8 @@ pub fn export(c: &Common, id: &str, format: &str, out: &Path) -> Result<Vec<Path
     // A single-file export to a path with an extension writes that file; otherwise `out` is a
     // directory.
     if arts.len() == 1 && out.extension().is_some() {
-        crate::cache::write_atomic(out, &arts[0].bytes)
-            .map_err(|e| AppError::Failed(e.to_string()))?;
+        crate::durable::write(out, &arts[0].bytes, DirSync::Now)
+            .map_err(|e| AppError::Failed(format!("cannot write {}: {e}", out.display())))?;
         return Ok(vec![out.to_path_buf()]);
     }
     crate::engine::outdir::write_artifacts(out, &arts).map_err(AppError::Failed)
@@ -701,8 +702,7 @@ fn write_html_report(
         }
         h.push_str("</ul>");
     }
-    crate::cache::write_atomic(&out.join("report.html"), h.as_bytes())
-        .map_err(std::io::Error::other)
+    crate::durable::write(&out.join("report.html"), h.as_bytes(), DirSync::Now)
 }
 
 #[cfg(test)]

@@ -589,9 +589,10 @@ impl Session {
             ));
         };
         let node = row.id.clone();
-        crate::cache::write_atomic(&self.save_to, text.as_bytes()).map_err(|e| {
-            EditError::new(500, format!("cannot write {}: {e}", self.save_to.display()))
-        })?;
+        crate::durable::write(&self.save_to, text.as_bytes(), crate::durable::DirSync::Now)
+            .map_err(|e| {
+                EditError::new(500, format!("cannot write {}: {e}", self.save_to.display()))
+            })?;
         if in_place {
             c.source = text;
             c.source_params = c.edit.params.clone();

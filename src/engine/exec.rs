@@ -11,7 +11,8 @@ use serde::Serialize;
 
 use super::outdir::{Manifest, on_path, write_through_pool};
 use super::{Graph, key::node_key};
-use crate::cache::{ActionEntry, Store, now_secs, write_atomic};
+use crate::cache::{ActionEntry, Store, now_secs};
+use crate::durable::DirSync;
 use crate::stages::{ArtifactSink, Ctx, Output, StageError};
 
 /// How a node ended in a run.
@@ -688,8 +689,12 @@ impl<'a> Runner<'a> {
                 pipeline: self.graph.pipeline.name.clone(),
                 ..m
             };
-            write_atomic(&manifest, &serde_json::to_vec(&m).expect("json"))
-                .map_err(|e| e.to_string())
+            crate::durable::write(
+                &manifest,
+                &serde_json::to_vec(&m).expect("json"),
+                DirSync::Now,
+            )
+            .map_err(|e| format!("cannot write {}: {e}", manifest.display()))
         };
         if let Some(m) = &old
             && !m.key.is_empty()

@@ -6,7 +6,6 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
-use crate::cache::write_atomic;
 use crate::stages::{Artifact, ArtifactSink, StageError};
 
 /// Threads that write a streaming node's files, and how many files may wait for them.
@@ -217,7 +216,8 @@ pub fn write_artifacts(dir: &Path, arts: &[Artifact]) -> Result<Vec<PathBuf>, St
         crate::pipeline::safe_relative_path(&s)
             .map_err(|e| format!("refusing to write output {s}: {e}"))?;
         let p = dir.join(&a.path);
-        write_atomic(&p, &a.bytes).map_err(|e| e.to_string())?;
+        crate::durable::write(&p, &a.bytes, crate::durable::DirSync::Now)
+            .map_err(|e| format!("cannot write {}: {e}", p.display()))?;
         out.push(p);
     }
     Ok(out)
