@@ -211,29 +211,34 @@ fn skip(what: &str) {
 
 // ---------------------------------------------------------------- full disk
 
-/// The cache's file system fills part way: the run fails naming the path, nothing points at a
-/// partial blob, and with space again a rerun gives the clean run's digests.
-#[test]
-fn a_full_cache_disk_fails_cleanly_and_recovers() {
-    let env = Env::new(TINY);
-    let cache = env.dir.path().join("cache");
-    // The tiny pipeline stores about 360 kB of blobs.
-    let Some(m) = Mount::tmpfs(&cache, "160k") else {
-        return skip("the full-disk test");
-    };
+/// Runs the tiny pipeline with `dir` (under the work directory) on a tmpfs of `size`: the run
+/// fails with exit 1 naming `names` and the cause, the store verifies, and once the file system
+/// is resized the rerun gives the clean run's digests. `None` where mounting is not allowed.
+fn fill_then_free(env: &Env, dir: &str, size: &str, names: &str) -> Option<Mount> {
+    let m = Mount::tmpfs(&env.dir.path().join(dir), size)?;
     let out = env.wavedb(&["run", "p.toml", "--json"]);
     let err = text(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(
-        err.contains("No space left on device") && err.contains("cache file cache/blobs/"),
+        err.contains("No space left on device") && err.contains(names),
         "the message names the path and the cause: {err}"
     );
-    let (code, v) = verify(&env);
+    let (code, v) = verify(env);
     assert_eq!(code, Some(0), "{v}");
     m.resize("8m");
-    let again = env.run_ok(&[]);
-    assert_eq!(&digests(&again), clean_digests());
-    assert_eq!(verify(&env).0, Some(0));
+    assert_eq!(&digests(&env.run_ok(&[])), clean_digests());
+    assert_eq!(verify(env).0, Some(0));
+    Some(m)
+}
+
+/// The cache's file system fills part way: the run fails naming the path, nothing points at a
+/// partial blob, and with space again a rerun gives the clean run's digests.
+#[test]
+fn a_full_cache_disk_fails_cleanly_and_recovers() {
+    // The tiny pipeline stores about 360 kB of blobs.
+    if fill_then_free(&Env::new(TINY), "cache", "160k", "cache file cache/blobs/").is_none() {
+        skip("the full-disk test");
+    }
 }
 
 /// The output directory's file system fills: the run fails naming the file, the store stays
@@ -243,20 +248,9 @@ fn a_full_output_disk_fails_cleanly_and_recovers() {
     let env = Env::new(TINY);
     let out_dir = env.dir.path().join("out");
     // The tiny pipeline writes about 1.5 MB of files.
-    let Some(m) = Mount::tmpfs(&out_dir, "500k") else {
+    let Some(_mount) = fill_then_free(&env, "out", "500k", "cannot write out/tiny/") else {
         return skip("the full-disk test");
     };
-    let out = env.wavedb(&["run", "p.toml", "--json"]);
-    let err = text(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{err}");
-    assert!(
-        err.contains("No space left on device") && err.contains("cannot write out/tiny/"),
-        "{err}"
-    );
-    assert_eq!(verify(&env).0, Some(0));
-    m.resize("8m");
-    let again = env.run_ok(&[]);
-    assert_eq!(&digests(&again), clean_digests());
     let clean = Env::new(TINY);
     clean.run_ok(&[]);
     assert_eq!(
