@@ -441,7 +441,7 @@ pub fn explain(c: &Common, id: &str) -> Result<String, AppError> {
     ));
     s.push_str("params   ");
     s.push_str(
-        &serde_json::to_string_pretty(&node.params)
+        &serde_json::to_string_pretty(node.params.canonical())
             .expect("json")
             .replace('\n', "\n         "),
     );
@@ -468,7 +468,7 @@ pub fn explain(c: &Common, id: &str) -> Result<String, AppError> {
             s.push_str("last run this very node (cached)\n")
         }
         Some(e) => {
-            let d = crate::engine::plan::diff_params(&e.params, &node.params, "");
+            let d = crate::engine::plan::diff_params(&e.params, node.params.canonical(), "");
             s.push_str(&format!(
                 "last run {} (key {}): {}\n",
                 e.node,
@@ -492,7 +492,11 @@ pub fn explain(c: &Common, id: &str) -> Result<String, AppError> {
                     let each: Vec<String> = d
                         .iter()
                         .map(|p| {
-                            format!("{p} {} -> {}", shown(&e.params, p), shown(&node.params, p))
+                            format!(
+                                "{p} {} -> {}",
+                                shown(&e.params, p),
+                                shown(node.params.canonical(), p)
+                            )
                         })
                         .collect();
                     format!("parameters differ: {}", each.join(", "))

@@ -295,7 +295,10 @@ impl Session {
                 "the pipeline has no `mesh` stage after `{stage}`: add one to see the 3D wave"
             )),
             Some(m) => {
-                let params: MeshParams = stages::params_of(&g.nodes[m].params)
+                let params: MeshParams = g.nodes[m]
+                    .params
+                    .get::<MeshParams>()
+                    .cloned()
                     .map_err(|e| AppError::Failed(e.to_string()))?;
                 let sdfs = outs[1..].to_vec();
                 let times = sdfs[0]
@@ -317,7 +320,12 @@ impl Session {
                 })
             }
         };
-        let params = node.params.as_object().cloned().unwrap_or_default();
+        let params = node
+            .params
+            .canonical()
+            .as_object()
+            .cloned()
+            .unwrap_or_default();
         let source = g.pipeline.source().to_string();
         let source_params = Self::params_in_source(c, &source, &stage, node, &upstream)?;
         let mut s = Session {
@@ -376,7 +384,12 @@ impl Session {
             .iter()
             .find(|&&i| upstream.iter().all(|c| g.nodes[i].meta.coords.contains(c)));
         let i = same_id.or(same_upstream).copied().unwrap_or(nodes[0]);
-        Ok(g.nodes[i].params.as_object().cloned().unwrap_or_default())
+        Ok(g.nodes[i]
+            .params
+            .canonical()
+            .as_object()
+            .cloned()
+            .unwrap_or_default())
     }
 
     /// Expands the pipeline text with the `select` stage pinned to `params` and finds the
@@ -439,7 +452,12 @@ impl Session {
             .swap_remove(0)
             .bytes;
         Ok(Arc::new(Edit {
-            params: node.params.as_object().cloned().unwrap_or_default(),
+            params: node
+                .params
+                .canonical()
+                .as_object()
+                .cloned()
+                .unwrap_or_default(),
             key: rec.key.clone().expect("a node that ran has a key"),
             digest: rec.digest.clone().expect("a node that ran has a digest"),
             output,

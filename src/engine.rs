@@ -25,7 +25,7 @@ use std::collections::{BTreeMap, HashMap};
 
 use crate::pipeline::{Axis, ConfigError, Pipeline, Role, StageDef, path_string, set_at};
 use crate::stages::facts::{MemoryLimit, MemoryNeed, fits_memory};
-use crate::stages::{self, Conflict, Facts, Kind, PlanCtx, PortMode};
+use crate::stages::{self, Conflict, Facts, Kind, Params, PlanCtx, PortMode};
 
 pub use crate::node::{NodeMeta, SweepSite, sanitize};
 
@@ -35,8 +35,8 @@ pub struct Node {
     pub meta: NodeMeta,
     /// Its kind.
     pub kind: &'static dyn Kind,
-    /// Canonical, validated parameters (what the key hashes).
-    pub params: serde_json::Value,
+    /// Its parameters, checked by its kind: typed, and canonical for the key.
+    pub params: Params,
     /// Upstream node indices per port.
     pub inputs: Vec<Vec<usize>>,
     /// Output not stored (the stage's `ephemeral = true` or the kind's choice).
@@ -328,13 +328,13 @@ fn check_variants(
     axes: &[Axis],
     own: &[usize],
     input_kinds: &[&str],
-) -> Result<(Vec<Vec<usize>>, Vec<serde_json::Value>), ConfigError> {
+) -> Result<(Vec<Vec<usize>>, Vec<Params>), ConfigError> {
     let variants = product(
         &own.iter()
             .map(|&a| axes[a].values.len())
             .collect::<Vec<_>>(),
     );
-    let mut checked: Vec<serde_json::Value> = Vec::with_capacity(variants.len());
+    let mut checked: Vec<Params> = Vec::with_capacity(variants.len());
     for v in &variants {
         let mut params = stage.params.clone();
         for (&a, &vi) in own.iter().zip(v) {
@@ -382,7 +382,7 @@ fn make_nodes(
     own: &[usize],
     combos: &[(Coords, Vec<Vec<usize>>)],
     variants: &[Vec<usize>],
-    checked: &[serde_json::Value],
+    checked: &[Params],
 ) -> Vec<usize> {
     let mut ids = Vec::new();
     for (coords, ins) in combos {

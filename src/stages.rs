@@ -1,7 +1,7 @@
 //! Stage kinds: thin adapters between the engine and the pure kernels.
 //!
-//! A kind declares its input ports, checks its parameters into a typed struct (and from there
-//! into the canonical JSON the node key hashes), runs its kernel on decoded inputs, and lists the
+//! A kind declares its input ports, checks its parameters into a typed struct (kept with the
+//! canonical JSON the node key hashes, as [`Params`]), runs its kernel on decoded inputs, and lists the
 //! files ([`Artifact`]s) its output shows as. Kinds never touch the file system or the cache:
 //! the engine decodes inputs, stores outputs and writes artifacts.
 //!
@@ -31,6 +31,7 @@ mod render;
 mod select;
 mod simulate;
 
+use std::any::Any;
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -181,14 +182,10 @@ pub trait Kind: Sync {
         false
     }
     /// Parses and validates parameters; returns the canonical form the key hashes.
-    fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid>;
+    fn check(&self, params: &toml::Value) -> Result<Params, Invalid>;
     /// Checks the canonical parameters against the kinds of the stages feeding each port (for
     /// a port that accepts several kinds), when the graph is built.
-    fn check_inputs(
-        &self,
-        _params: &serde_json::Value,
-        _input_kinds: &[&str],
-    ) -> Result<(), Invalid> {
+    fn check_inputs(&self, _params: &Params, _input_kinds: &[&str]) -> Result<(), Invalid> {
         Ok(())
     }
     /// Derives what plan time knows of the node's output ([`Facts`]: tank, grid, frame
@@ -199,7 +196,7 @@ pub trait Kind: Sync {
     fn facts(
         &self,
         _ctx: &PlanCtx,
-        _params: &serde_json::Value,
+        _params: &Params,
         _inputs: &[Vec<&Facts>],
     ) -> Result<Facts, Conflict> {
         Ok(Facts::default())
@@ -208,7 +205,7 @@ pub trait Kind: Sync {
     fn run(
         &self,
         ctx: &Ctx,
-        params: &serde_json::Value,
+        params: &Params,
         inputs: &[Vec<Arc<Output>>],
     ) -> Result<Output, StageError>;
     /// True when [`Kind::artifacts`] writes files, so the engine must decode the output to
@@ -227,7 +224,7 @@ pub trait Kind: Sync {
     fn artifacts(
         &self,
         _ctx: &Ctx,
-        _params: &serde_json::Value,
+        _params: &Params,
         _output: &Output,
     ) -> Result<Vec<Artifact>, StageError> {
         Ok(Vec::new())
@@ -243,7 +240,7 @@ pub trait Kind: Sync {
     fn run_streaming(
         &self,
         ctx: &Ctx,
-        params: &serde_json::Value,
+        params: &Params,
         inputs: &[Vec<Arc<Output>>],
         sink: &dyn ArtifactSink,
     ) -> Result<Output, StageError> {
@@ -256,7 +253,7 @@ pub trait Kind: Sync {
     fn stream_artifacts(
         &self,
         ctx: &Ctx,
-        params: &serde_json::Value,
+        params: &Params,
         output: &Output,
         _inputs: &[Vec<Arc<Output>>],
         sink: &dyn ArtifactSink,
@@ -314,12 +311,59 @@ pub fn kind_names() -> Vec<&'static str> {
     KINDS.iter().map(|k| k.name()).collect()
 }
 
+/// A node's parameters, checked once by its kind ([`Kind::check`]): the typed value the kind
+/// computes with, and its canonical JSON, which the node key hashes and `explain` compares.
+/// Kinds read the typed value with [`Params::get`]; nothing decodes the JSON again.
+#[derive(Clone)]
+pub struct Params {
+    canonical: serde_json::Value,
+    typed: Arc<dyn Any + Send + Sync>,
+}
+
+impl Params {
+    /// Parameters whose typed value is `t`.
+    pub fn new<T: Serialize + Any + Send + Sync>(t: T) -> Params {
+        Params {
+            canonical: serde_json::to_value(&t).expect("parameters serialize"),
+            typed: Arc::new(t),
+        }
+    }
+
+    /// The canonical form: what the key hashes.
+    pub fn canonical(&self) -> &serde_json::Value {
+        &self.canonical
+    }
+
+    /// The typed value. The engine hands a kind only parameters its own `check` made, so the
+    /// error fires only on a bug.
+    pub fn get<T: Any>(&self) -> Result<&T, StageError> {
+        self.typed.downcast_ref().ok_or_else(|| {
+            StageError(format!(
+                "internal: parameters are not a `{}`",
+                std::any::type_name::<T>()
+            ))
+        })
+    }
+}
+
+impl std::fmt::Debug for Params {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.canonical.fmt(f)
+    }
+}
+
+impl PartialEq for Params {
+    fn eq(&self, other: &Params) -> bool {
+        self.canonical == other.canonical
+    }
+}
+
 /// Deserializes `params` into `T` (unknown keys and wrong types are reported with their key
-/// path), validates it, and returns its canonical JSON.
-pub fn typed<T: DeserializeOwned + Serialize>(
+/// path) and validates it: the one place a stage's parameters are decoded.
+pub fn typed<T: DeserializeOwned + Serialize + Any + Send + Sync>(
     params: &toml::Value,
     validate: impl Fn(&T) -> Result<(), Invalid>,
-) -> Result<serde_json::Value, Invalid> {
+) -> Result<Params, Invalid> {
     let t: T = serde_path_to_error::deserialize(params.clone()).map_err(|e| {
         let path = e.path().to_string();
         let path = if path == "." { String::new() } else { path };
@@ -328,13 +372,7 @@ pub fn typed<T: DeserializeOwned + Serialize>(
         Invalid::new(path, msg.lines().next().unwrap_or("").trim().to_string())
     })?;
     validate(&t)?;
-    Ok(serde_json::to_value(&t).expect("parameters serialize"))
-}
-
-/// Decodes canonical parameters back into `T`.
-pub fn params_of<T: DeserializeOwned>(params: &serde_json::Value) -> Result<T, StageError> {
-    serde_json::from_value(params.clone())
-        .map_err(|e| StageError(format!("internal: parameters do not decode: {e}")))
+    Ok(Params::new(t))
 }
 
 /// A kind with no parameters accepts only an empty table.
@@ -421,6 +459,19 @@ mod export_tests {
         );
         assert_eq!(msg("grid"), "kind `grid` exports `vtk`, not `x`");
         assert_eq!(msg("compare"), "kind `compare` exports `csv`, not `x`");
+    }
+
+    #[test]
+    fn checked_parameters_hand_on_the_value_check_made() {
+        let grid = kind("grid").unwrap();
+        let p = grid.check(&toml::from_str("cell = 2.5").unwrap()).unwrap();
+        let typed: &crate::field::grid::GridParams = p.get().unwrap();
+        assert_eq!(typed.cell, 2.5);
+        assert_eq!(p.canonical(), &serde_json::to_value(typed).unwrap());
+        assert_eq!(
+            p.get::<NoParams>().unwrap_err().to_string(),
+            "internal: parameters are not a `wavedb::stages::NoParams`"
+        );
     }
 
     #[test]

@@ -340,7 +340,12 @@ impl<'a> Runner<'a> {
                 return None;
             }
         };
-        let key = node_key(node.kind.name(), node.kind.version(), &node.params, &inputs);
+        let key = node_key(
+            node.kind.name(),
+            node.kind.version(),
+            node.params.canonical(),
+            &inputs,
+        );
         let result = match self.store.lookup_usable(&key) {
             Some(e) => {
                 self.store.touch(&key);
@@ -527,7 +532,7 @@ impl<'a> Runner<'a> {
             kind: node.kind.name().to_string(),
             kind_version: node.kind.version(),
             engine: env!("CARGO_PKG_VERSION").to_string(),
-            params: node.params.clone(),
+            params: node.params.canonical().clone(),
             inputs: inputs.iter().map(|(_, d)| d.clone()).collect(),
             seconds,
             raw_bytes: bytes.len() as u64,

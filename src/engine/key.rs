@@ -104,7 +104,7 @@ pub fn recipes(g: &Graph) -> Vec<String> {
         h.update(&(kind.len() as u64).to_le_bytes());
         h.update(kind.as_bytes());
         h.update(&node.kind.version().to_le_bytes());
-        hash_value(&mut h, &node.params);
+        hash_value(&mut h, node.params.canonical());
         h.update(&(node.inputs.len() as u64).to_le_bytes());
         for (ups, port) in node.inputs.iter().zip(node.kind.ports()) {
             h.update(&[port.mode.tag()]);

@@ -56,7 +56,12 @@ pub fn plan(graph: &Graph, store: &Store, targets: &[usize]) -> Vec<PlanRow> {
                 continue;
             }
         };
-        let key = node_key(node.kind.name(), node.kind.version(), &node.params, &inputs);
+        let key = node_key(
+            node.kind.name(),
+            node.kind.version(),
+            node.params.canonical(),
+            &inputs,
+        );
         match store.lookup(&key) {
             Some(e) if store.holds_output(&e) => {
                 digest[i] = Some(e.digest);
@@ -100,7 +105,7 @@ pub fn why_changed(
             node.kind.version()
         );
     }
-    let changed = diff_params(&prev.params, &node.params, "");
+    let changed = diff_params(&prev.params, node.params.canonical(), "");
     if !changed.is_empty() {
         return format!("parameter {} changed", changed.join(", "));
     }

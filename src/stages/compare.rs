@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use super::facts::{Conflict, PlanCtx, SceneFacts, Source, agreed};
 use super::{
-    Artifact, Ctx, Exporter, Facts, Kind, Output, Port, PortMode, StageError, params_of, typed,
+    Artifact, Ctx, Exporter, Facts, Kind, Output, Params, Port, PortMode, StageError, typed,
 };
 use crate::node::NodeMeta;
 use crate::params::{Invalid, check_range};
@@ -285,16 +285,11 @@ impl Kind for Compare {
             mode: PortMode::All,
         }]
     }
-    fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid> {
+    fn check(&self, params: &toml::Value) -> Result<Params, Invalid> {
         typed::<CompareParams>(params, |p| p.validate())
     }
-    fn check_inputs(
-        &self,
-        params: &serde_json::Value,
-        input_kinds: &[&str],
-    ) -> Result<(), Invalid> {
-        let p: CompareParams =
-            serde_json::from_value(params.clone()).map_err(|e| Invalid::new("", e.to_string()))?;
+    fn check_inputs(&self, params: &Params, input_kinds: &[&str]) -> Result<(), Invalid> {
+        let p: &CompareParams = params.get().map_err(|e| Invalid::new("", e.to_string()))?;
         let want = p.metric.input_kind();
         match input_kinds.first() {
             Some(&k) if k == want => Ok(()),
@@ -317,10 +312,10 @@ impl Kind for Compare {
     fn facts(
         &self,
         ctx: &PlanCtx,
-        params: &serde_json::Value,
+        params: &Params,
         inputs: &[Vec<&Facts>],
     ) -> Result<Facts, Conflict> {
-        let Ok(p) = params_of::<CompareParams>(params) else {
+        let Ok(p) = params.get::<CompareParams>() else {
             return Ok(Facts::default());
         };
         resolution_sweep(&ctx.inputs[0])?;
@@ -352,9 +347,9 @@ impl Kind for Compare {
         match p.metric {
             Metric::Front => {
                 for s in variants.iter().filter_map(|f| f.scene.as_ref()) {
-                    level_fits(&p, s)?;
+                    level_fits(p, s)?;
                     if p.experiment == Experiment::MartinMoyce {
-                        martin_moyce_fits(&p, s)?;
+                        martin_moyce_fits(p, s)?;
                     }
                 }
             }
@@ -401,10 +396,10 @@ impl Kind for Compare {
     fn run(
         &self,
         ctx: &Ctx,
-        params: &serde_json::Value,
+        params: &Params,
         inputs: &[Vec<Arc<Output>>],
     ) -> Result<Output, StageError> {
-        let p: CompareParams = params_of(params)?;
+        let p: &CompareParams = params.get()?;
         let metas = &ctx.inputs[0];
         let coords: Vec<Vec<(String, String)>> = metas.iter().map(|m| m.coords.clone()).collect();
         if coords.is_empty() {
@@ -480,7 +475,7 @@ impl Kind for Compare {
     fn artifacts(
         &self,
         ctx: &Ctx,
-        _params: &serde_json::Value,
+        _params: &Params,
         output: &Output,
     ) -> Result<Vec<Artifact>, StageError> {
         let c = output.comparison()?;
@@ -725,7 +720,7 @@ fn log_log_png(title: String, x_label: &str, y_label: &str, series: Vec<Series>)
 mod tests {
     use super::*;
 
-    fn params(t: &str) -> Result<serde_json::Value, Invalid> {
+    fn params(t: &str) -> Result<Params, Invalid> {
         Compare.check(&toml::from_str::<toml::Value>(t).unwrap())
     }
 

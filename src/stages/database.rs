@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use super::facts::{Conflict, GridFacts, MemoryNeed, PlanCtx, agreed};
 use super::{
-    Artifact, Ctx, Exporter, Facts, Kind, NoParams, Output, Port, PortMode, StageError, params_of,
+    Artifact, Ctx, Exporter, Facts, Kind, NoParams, Output, Params, Port, PortMode, StageError,
     typed,
 };
 use crate::features;
@@ -71,7 +71,7 @@ impl Kind for Grid {
     fn artifacts(
         &self,
         ctx: &Ctx,
-        _p: &serde_json::Value,
+        _p: &Params,
         output: &Output,
     ) -> Result<Vec<Artifact>, StageError> {
         let d = output.density()?;
@@ -81,7 +81,7 @@ impl Kind for Grid {
             png,
         )])
     }
-    fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid> {
+    fn check(&self, params: &toml::Value) -> Result<Params, Invalid> {
         typed::<GridParams>(params, |p| p.validate())
     }
     /// The grid over the simulated tank; refuses a cell that leaves it a single sample along
@@ -89,17 +89,17 @@ impl Kind for Grid {
     fn facts(
         &self,
         ctx: &PlanCtx,
-        params: &serde_json::Value,
+        params: &Params,
         inputs: &[Vec<&Facts>],
     ) -> Result<Facts, Conflict> {
         let (Ok(p), Some(scene)) = (
-            params_of::<GridParams>(params),
+            params.get::<GridParams>(),
             inputs[0].first().and_then(|f| f.scene.as_ref()),
         ) else {
             return Ok(Facts::default());
         };
-        let grid = field::grid::tank_grid(scene.tank, scene.l0, &p);
-        if let Some(msg) = too_coarse(&grid, scene.tank, scene.l0, &p, &ctx.node.stage) {
+        let grid = field::grid::tank_grid(scene.tank, scene.l0, p);
+        if let Some(msg) = too_coarse(&grid, scene.tank, scene.l0, p, &ctx.node.stage) {
             return Err(Conflict::new(
                 "cell",
                 msg,
@@ -128,13 +128,13 @@ impl Kind for Grid {
     fn run(
         &self,
         ctx: &Ctx,
-        params: &serde_json::Value,
+        params: &Params,
         inputs: &[Vec<Arc<Output>>],
     ) -> Result<Output, StageError> {
-        let p: GridParams = params_of(params)?;
+        let p: &GridParams = params.get()?;
         let sim = inputs[0][0].simulation()?;
-        let grid = field::grid::tank_grid(sim.tank, sim.l0, &p);
-        if let Some(msg) = too_coarse(&grid, sim.tank, sim.l0, &p, &ctx.node.stage) {
+        let grid = field::grid::tank_grid(sim.tank, sim.l0, p);
+        if let Some(msg) = too_coarse(&grid, sim.tank, sim.l0, p, &ctx.node.stage) {
             return Err(StageError(msg));
         }
         let frames: Vec<(f64, &[f32], &[f32])> = sim
@@ -142,7 +142,7 @@ impl Kind for Grid {
             .iter()
             .map(|f| (f.time, f.x.as_slice(), f.y.as_slice()))
             .collect();
-        let fields = field::grid::density_frames(&grid, &frames, sim.l0, &p);
+        let fields = field::grid::density_frames(&grid, &frames, sim.l0, p);
         Ok(Output::Density(Box::new(Density { iso: p.iso, fields })))
     }
     fn exporters(&self) -> &'static [Exporter] {
@@ -269,7 +269,7 @@ impl Kind for Features {
             mode: PortMode::Gather,
         }]
     }
-    fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid> {
+    fn check(&self, params: &toml::Value) -> Result<Params, Invalid> {
         typed::<NoParams>(params, |_| Ok(()))
     }
     /// The members' shared grid and frames; refuses members gridded differently or with
@@ -278,7 +278,7 @@ impl Kind for Features {
     fn facts(
         &self,
         _ctx: &PlanCtx,
-        _params: &serde_json::Value,
+        _params: &Params,
         inputs: &[Vec<&Facts>],
     ) -> Result<Facts, Conflict> {
         let members = &inputs[0];
@@ -307,7 +307,7 @@ impl Kind for Features {
     fn run(
         &self,
         ctx: &Ctx,
-        _params: &serde_json::Value,
+        _params: &Params,
         inputs: &[Vec<Arc<Output>>],
     ) -> Result<Output, StageError> {
         let mut members = Vec::new();
@@ -329,7 +329,7 @@ impl Kind for Features {
     fn artifacts(
         &self,
         ctx: &Ctx,
-        _p: &serde_json::Value,
+        _p: &Params,
         output: &Output,
     ) -> Result<Vec<Artifact>, StageError> {
         let db = output.database()?;
@@ -375,14 +375,14 @@ impl Kind for Sdf {
             mode: PortMode::Map,
         }]
     }
-    fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid> {
+    fn check(&self, params: &toml::Value) -> Result<Params, Invalid> {
         typed::<SdfParams>(params, |p| p.validate())
     }
     /// The grid's facts: the distance fields keep its grid and frames.
     fn facts(
         &self,
         _ctx: &PlanCtx,
-        _params: &serde_json::Value,
+        _params: &Params,
         inputs: &[Vec<&Facts>],
     ) -> Result<Facts, Conflict> {
         let mut f = inputs[0].first().map(|f| (*f).clone()).unwrap_or_default();
@@ -402,19 +402,19 @@ impl Kind for Sdf {
     fn run(
         &self,
         _ctx: &Ctx,
-        params: &serde_json::Value,
+        params: &Params,
         inputs: &[Vec<Arc<Output>>],
     ) -> Result<Output, StageError> {
-        let p: SdfParams = params_of(params)?;
+        let p: &SdfParams = params.get()?;
         let d = inputs[0][0].density()?;
         Ok(Output::Sdf(Box::new(field::sdf::sdf_frames(
-            &d.fields, d.iso, &p,
+            &d.fields, d.iso, p,
         ))))
     }
     fn artifacts(
         &self,
         ctx: &Ctx,
-        _p: &serde_json::Value,
+        _p: &Params,
         output: &Output,
     ) -> Result<Vec<Artifact>, StageError> {
         let f = output.sdf()?;

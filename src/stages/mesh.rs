@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 
 use super::facts::{Conflict, MeshFacts, PlanCtx};
 use super::{
-    Artifact, ArtifactSink, Ctx, Facts, Kind, Output, Port, PortMode, StageError, params_of, typed,
+    Artifact, ArtifactSink, Ctx, Facts, Kind, Output, Params, Port, PortMode, StageError, typed,
 };
 use crate::field::Fields;
 use crate::mesh::{self, Mesh, MeshParams, SliceStack};
@@ -98,7 +98,7 @@ impl Kind for MeshKind {
             },
         ]
     }
-    fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid> {
+    fn check(&self, params: &toml::Value) -> Result<Params, Invalid> {
         typed::<MeshParams>(params, |p| p.validate())
     }
     /// Refuses distance fields of members on different grids or frame counts, and a `frames`
@@ -107,10 +107,10 @@ impl Kind for MeshKind {
     fn facts(
         &self,
         ctx: &PlanCtx,
-        params: &serde_json::Value,
+        params: &Params,
         inputs: &[Vec<&Facts>],
     ) -> Result<Facts, Conflict> {
-        let Ok(p) = params_of::<MeshParams>(params) else {
+        let Ok(p) = params.get::<MeshParams>() else {
             return Ok(Facts::default());
         };
         super::database::members_agree(&inputs[1])?;
@@ -146,12 +146,12 @@ impl Kind for MeshKind {
     fn run(
         &self,
         ctx: &Ctx,
-        params: &serde_json::Value,
+        params: &Params,
         inputs: &[Vec<Arc<Output>>],
     ) -> Result<Output, StageError> {
-        let p: MeshParams = params_of(params)?;
+        let p: &MeshParams = params.get()?;
         let (sel, sdfs) = unpack(inputs)?;
-        let index = mesh_frames(&p, sel, &sdfs, ctx.progress, None)?;
+        let index = mesh_frames(p, sel, &sdfs, ctx.progress, None)?;
         Ok(Output::Meshes(Box::new(index)))
     }
     fn streams_files(&self) -> bool {
@@ -163,17 +163,17 @@ impl Kind for MeshKind {
     fn run_streaming(
         &self,
         ctx: &Ctx,
-        params: &serde_json::Value,
+        params: &Params,
         inputs: &[Vec<Arc<Output>>],
         sink: &dyn ArtifactSink,
     ) -> Result<Output, StageError> {
-        let p: MeshParams = params_of(params)?;
+        let p: &MeshParams = params.get()?;
         let (sel, sdfs) = unpack(inputs)?;
         let files = Files {
             sink,
             dir: PathBuf::from(&ctx.node.variant).join("meshes"),
         };
-        let index = mesh_frames(&p, sel, &sdfs, ctx.progress, Some(&files))?;
+        let index = mesh_frames(p, sel, &sdfs, ctx.progress, Some(&files))?;
         Ok(Output::Meshes(Box::new(index)))
     }
     /// Meshes every frame again from the inputs, writing its files, and checks the result is
@@ -181,19 +181,19 @@ impl Kind for MeshKind {
     fn stream_artifacts(
         &self,
         ctx: &Ctx,
-        params: &serde_json::Value,
+        params: &Params,
         output: &Output,
         inputs: &[Vec<Arc<Output>>],
         sink: &dyn ArtifactSink,
     ) -> Result<(), StageError> {
         let stored = output.meshes()?;
-        let p: MeshParams = params_of(params)?;
+        let p: &MeshParams = params.get()?;
         let (sel, sdfs) = unpack(inputs)?;
         let files = Files {
             sink,
             dir: PathBuf::from(&ctx.node.variant).join("meshes"),
         };
-        let again = mesh_frames(&p, sel, &sdfs, ctx.progress, Some(&files))?;
+        let again = mesh_frames(p, sel, &sdfs, ctx.progress, Some(&files))?;
         if again != *stored {
             return Err(StageError(
                 "the meshes made again from the inputs differ from the stored ones; \

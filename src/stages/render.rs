@@ -7,7 +7,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use super::facts::{Conflict, PlanCtx, Source};
-use super::{Artifact, Ctx, Facts, Kind, Output, Port, PortMode, StageError, params_of, typed};
+use super::{Artifact, Ctx, Facts, Kind, Output, Params, Port, PortMode, StageError, typed};
 use crate::features::Database;
 use crate::field::Fields;
 use crate::params::{Invalid, check_range};
@@ -139,7 +139,7 @@ impl Kind for Render {
             },
         ]
     }
-    fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid> {
+    fn check(&self, params: &toml::Value) -> Result<Params, Invalid> {
         typed::<RenderParams>(params, |p| {
             check_range("frames", p.frames as f64, 1.0, 64.0)?;
             check_range("width", p.width as f64, 64.0, 4096.0)?;
@@ -156,11 +156,11 @@ impl Kind for Render {
     fn facts(
         &self,
         _ctx: &PlanCtx,
-        params: &serde_json::Value,
+        params: &Params,
         inputs: &[Vec<&Facts>],
     ) -> Result<Facts, Conflict> {
         let (Ok(p), Some(m)) = (
-            params_of::<RenderParams>(params),
+            params.get::<RenderParams>(),
             inputs[0].first().and_then(|f| f.meshes.as_ref()),
         ) else {
             return Ok(Facts::default());
@@ -191,10 +191,10 @@ impl Kind for Render {
     fn run(
         &self,
         ctx: &Ctx,
-        params: &serde_json::Value,
+        params: &Params,
         inputs: &[Vec<Arc<Output>>],
     ) -> Result<Output, StageError> {
-        let p: RenderParams = params_of(params)?;
+        let p: &RenderParams = params.get()?;
         let seq = inputs[0][0].meshes()?;
         let sel = inputs[1][0].selection()?;
         // `mesh` keeps the meshes of `preview` frames spread over the sequence; with as many
@@ -257,7 +257,7 @@ impl Kind for Render {
     fn artifacts(
         &self,
         ctx: &Ctx,
-        _p: &serde_json::Value,
+        _p: &Params,
         output: &Output,
     ) -> Result<Vec<Artifact>, StageError> {
         let set = output.images()?;
@@ -293,13 +293,13 @@ impl Kind for Report {
             mode: PortMode::All,
         }]
     }
-    fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid> {
+    fn check(&self, params: &toml::Value) -> Result<Params, Invalid> {
         typed::<super::NoParams>(params, |_| Ok(()))
     }
     fn run(
         &self,
         ctx: &Ctx,
-        _params: &serde_json::Value,
+        _params: &Params,
         inputs: &[Vec<Arc<Output>>],
     ) -> Result<Output, StageError> {
         let mut rows = Vec::new();
@@ -358,7 +358,7 @@ impl Kind for Report {
     fn artifacts(
         &self,
         _ctx: &Ctx,
-        _p: &serde_json::Value,
+        _p: &Params,
         output: &Output,
     ) -> Result<Vec<Artifact>, StageError> {
         let set = output.images()?;

@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use super::facts::{Conflict, PlanCtx};
 use super::{
-    Artifact, Ctx, Exporter, Facts, Kind, Output, Port, PortMode, StageError, params_of, typed,
+    Artifact, Ctx, Exporter, Facts, Kind, Output, Params, Port, PortMode, StageError, typed,
 };
 use crate::field::Grid2;
 use crate::params::Invalid;
@@ -31,7 +31,7 @@ impl Kind for Select {
             mode: PortMode::Map,
         }]
     }
-    fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid> {
+    fn check(&self, params: &toml::Value) -> Result<Params, Invalid> {
         typed::<SelectParams>(params, |p| {
             p.validate()?;
             // Every database grid starts at the tank's left wall (`field::grid::tank_grid`), so a
@@ -55,13 +55,13 @@ impl Kind for Select {
     fn facts(
         &self,
         _ctx: &PlanCtx,
-        params: &serde_json::Value,
+        params: &Params,
         inputs: &[Vec<&Facts>],
     ) -> Result<Facts, Conflict> {
         let Some(db) = inputs[0].first() else {
             return Ok(Facts::default());
         };
-        if let (Ok(p), Some(g)) = (params_of::<SelectParams>(params), db.grid.as_ref())
+        if let (Ok(p), Some(g)) = (params.get::<SelectParams>(), db.grid.as_ref())
             && !section_in_grid(&g.grid, p.section)
         {
             let (a, b) = g.x_span();
@@ -91,10 +91,10 @@ impl Kind for Select {
     fn run(
         &self,
         ctx: &Ctx,
-        params: &serde_json::Value,
+        params: &Params,
         inputs: &[Vec<Arc<Output>>],
     ) -> Result<Output, StageError> {
-        let p: SelectParams = params_of(params)?;
+        let p: &SelectParams = params.get()?;
         let db = inputs[0][0].database()?;
         let g = db.grid;
         let Some(section) = db.section(p.section) else {
@@ -114,7 +114,7 @@ impl Kind for Select {
             heights: &db.heights,
             nx: g.nx,
         };
-        let mut sel = selection::select(&p, &inputs).map_err(|e| StageError(e.to_string()))?;
+        let mut sel = selection::select(p, &inputs).map_err(|e| StageError(e.to_string()))?;
         // `grid[column_height=0.3]` → `column_height=0.3`: the member's sweep values.
         sel.member_ids = db
             .members
@@ -129,7 +129,7 @@ impl Kind for Select {
     fn artifacts(
         &self,
         ctx: &Ctx,
-        _p: &serde_json::Value,
+        _p: &Params,
         output: &Output,
     ) -> Result<Vec<Artifact>, StageError> {
         let sel = output.selection()?;

@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use super::facts::{MemoryNeed, SceneFacts};
 use super::{
-    Artifact, Conflict, Ctx, Exporter, Facts, Kind, Output, PlanCtx, Port, StageError, params_of,
+    Artifact, Conflict, Ctx, Exporter, Facts, Kind, Output, Params, PlanCtx, Port, StageError,
     typed,
 };
 use crate::mps::{self, Scene};
@@ -41,17 +41,17 @@ impl Kind for Simulate {
     fn ports(&self) -> &'static [Port] {
         &[]
     }
-    fn check(&self, params: &toml::Value) -> Result<serde_json::Value, Invalid> {
+    fn check(&self, params: &toml::Value) -> Result<Params, Invalid> {
         typed::<Scene>(params, |s| s.validate())
     }
     /// The scene downstream kinds check against: tank, spacing, frames, gravity, column.
     fn facts(
         &self,
         ctx: &PlanCtx,
-        params: &serde_json::Value,
+        params: &Params,
         _inputs: &[Vec<&Facts>],
     ) -> Result<Facts, Conflict> {
-        let Ok(scene) = params_of::<Scene>(params) else {
+        let Ok(scene) = params.get::<Scene>() else {
             return Ok(Facts::default());
         };
         // The output holds every stored frame of the fluid: x, y, vx, vy and p in f32; while
@@ -73,7 +73,7 @@ impl Kind for Simulate {
             upstream: vec![],
         };
         Ok(Facts {
-            scene: Some(scene_facts(ctx, &scene)),
+            scene: Some(scene_facts(ctx, scene)),
             memory: Some(need),
             ..Facts::default()
         })
@@ -81,19 +81,19 @@ impl Kind for Simulate {
     fn run(
         &self,
         ctx: &Ctx,
-        params: &serde_json::Value,
+        params: &Params,
         _inputs: &[Vec<Arc<Output>>],
     ) -> Result<Output, StageError> {
-        let scene: Scene = params_of(params)?;
+        let scene: &Scene = params.get()?;
         let total = scene.frames as u64;
-        let sim = mps::simulate(&scene, &|done| (ctx.progress)(done as u64, total))
+        let sim = mps::simulate(scene, &|done| (ctx.progress)(done as u64, total))
             .map_err(|e| StageError(format!("simulation failed: {e}")))?;
         Ok(Output::Simulation(Box::new(sim)))
     }
     fn artifacts(
         &self,
         ctx: &Ctx,
-        _params: &serde_json::Value,
+        _params: &Params,
         output: &Output,
     ) -> Result<Vec<Artifact>, StageError> {
         let sim = output.simulation()?;
