@@ -9,9 +9,11 @@
 //!
 //! Submodules: [`raster`] (pixels, anti-aliased lines and discs), [`font`] (glyphs and text),
 //! [`colormap`] (sequential and diverging maps), [`plot`] (axes, line charts, heat maps),
-//! [`preview`] (particles and 2D fields), [`shade`] (camera and z-buffered mesh shading).
+//! [`preview`] (particles and 2D fields), [`shade`] (camera and z-buffered mesh shading),
+//! [`figures`] (the previews and plots the pipeline's outputs show as).
 
 pub mod colormap;
+pub mod figures;
 pub mod font;
 pub mod plot;
 pub mod preview;

@@ -75,7 +75,7 @@ impl Kind for Grid {
         output: &Output,
     ) -> Result<Vec<Artifact>, StageError> {
         let d = output.density()?;
-        let png = super::render::density_preview(&d.fields, &ctx.node.id);
+        let png = crate::render::figures::density_preview(&d.fields, &ctx.node.id);
         Ok(vec![Artifact::new(
             super::simulate::member_dir(ctx).join("density.png"),
             png,
@@ -334,7 +334,7 @@ impl Kind for Features {
     ) -> Result<Vec<Artifact>, StageError> {
         let db = output.database()?;
         let dir = std::path::PathBuf::from("database").join(&ctx.node.variant);
-        let (h, d) = super::render::database_plots(db);
+        let (h, d) = crate::render::figures::database_plots(db);
         Ok(vec![
             Artifact::new(dir.join("max_heights.png"), h),
             Artifact::new(dir.join("dissimilarity.png"), d),
@@ -418,7 +418,7 @@ impl Kind for Sdf {
         output: &Output,
     ) -> Result<Vec<Artifact>, StageError> {
         let f = output.sdf()?;
-        let png = super::render::sdf_preview(f, &ctx.node.id);
+        let png = crate::render::figures::sdf_preview(f, &ctx.node.id);
         Ok(vec![Artifact::new(
             super::simulate::member_dir(ctx).join("sdf.png"),
             png,

@@ -142,7 +142,7 @@ impl Kind for Select {
             Artifact::new(dir.join("selection.csv"), selection::slices_csv(sel)),
             Artifact::new(
                 dir.join("selection.png"),
-                super::render::selection_plot(sel, &ctx.node.id),
+                crate::render::figures::selection_plot(sel, &ctx.node.id),
             ),
         ])
     }

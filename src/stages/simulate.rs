@@ -97,7 +97,7 @@ impl Kind for Simulate {
         output: &Output,
     ) -> Result<Vec<Artifact>, StageError> {
         let sim = output.simulation()?;
-        let png = super::render::simulation_preview(sim, &ctx.node.id);
+        let png = crate::render::figures::simulation_preview(sim, &ctx.node.id);
         Ok(vec![Artifact::new(
             member_dir(ctx).join("particles.png"),
             png,
