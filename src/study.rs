@@ -16,6 +16,7 @@
 pub mod compare;
 pub mod front;
 pub mod metrics;
+pub mod plots;
 pub mod reference;
 pub mod table;
 

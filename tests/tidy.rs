@@ -82,14 +82,14 @@ const LAYERS: &[(&str, u32)] = &[
     ("features", 2),
     ("mesh", 2),
     ("render", 3),
-    ("study", 3),
-    ("stages", 4),
-    ("pipeline", 5),
-    ("cache", 5),
-    ("engine", 6),
-    ("app", 7),
-    ("edit", 8),
-    ("submit", 8),
+    ("study", 4),
+    ("stages", 5),
+    ("pipeline", 6),
+    ("cache", 6),
+    ("engine", 7),
+    ("app", 8),
+    ("edit", 9),
+    ("submit", 9),
 ];
 
 #[test]

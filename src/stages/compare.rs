@@ -1,7 +1,6 @@
 //! `compare`: the speed-versus-accuracy study's errors of resolution variants against the
 //! finest variant and the experiment, via [`crate::study`].
 
-use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -13,9 +12,8 @@ use super::{
 };
 use crate::node::NodeMeta;
 use crate::params::{Invalid, check_range};
-use crate::render::{Chart, Series, Style, line_chart};
 use crate::study::compare::{self, Experiment, FrontSettings};
-use crate::study::{CompareError, Comparison, Row, metrics, table};
+use crate::study::{CompareError, Comparison, Row, plots, table};
 
 /// What a `compare` stage measures; each takes one kind of input stage.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -486,19 +484,19 @@ impl Kind for Compare {
             .map(|r| (ctx.upstream_seconds)(&r.node))
             .collect();
         let mut out = vec![
-            Artifact::new(dir.join("compare.csv"), table_csv(c, &seconds)),
-            Artifact::new(dir.join("orders.csv"), orders_csv(c)),
+            Artifact::new(dir.join("compare.csv"), c.table_csv(&seconds)),
+            Artifact::new(dir.join("orders.csv"), c.orders_csv()),
         ];
         for (k, col) in c.columns.iter().enumerate() {
             out.push(Artifact::new(
                 dir.join(format!("pareto_{}.png", col.name)),
-                pareto_plot(c, k, &seconds, &ctx.node.id),
+                plots::pareto(c, k, &seconds, &ctx.node.id),
             ));
         }
         for (k, p) in c.parameters.iter().enumerate() {
             out.push(Artifact::new(
                 dir.join(format!("convergence_{}.png", crate::node::sanitize(p))),
-                convergence_plot(c, k, &ctx.node.id),
+                plots::convergence(c, k, &ctx.node.id),
             ));
         }
         Ok(out)
@@ -515,205 +513,13 @@ impl Kind for Compare {
 fn comparison_csv(output: &Output) -> Result<Vec<Artifact>, StageError> {
     let c = output.comparison()?;
     Ok(vec![
-        Artifact::new("compare.csv", table_csv(c, &vec![None; c.rows.len()])),
-        Artifact::new("orders.csv", orders_csv(c)),
+        Artifact::new("compare.csv", c.table_csv(&vec![None; c.rows.len()])),
+        Artifact::new("orders.csv", c.orders_csv()),
     ])
 }
 
 fn err(e: CompareError) -> StageError {
     StageError(e.to_string())
-}
-
-/// A number as CSV text: shortest round-trip form, empty when missing or not finite.
-fn num(v: Option<f64>) -> String {
-    match v {
-        Some(x) if x.is_finite() => format!("{x}"),
-        _ => String::new(),
-    }
-}
-
-/// `node, <parameters>, size, seconds, <errors>`; `seconds` is the only measured (not
-/// computed) column, empty when unknown.
-fn table_csv(c: &Comparison, seconds: &[Option<f64>]) -> String {
-    let mut s = String::from("node");
-    for p in &c.parameters {
-        let _ = write!(s, ",{p}");
-    }
-    s.push_str(",size,seconds");
-    for col in &c.columns {
-        let _ = write!(s, ",{}", col.name);
-    }
-    s.push('\n');
-    for (r, sec) in c.rows.iter().zip(seconds) {
-        let _ = write!(s, "\"{}\"", r.node.replace('"', "\"\""));
-        for v in &r.values {
-            let _ = write!(s, ",{}", num(Some(*v)));
-        }
-        let _ = write!(s, ",{},{}", r.size, num(sec.map(round_ms)));
-        for e in &r.errors {
-            let _ = write!(s, ",{}", num(Some(*e)));
-        }
-        s.push('\n');
-    }
-    s
-}
-
-/// Wall times to the millisecond: finer digits are noise.
-fn round_ms(s: f64) -> f64 {
-    (s * 1000.0).round() / 1000.0
-}
-
-fn orders_csv(c: &Comparison) -> String {
-    let mut s = String::from("parameter,error,order,points\n");
-    for o in &c.orders {
-        let _ = writeln!(
-            s,
-            "{},{},{},{}",
-            o.parameter,
-            o.error,
-            num(o.order),
-            o.points.len()
-        );
-    }
-    s
-}
-
-/// Line colours, in series order.
-const PALETTE: [[u8; 3]; 6] = [
-    [31, 119, 180],
-    [214, 39, 40],
-    [44, 160, 44],
-    [148, 103, 189],
-    [255, 127, 14],
-    [23, 190, 207],
-];
-
-/// Error column `k` against cost: one marker series per value of the last parameter (so the
-/// other parameter runs along each series), and the Pareto front through the variants nothing
-/// beats in both. Cost is wall time when every variant has one, else problem size.
-fn pareto_plot(c: &Comparison, k: usize, seconds: &[Option<f64>], title: &str) -> Vec<u8> {
-    let timed = seconds.iter().all(|s| s.is_some_and(|v| v > 0.0));
-    let cost: Vec<f64> = c
-        .rows
-        .iter()
-        .zip(seconds)
-        .map(|(r, s)| {
-            if timed {
-                s.unwrap_or(0.0)
-            } else {
-                r.size as f64
-            }
-        })
-        .collect();
-    let pts: Vec<(f64, f64)> = c
-        .rows
-        .iter()
-        .zip(&cost)
-        .map(|(r, &x)| (x, r.errors[k]))
-        .collect();
-    // On log axes an error of 0 (the reference) cannot show: the front is of the others.
-    let shown: Vec<(f64, f64)> = pts
-        .iter()
-        .map(|&(x, e)| {
-            if e > 0.0 {
-                (x, e)
-            } else {
-                (f64::NAN, f64::NAN)
-            }
-        })
-        .collect();
-    let mut series = Vec::new();
-    let last = c.parameters.len().checked_sub(1);
-    let mut groups: Vec<f64> = Vec::new();
-    if let Some(l) = last {
-        for r in &c.rows {
-            if !groups.contains(&r.values[l]) {
-                groups.push(r.values[l]);
-            }
-        }
-    }
-    if groups.is_empty() {
-        groups.push(f64::NAN);
-    }
-    for (g, &gv) in groups.iter().enumerate() {
-        let points: Vec<(f64, f64)> = c
-            .rows
-            .iter()
-            .zip(&shown)
-            .filter(|(r, _)| last.is_none_or(|l| r.values[l] == gv))
-            .map(|(_, &p)| p)
-            .collect();
-        series.push(Series {
-            name: last.map_or(String::new(), |l| format!("{} = {gv}", c.parameters[l])),
-            color: PALETTE[g % PALETTE.len()],
-            points,
-            style: Style::Markers,
-        });
-    }
-    let front: Vec<(f64, f64)> = metrics::pareto(&shown)
-        .into_iter()
-        .map(|i| shown[i])
-        .collect();
-    series.push(Series {
-        name: "Pareto front".into(),
-        color: [40, 40, 40],
-        points: front,
-        style: Style::Line,
-    });
-    let x_label = if timed {
-        "wall time of the variant and its inputs (s)"
-    } else {
-        "problem size (particles or samples)"
-    };
-    log_log_png(
-        format!("{title}: {} against cost", c.columns[k].name),
-        x_label,
-        &c.columns[k].name,
-        series,
-    )
-}
-
-/// Errors against the finest variant along parameter `k`, one series per error column, with
-/// the observed order in the legend.
-fn convergence_plot(c: &Comparison, k: usize, title: &str) -> Vec<u8> {
-    let p = &c.parameters[k];
-    let series: Vec<Series> = c
-        .orders
-        .iter()
-        .filter(|o| &o.parameter == p)
-        .enumerate()
-        .map(|(i, o)| Series {
-            name: match o.order {
-                Some(q) => format!("{}: order {q:.2}", o.error),
-                None => format!("{}: order n/a", o.error),
-            },
-            color: PALETTE[i % PALETTE.len()],
-            points: o.points.clone(),
-            style: Style::LineMarkers,
-        })
-        .collect();
-    log_log_png(
-        format!("{title}: convergence in {p}"),
-        p,
-        "error against the finest variant",
-        series,
-    )
-}
-
-/// A 720 × 480 chart with both axes logarithmic, as PNG bytes.
-fn log_log_png(title: String, x_label: &str, y_label: &str, series: Vec<Series>) -> Vec<u8> {
-    line_chart(&Chart {
-        title,
-        x_label: x_label.into(),
-        y_label: y_label.into(),
-        series,
-        log_x: true,
-        log_y: true,
-        width: 720,
-        height: 480,
-        ..Chart::default()
-    })
-    .to_png()
 }
 
 #[cfg(test)]
@@ -791,47 +597,5 @@ mod tests {
         let e = Compare.check_inputs(&p, &["sdf"]).unwrap_err();
         assert_eq!(e.path, "metric");
         assert!(e.message.contains("`features`"), "{}", e.message);
-    }
-
-    #[test]
-    fn the_table_lists_every_variant_with_its_time() {
-        let c = Comparison {
-            metric: "front".into(),
-            parameters: vec!["l0".into()],
-            columns: vec![crate::study::ErrorColumn {
-                name: "front_rms_m".into(),
-                meaning: String::new(),
-                against_finest: true,
-            }],
-            reference: "b".into(),
-            rows: vec![
-                Row {
-                    node: "a".into(),
-                    values: vec![0.02],
-                    size: 100,
-                    errors: vec![0.5],
-                },
-                Row {
-                    node: "b".into(),
-                    values: vec![0.01],
-                    size: 400,
-                    errors: vec![0.0],
-                },
-            ],
-            orders: vec![],
-        };
-        let csv = table_csv(&c, &[Some(1.23456), None]);
-        assert_eq!(
-            csv,
-            "node,l0,size,seconds,front_rms_m\n\"a\",0.02,100,1.235,0.5\n\"b\",0.01,400,,0\n"
-        );
-        // Plots are real pictures whatever the data.
-        for png in [
-            pareto_plot(&c, 0, &[Some(1.0), Some(4.0)], "t"),
-            pareto_plot(&c, 0, &[None, None], "t"),
-            convergence_plot(&c, 0, "t"),
-        ] {
-            assert_eq!(&png[1..4], b"PNG");
-        }
     }
 }

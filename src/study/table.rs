@@ -1,6 +1,8 @@
 //! The comparison table: variants told apart by their swept resolution parameters, the
 //! finest of them as the reference, errors per variant, observed orders per parameter.
 
+use std::fmt::Write as _;
+
 use serde::{Deserialize, Serialize};
 
 use super::metrics::{CompareError, observed_order};
@@ -150,8 +152,65 @@ pub fn orders(
     out
 }
 
+impl Comparison {
+    /// `compare.csv`: `node, <parameters>, size, seconds, <errors>`; `seconds` (wall times the
+    /// caller measured, one per row) is the only measured column, empty when unknown.
+    pub fn table_csv(&self, seconds: &[Option<f64>]) -> String {
+        let mut s = String::from("node");
+        for p in &self.parameters {
+            let _ = write!(s, ",{p}");
+        }
+        s.push_str(",size,seconds");
+        for col in &self.columns {
+            let _ = write!(s, ",{}", col.name);
+        }
+        s.push('\n');
+        for (r, sec) in self.rows.iter().zip(seconds) {
+            let _ = write!(s, "\"{}\"", r.node.replace('"', "\"\""));
+            for v in &r.values {
+                let _ = write!(s, ",{}", num(Some(*v)));
+            }
+            let _ = write!(s, ",{},{}", r.size, num(sec.map(round_ms)));
+            for e in &r.errors {
+                let _ = write!(s, ",{}", num(Some(*e)));
+            }
+            s.push('\n');
+        }
+        s
+    }
+
+    /// `orders.csv`: the observed order of each error along each parameter.
+    pub fn orders_csv(&self) -> String {
+        let mut s = String::from("parameter,error,order,points\n");
+        for o in &self.orders {
+            let _ = writeln!(
+                s,
+                "{},{},{},{}",
+                o.parameter,
+                o.error,
+                num(o.order),
+                o.points.len()
+            );
+        }
+        s
+    }
+}
+
+/// A number as CSV text: shortest round-trip form, empty when missing or not finite.
+fn num(v: Option<f64>) -> String {
+    match v {
+        Some(x) if x.is_finite() => format!("{x}"),
+        _ => String::new(),
+    }
+}
+
+/// Wall times to the millisecond: finer digits are noise.
+fn round_ms(s: f64) -> f64 {
+    (s * 1000.0).round() / 1000.0
+}
+
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
 
     fn c(pairs: &[(&str, &str)]) -> Vec<(String, String)> {
@@ -222,5 +281,44 @@ mod tests {
         assert_eq!(o[1].parameter, "cell");
         assert_eq!(o[1].points, vec![(1.0, 0.01 * 0.01 + 0.5)]);
         assert_eq!(o[1].order, None);
+    }
+
+    #[test]
+    fn the_table_lists_every_variant_with_its_time() {
+        let c = two_rows();
+        assert_eq!(
+            c.table_csv(&[Some(1.23456), None]),
+            "node,l0,size,seconds,front_rms_m\n\"a\",0.02,100,1.235,0.5\n\"b\",0.01,400,,0\n"
+        );
+        assert_eq!(c.orders_csv(), "parameter,error,order,points\n");
+    }
+
+    /// A comparison of two variants of one parameter, for tests here and in `plots`.
+    pub(in crate::study) fn two_rows() -> Comparison {
+        Comparison {
+            metric: "front".into(),
+            parameters: vec!["l0".into()],
+            columns: vec![ErrorColumn {
+                name: "front_rms_m".into(),
+                meaning: String::new(),
+                against_finest: true,
+            }],
+            reference: "b".into(),
+            rows: vec![
+                Row {
+                    node: "a".into(),
+                    values: vec![0.02],
+                    size: 100,
+                    errors: vec![0.5],
+                },
+                Row {
+                    node: "b".into(),
+                    values: vec![0.01],
+                    size: 400,
+                    errors: vec![0.0],
+                },
+            ],
+            orders: vec![],
+        }
     }
 }

@@ -1,0 +1,160 @@
+//! The study's plots: each error against cost with its Pareto front, and the convergence of
+//! the errors along each swept parameter with their observed orders, on log-log axes.
+
+use super::Comparison;
+use crate::render::{Chart, Series, Style, line_chart};
+
+/// Line colours, in series order.
+const PALETTE: [[u8; 3]; 6] = [
+    [31, 119, 180],
+    [214, 39, 40],
+    [44, 160, 44],
+    [148, 103, 189],
+    [255, 127, 14],
+    [23, 190, 207],
+];
+
+/// Error column `k` against cost: one marker series per value of the last parameter (so the
+/// other parameter runs along each series), and the Pareto front through the variants nothing
+/// beats in both. Cost is wall time when every variant has one, else problem size.
+pub fn pareto(c: &Comparison, k: usize, seconds: &[Option<f64>], title: &str) -> Vec<u8> {
+    let timed = seconds.iter().all(|s| s.is_some_and(|v| v > 0.0));
+    let cost: Vec<f64> = c
+        .rows
+        .iter()
+        .zip(seconds)
+        .map(|(r, s)| {
+            if timed {
+                s.unwrap_or(0.0)
+            } else {
+                r.size as f64
+            }
+        })
+        .collect();
+    let pts: Vec<(f64, f64)> = c
+        .rows
+        .iter()
+        .zip(&cost)
+        .map(|(r, &x)| (x, r.errors[k]))
+        .collect();
+    // On log axes an error of 0 (the reference) cannot show: the front is of the others.
+    let shown: Vec<(f64, f64)> = pts
+        .iter()
+        .map(|&(x, e)| {
+            if e > 0.0 {
+                (x, e)
+            } else {
+                (f64::NAN, f64::NAN)
+            }
+        })
+        .collect();
+    let mut series = Vec::new();
+    let last = c.parameters.len().checked_sub(1);
+    let mut groups: Vec<f64> = Vec::new();
+    if let Some(l) = last {
+        for r in &c.rows {
+            if !groups.contains(&r.values[l]) {
+                groups.push(r.values[l]);
+            }
+        }
+    }
+    if groups.is_empty() {
+        groups.push(f64::NAN);
+    }
+    for (g, &gv) in groups.iter().enumerate() {
+        let points: Vec<(f64, f64)> = c
+            .rows
+            .iter()
+            .zip(&shown)
+            .filter(|(r, _)| last.is_none_or(|l| r.values[l] == gv))
+            .map(|(_, &p)| p)
+            .collect();
+        series.push(Series {
+            name: last.map_or(String::new(), |l| format!("{} = {gv}", c.parameters[l])),
+            color: PALETTE[g % PALETTE.len()],
+            points,
+            style: Style::Markers,
+        });
+    }
+    let front: Vec<(f64, f64)> = super::metrics::pareto(&shown)
+        .into_iter()
+        .map(|i| shown[i])
+        .collect();
+    series.push(Series {
+        name: "Pareto front".into(),
+        color: [40, 40, 40],
+        points: front,
+        style: Style::Line,
+    });
+    let x_label = if timed {
+        "wall time of the variant and its inputs (s)"
+    } else {
+        "problem size (particles or samples)"
+    };
+    log_log_png(
+        format!("{title}: {} against cost", c.columns[k].name),
+        x_label,
+        &c.columns[k].name,
+        series,
+    )
+}
+
+/// Errors against the finest variant along parameter `k`, one series per error column, with
+/// the observed order in the legend.
+pub fn convergence(c: &Comparison, k: usize, title: &str) -> Vec<u8> {
+    let p = &c.parameters[k];
+    let series: Vec<Series> = c
+        .orders
+        .iter()
+        .filter(|o| &o.parameter == p)
+        .enumerate()
+        .map(|(i, o)| Series {
+            name: match o.order {
+                Some(q) => format!("{}: order {q:.2}", o.error),
+                None => format!("{}: order n/a", o.error),
+            },
+            color: PALETTE[i % PALETTE.len()],
+            points: o.points.clone(),
+            style: Style::LineMarkers,
+        })
+        .collect();
+    log_log_png(
+        format!("{title}: convergence in {p}"),
+        p,
+        "error against the finest variant",
+        series,
+    )
+}
+
+/// A 720 × 480 chart with both axes logarithmic, as PNG bytes.
+fn log_log_png(title: String, x_label: &str, y_label: &str, series: Vec<Series>) -> Vec<u8> {
+    line_chart(&Chart {
+        title,
+        x_label: x_label.into(),
+        y_label: y_label.into(),
+        series,
+        log_x: true,
+        log_y: true,
+        width: 720,
+        height: 480,
+        ..Chart::default()
+    })
+    .to_png()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plots_are_pictures_whatever_the_data() {
+        let c = crate::study::table::tests::two_rows();
+        for png in [
+            pareto(&c, 0, &[Some(1.0), Some(4.0)], "t"),
+            pareto(&c, 0, &[None, None], "t"),
+            convergence(&c, 0, "t"),
+        ] {
+            assert_eq!(&png[1..4], b"PNG");
+        }
+    }
+}
