@@ -303,6 +303,40 @@ fn thread_count_does_not_change_any_digest() {
     assert_eq!(digests(&a), digests(&b));
     let keys = |v: &[common::NodeRow]| v.iter().map(|n| n.key.clone()).collect::<Vec<_>>();
     assert_eq!(keys(&a), keys(&b));
+    // The files too, manifests included; the run record and the report carry timings.
+    let files = |env: &Env| {
+        let root = env.dir.path().join("out/tiny");
+        let mut all = std::collections::BTreeMap::new();
+        let mut stack = vec![root.clone()];
+        while let Some(d) = stack.pop() {
+            for e in std::fs::read_dir(&d).unwrap() {
+                let p = e.unwrap().path();
+                if p.is_dir() {
+                    stack.push(p);
+                } else {
+                    let rel = p.strip_prefix(&root).unwrap().to_path_buf();
+                    if !matches!(rel.to_str(), Some("run.json" | "report.html")) {
+                        all.insert(rel, std::fs::read(&p).unwrap());
+                    }
+                }
+            }
+        }
+        all
+    };
+    let (fa, fb) = (files(&one), files(&two));
+    assert!(
+        fa.keys().any(|p| p.starts_with(".wavedb")),
+        "{:?}",
+        fa.keys()
+    );
+    assert_eq!(fa.keys().collect::<Vec<_>>(), fb.keys().collect::<Vec<_>>());
+    for (p, bytes) in &fa {
+        assert!(
+            bytes == &fb[p],
+            "{} differs between 1 and 2 threads",
+            p.display()
+        );
+    }
 }
 
 #[test]

@@ -76,6 +76,10 @@ pub(super) fn write_through_pool<T>(
             result = result.and(Err(format!("cannot sync {}: {e}", d.display())));
         }
     }
+    // Files arrive in the order threads finish them; sorted, the manifest is the same bytes
+    // for any thread count.
+    let mut written = written;
+    written.sort();
     (result, written, notices, missing)
 }
 
@@ -265,4 +269,28 @@ pub fn lock(out_dir: &Path, exclusive: bool) -> Result<File, LockError> {
         f.lock_shared().map_err(io)?;
     }
     Ok(f)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::stages::Artifact;
+
+    #[test]
+    fn the_files_a_pool_wrote_are_listed_in_order_whatever_order_they_came() {
+        let dir = tempfile::tempdir().unwrap();
+        let (result, written, _, _) = write_through_pool(dir.path(), "n", |sink| {
+            for name in ["c.txt", "a.txt", "sub/b.txt"] {
+                sink.write(Artifact::new(name, name.as_bytes()))
+                    .map_err(|e| e.to_string())?;
+            }
+            Ok(())
+        });
+        result.unwrap();
+        assert_eq!(written, ["a.txt", "c.txt", "sub/b.txt"]);
+        assert_eq!(
+            std::fs::read(dir.path().join("sub/b.txt")).unwrap(),
+            b"sub/b.txt"
+        );
+    }
 }
