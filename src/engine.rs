@@ -1,5 +1,5 @@
 //! The engine: expands a [`Pipeline`] into a graph of nodes, keys them, and runs what is
-//! missing from the [`Store`], in parallel, demand-driven.
+//! missing from the [`Store`](crate::cache::Store), in parallel, demand-driven.
 //!
 //! Node expansion: a stage's own sweeps form a cartesian product of variants. Over an input
 //! port that **maps**, a stage gets one node per compatible upstream node (nodes agree on every
@@ -13,7 +13,7 @@
 //! upstream stage's is refused here, with the same located diagnostics, before anything runs.
 //!
 //! Architecture invariant: the engine never looks inside an output. Outputs reach kinds as
-//! [`Output`] values and the store as bytes; what a kind computes is the kind's business.
+//! [`Output`](crate::stages::Output) values and the store as bytes; what a kind computes is the kind's business.
 
 pub mod exec;
 pub mod key;

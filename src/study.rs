@@ -6,7 +6,7 @@
 //!   for the surge front ([`front`]), the maximum heights `H_n(a)` of eq. 4 and the signed
 //!   distance field at the cross-section ([`metrics`]);
 //! - for the dam break, the experiment of Martin & Moyce (1952) and Ritter's dry-bed solution
-//!   ([`reference`]).
+//!   ([`reference`](mod@reference)).
 //!
 //! From errors at several resolutions, [`metrics::observed_order`] estimates the convergence
 //! order and [`metrics::pareto`] picks the variants no other variant beats in both error and
