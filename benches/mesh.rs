@@ -23,7 +23,7 @@ use criterion::{Criterion, SamplingMode, Throughput, criterion_group, criterion_
 use std::hint::black_box;
 use wavedb::app::{self, Common};
 use wavedb::field::Grid2;
-use wavedb::mesh::{MeshFormat, SliceStack, extract, extract_dense};
+use wavedb::mesh::{MeshFormat, SliceStack, UpAxis, extract, extract_dense};
 
 /// Still water of depth `d`, a crest of height `a` at `xc` and a lip thrown ahead of it
 /// (positive in water, approximate distance in metres).
@@ -90,9 +90,11 @@ fn bench(c: &mut Criterion) {
     let stack = SliceStack::new(grid, &z, slices.iter().map(|s| s.as_slice()).collect(), 4)
         .expect("a consistent stack");
     let m = extract(&stack, true);
-    group.throughput(Throughput::Bytes(MeshFormat::Ply.encode(&m).len() as u64));
+    group.throughput(Throughput::Bytes(
+        MeshFormat::Ply.encode(&m, UpAxis::Y).len() as u64,
+    ));
     group.bench_function("frame_ply_and_digest/z_cells=4", |b| {
-        b.iter(|| black_box((MeshFormat::Ply.encode(black_box(&m)), m.digest())))
+        b.iter(|| black_box((MeshFormat::Ply.encode(black_box(&m), UpAxis::Y), m.digest())))
     });
     group.finish();
 }

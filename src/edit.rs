@@ -550,6 +550,13 @@ impl Session {
         }
     }
 
+    /// The up axis of the `mesh` stage's files (downloads follow it; the page's view does not).
+    pub fn up_axis(&self) -> crate::mesh::UpAxis {
+        self.mesh
+            .as_ref()
+            .map_or(Default::default(), |m| m.params.up_axis)
+    }
+
     /// The `mesh` stage's mesh of frame `f` for `edit`.
     pub fn mesh(&self, edit: &Edit, f: usize) -> Result<Mesh, EditError> {
         let m = self

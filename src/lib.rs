@@ -3,7 +3,7 @@
 //!
 //! The library does the work; the `wavedb` binary is a thin CLI over [`app`], [`edit`] and
 //! [`submit`]. Layers, from the bottom, each importing only those below it (ARCHITECTURE.md;
-//! `tests/tidy.rs` checks it): helpers ([`codec`], [`params`], [`node`], [`durable`]); pure
+//! `tests/tidy.rs` checks it): helpers ([`codec`], [`params`], [`node`], [`durable`], [`vtk`]); pure
 //! kernels ([`mps`], [`field`], [`selection`], [`features`], [`mesh`], [`render`], [`study`]);
 //! stage kinds that adapt them ([`stages`]); the pipeline format ([`pipeline`]) and the store
 //! ([`cache`]); the engine that expands and schedules nodes ([`engine`]); the commands
@@ -27,6 +27,7 @@ pub mod selection;
 pub mod stages;
 pub mod study;
 pub mod submit;
+pub mod vtk;
 
 /// What unit tests share.
 #[cfg(test)]

@@ -3,7 +3,8 @@
 //!
 //! The 3D field φ(x, y, z) is the linear interpolation along z of the slices' 2D signed distance
 //! fields ([`stack`]); its zero level is meshed with marching cubes ([`marching_cubes()`]) and
-//! written as PLY ([`ply`]), OBJ ([`obj`]) or POV-Ray `mesh2` ([`pov`]) for the animator.
+//! written as PLY ([`ply`]), OBJ ([`obj`]) or POV-Ray `mesh2` ([`pov`]) for the animator, as VTK
+//! PolyData ([`vtp`]) for ParaView, and as a USD stage of the whole sequence ([`usd`]).
 
 pub mod frames;
 pub mod marching_cubes;
@@ -12,6 +13,8 @@ pub mod ply;
 pub mod pov;
 pub mod stack;
 mod table;
+pub mod usd;
+pub mod vtp;
 
 pub use frames::{FrameSelection, spread};
 pub use marching_cubes::marching_cubes;
@@ -151,11 +154,70 @@ impl MeshFormat {
         }
     }
 
-    /// The file contents of `mesh` in this format.
-    pub fn encode(self, mesh: &Mesh) -> Vec<u8> {
+    /// The file contents of `mesh` in this format, with `up` pointing up.
+    pub fn encode(self, mesh: &Mesh, up: UpAxis) -> Vec<u8> {
+        let turned = up.apply(mesh);
         match self {
-            MeshFormat::Ply => ply::write_binary(mesh),
-            MeshFormat::Obj => obj::write(mesh).into_bytes(),
+            MeshFormat::Ply => ply::write_binary(&turned, up.axes()),
+            MeshFormat::Obj => obj::write(&turned, up.axes()).into_bytes(),
+        }
+    }
+}
+
+/// The axis that points up in the files the `mesh` stage writes. wavedb computes with y up (x
+/// travel, z lateral), as ParaView, Houdini and USD's default expect; Blender's default is z
+/// up.
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum UpAxis {
+    /// y up (TOML `"y"`, the default): the coordinates as computed.
+    #[default]
+    Y,
+    /// z up (TOML `"z"`): turned a quarter about x, (x, y, z) → (x, −z, y), so water that
+    /// rises along +y rises along +z and the frame stays right-handed.
+    Z,
+}
+
+impl UpAxis {
+    /// `mesh` in this axis convention: for z up, every position and normal turned a quarter
+    /// about x (exact: a swap and a sign), triangles and their winding unchanged.
+    pub fn apply<'a>(self, mesh: &'a Mesh) -> std::borrow::Cow<'a, Mesh> {
+        match self {
+            UpAxis::Y => std::borrow::Cow::Borrowed(mesh),
+            UpAxis::Z => {
+                // `+ 0.0` makes −0 (of a zero coordinate) +0, so files never print "-0".
+                let turn = |v: &[f32]| -> Vec<f32> {
+                    v.chunks_exact(3)
+                        .flat_map(|p| [p[0], -p[2] + 0.0, p[1]])
+                        .collect()
+                };
+                std::borrow::Cow::Owned(Mesh {
+                    positions: turn(&mesh.positions),
+                    normals: turn(&mesh.normals),
+                    indices: mesh.indices.clone(),
+                })
+            }
+        }
+    }
+
+    /// What the coordinates of a file in this convention are, for its header.
+    pub fn axes(self) -> &'static str {
+        match self {
+            UpAxis::Y => "x travel, y up, z lateral",
+            UpAxis::Z => "x travel, z up, y lateral reversed",
+        }
+    }
+
+    /// True for the default, y up.
+    pub fn is_y(&self) -> bool {
+        *self == UpAxis::Y
+    }
+
+    /// The USD `upAxis` token.
+    pub fn usd_token(self) -> &'static str {
+        match self {
+            UpAxis::Y => "Y",
+            UpAxis::Z => "Z",
         }
     }
 }
@@ -171,6 +233,7 @@ pub const MAX_Z_CELLS: usize = 256;
 /// close = true         # outside the domain is air: closed, watertight pieces of water
 /// format = "ply"       # or "obj"
 /// frames = "0..120:4"  # or "all", or [0, 30, 60]
+/// up_axis = "y"        # or "z": the axis that points up in every mesh file
 /// povray = false       # also write POV-Ray mesh2 includes and a scene (and PNGs)
 /// preview = 4          # frames kept for `render` and rendered by POV-Ray
 /// povray_width = 640   # POV-Ray picture size in pixels
@@ -192,6 +255,12 @@ pub struct MeshParams {
     /// Output frames to mesh: `"all"` (default), `"start..end:step"` (end exclusive, e.g.
     /// `"0..120:4"`), or a list of frame indices such as `[0, 30, 60]`.
     pub frames: FrameSelection,
+    /// The axis that points up in the mesh files (PLY or OBJ, VTK, USD): `"y"` (default, as
+    /// computed) or `"z"` (Blender's convention), see [`UpAxis`]. The POV-Ray files and the
+    /// previews keep y up, POV-Ray's own convention. Left out of the canonical form at its
+    /// default, so nodes keep the keys they had before the parameter existed.
+    #[serde(skip_serializing_if = "UpAxis::is_y")]
+    pub up_axis: UpAxis,
     /// Default false: also write a POV-Ray `mesh2` include per frame and a scene file, and
     /// render the preview frames to PNG when the `povray` program is installed.
     pub povray: bool,
@@ -215,6 +284,7 @@ impl Default for MeshParams {
             close: true,
             format: MeshFormat::Ply,
             frames: FrameSelection::All,
+            up_axis: UpAxis::Y,
             povray: false,
             preview: 4,
             povray_width: 640,
@@ -396,8 +466,11 @@ mod tests {
     #[test]
     fn format_encodes() {
         let m = cube();
-        assert_eq!(ply::read(&MeshFormat::Ply.encode(&m)).unwrap(), m);
-        let obj = String::from_utf8(MeshFormat::Obj.encode(&m)).unwrap();
+        assert_eq!(
+            ply::read(&MeshFormat::Ply.encode(&m, UpAxis::Y)).unwrap(),
+            m
+        );
+        let obj = String::from_utf8(MeshFormat::Obj.encode(&m, UpAxis::Y)).unwrap();
         assert_eq!(obj.lines().filter(|l| l.starts_with("f ")).count(), 12);
     }
 }

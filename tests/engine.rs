@@ -131,6 +131,44 @@ fn file_format_change_stops_at_mesh() {
 }
 
 #[test]
+fn z_up_files_are_the_y_up_meshes_turned_exactly() {
+    let env = Env::new(TINY);
+    env.run_ok(&[]);
+    let dir = env.dir.path().join("out/tiny/alpha-1/meshes");
+    let read = |f: &str| std::fs::read(dir.join(f)).unwrap();
+    let y: Vec<_> = (0..7)
+        .map(|k| wavedb::mesh::ply::read(&read(&format!("frame_{k:04}.ply"))).unwrap())
+        .collect();
+    let y_vtp = read("frame_0003.vtp");
+    // Naming the default changes no key.
+    let keys = env.plan_keys("p.toml");
+    let set = ["--set", "stages.mesh.up_axis=\"y\""];
+    assert!(env.ran(&set).is_empty());
+    // Turning to z up reruns `mesh` only (its index is the same) and turns every file.
+    let ran = env.ran(&["--set", "stages.mesh.up_axis=\"z\""]);
+    assert_eq!(ran, ["mesh[alpha=1]", "mesh[alpha=0.4]"]);
+    for (k, y) in y.iter().enumerate() {
+        let z = wavedb::mesh::ply::read(&read(&format!("frame_{k:04}.ply"))).unwrap();
+        assert_eq!(z.indices, y.indices, "frame {k}");
+        for (a, b) in [(&z.positions, &y.positions), (&z.normals, &y.normals)] {
+            assert_eq!(a.len(), b.len());
+            for (p, q) in a.chunks_exact(3).zip(b.chunks_exact(3)) {
+                // (x, y, z) → (x, −z, y), bit for bit.
+                assert_eq!([p[0], p[1], p[2]], [q[0], -q[2], q[1]], "frame {k}");
+            }
+        }
+    }
+    assert_ne!(read("frame_0003.vtp"), y_vtp, "the VTK files turn too");
+    let usd = String::from_utf8(read("water.usda")).unwrap();
+    assert!(usd.contains("upAxis = \"Z\""), "{usd}");
+    assert_eq!(
+        env.plan_keys("p.toml"),
+        keys,
+        "back to the default: the old keys"
+    );
+}
+
+#[test]
 fn plan_says_why() {
     let env = Env::new(TINY);
     env.run_ok(&[]);
@@ -593,11 +631,8 @@ fn exports_write_open_formats() {
     let vtk = export("simulate[column_height=0.1]", "vtk", "x/vtk");
     let pvd = std::fs::read_to_string(vtk.join("particles.pvd")).unwrap();
     assert_eq!(pvd.matches("<DataSet").count(), 7);
-    assert!(
-        std::fs::read_to_string(vtk.join("frame_0003.vtu"))
-            .unwrap()
-            .contains("<UnstructuredGrid")
-    );
+    let vtu = std::fs::read(vtk.join("frame_0003.vtu")).unwrap();
+    assert!(String::from_utf8_lossy(&vtu).contains("<UnstructuredGrid"));
     let json = export("features", "json", "x/features.json");
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
@@ -613,16 +648,14 @@ fn exports_write_open_formats() {
         assert!(v["slices"][0].get(key).is_some(), "slices[0].{key}");
     }
     let grid = export("grid[column_height=0.14]", "vtk", "x/grid");
-    assert!(
-        std::fs::read_to_string(grid.join("frame_0000.vti"))
-            .unwrap()
-            .contains("<ImageData")
-    );
+    let vti = std::fs::read(grid.join("frame_0000.vti")).unwrap();
+    assert!(String::from_utf8_lossy(&vti).contains("<ImageData"));
     // The mesh collection lists every frame with the simulation's times.
     let pvd =
         std::fs::read_to_string(env.dir.path().join("out/tiny/alpha-1/meshes/meshes.pvd")).unwrap();
     assert_eq!(pvd.matches("<DataSet").count(), 7);
     assert!(pvd.contains("timestep=\"0.24\""), "{pvd}");
+    assert!(pvd.contains("file=\"frame_0006.vtp\""), "{pvd}");
     let err = env.wavedb_refused(&[
         "export", "p.toml", "features", "--format", "vtk", "--out", "x/y",
     ]);

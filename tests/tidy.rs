@@ -76,6 +76,7 @@ const LAYERS: &[(&str, u32)] = &[
     ("params", 0),
     ("node", 0),
     ("durable", 0),
+    ("vtk", 0),
     ("mps", 1),
     ("field", 1),
     ("selection", 1),

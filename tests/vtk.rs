@@ -98,12 +98,26 @@ fn exports_open_in_vtk_readers() {
         assert_eq!(steps, times, "{}: the frames' times", c["collection"]);
         for s in sets {
             assert_eq!(s["errors"], 0, "{}: {s}", c["collection"]);
+            // Binary: the arrays sit in the appended section, none is ASCII.
+            let dir = Path::new(c["collection"].as_str().unwrap())
+                .parent()
+                .unwrap();
+            let file =
+                std::fs::read(env.dir.path().join(dir).join(s["file"].as_str().unwrap())).unwrap();
+            let text = String::from_utf8_lossy(&file);
+            assert!(
+                text.contains("<AppendedData encoding=\"raw\">"),
+                "{}",
+                s["file"]
+            );
+            assert!(!text.contains("format=\"ascii\""), "{}", s["file"]);
         }
     }
 
     // Particles: the same particles, kinds, speeds and pressures as the CSV export says.
     for (k, s) in got[0]["sets"].as_array().unwrap().iter().enumerate() {
         let rows = csv_rows(&read(&format!("csv/frame_{k:04}.csv")));
+        assert_eq!(s["type"], "UnstructuredGrid");
         assert_eq!(s["class"], "vtkUnstructuredGrid");
         assert_eq!(s["points"], rows.len(), "frame {k}");
         assert_eq!(s["cells"], rows.len(), "one vertex cell per particle");
@@ -148,6 +162,7 @@ fn exports_open_in_vtk_readers() {
         })
         .collect();
     for (k, s) in got[1]["sets"].as_array().unwrap().iter().enumerate() {
+        assert_eq!(s["type"], "ImageData");
         assert_eq!(s["class"], "vtkImageData");
         assert_eq!(s["dimensions"], serde_json::json!([31, 16, 1]), "frame {k}");
         let spacing = s["spacing"][0].as_f64().unwrap();
@@ -167,25 +182,45 @@ fn exports_open_in_vtk_readers() {
         );
     }
 
-    // Meshes: closed surfaces, as many triangles as the PLY header declares, inside the slab
-    // the tank sweeps over the edit's width (0.3 m) with at most a cell of padding.
+    // Meshes: one PolyData per PLY frame, with its points, triangles and normals; closed
+    // surfaces inside the slab the tank sweeps over the edit's width (0.3 m) with at most a
+    // cell of padding.
     for c in &got[2..] {
+        let dir = Path::new(c["collection"].as_str().unwrap())
+            .parent()
+            .unwrap();
+        let plys = std::fs::read_dir(env.dir.path().join(dir))
+            .unwrap()
+            .filter(|e| e.as_ref().unwrap().path().extension() == Some("ply".as_ref()))
+            .count();
+        assert_eq!(
+            c["sets"].as_array().unwrap().len(),
+            plys,
+            "{}",
+            c["collection"]
+        );
         for (k, s) in c["sets"].as_array().unwrap().iter().enumerate() {
+            assert_eq!(s["type"], "PolyData");
             assert_eq!(s["class"], "vtkPolyData");
-            let dir = Path::new(c["collection"].as_str().unwrap())
-                .parent()
-                .unwrap();
+            let vtp = s["file"].as_str().unwrap();
+            assert_eq!(vtp, format!("frame_{k:04}.vtp"));
             let ply =
-                std::fs::read(env.dir.path().join(dir).join(s["file"].as_str().unwrap())).unwrap();
+                std::fs::read(env.dir.path().join(dir).join(vtp.replace(".vtp", ".ply"))).unwrap();
             let header = String::from_utf8_lossy(&ply[..ply.len().min(512)]).into_owned();
-            let faces: usize = header
-                .lines()
-                .find_map(|l| l.strip_prefix("element face "))
-                .unwrap()
-                .parse()
-                .unwrap();
+            let count = |element: &str| -> usize {
+                header
+                    .lines()
+                    .find_map(|l| l.strip_prefix(element))
+                    .unwrap()
+                    .parse()
+                    .unwrap()
+            };
+            let (vertices, faces) = (count("element vertex "), count("element face "));
             assert!(faces > 0);
             assert_eq!(s["cells"], faces, "{}: frame {k}", c["collection"]);
+            assert_eq!(s["points"], vertices, "{}: frame {k}", c["collection"]);
+            assert_eq!(s["arrays"]["Normals"]["components"], 3);
+            assert_eq!(s["arrays"]["Normals"]["tuples"], vertices);
             assert_eq!(
                 s["open_edges"], 0,
                 "{}: frame {k} is closed",

@@ -3,10 +3,11 @@
 Usage: python vtk_read.py COLLECTION.pvd [...]
 
 For each `.pvd` collection (parsed as XML: the collection format is ParaView's, and VTK has
-no reader of its own for it), every listed data set is read with the VTK reader for its
-extension (`.vtu`, `.vti`, `.ply`). One JSON object per collection is printed on its own
-line: the collection's path and a list of data sets, each with its timestep, file, the VTK
-class read, the point and cell counts, the bounds, the point arrays (components, tuples,
+no reader of its own for it), every listed data set is read with VTK's XML reader for its
+extension (`.vtu`, `.vti`, `.vtp`; ParaView's collection reader opens nothing else, so any
+other file is an error). One JSON object per collection is printed on its own line: the
+collection's path and a list of data sets, each with its timestep, file, the `type` its
+`VTKFile` element declares, the VTK class read, the point and cell counts, the bounds, the point arrays (components, tuples,
 range; for `kind` the count of each value) and the number of errors the reader reported;
 for images also the dimensions, spacing and the trapezoidal integral of the first array,
 for polygon meshes the boundary and non-manifold edges (0 for a closed surface) and the
@@ -16,6 +17,7 @@ from PyPI.
 
 import json
 import os
+import re
 import sys
 import xml.etree.ElementTree as ET
 
@@ -24,7 +26,7 @@ import vtk
 READERS = {
     ".vtu": vtk.vtkXMLUnstructuredGridReader,
     ".vti": vtk.vtkXMLImageDataReader,
-    ".ply": vtk.vtkPLYReader,
+    ".vtp": vtk.vtkXMLPolyDataReader,
 }
 
 
@@ -62,8 +64,19 @@ def trapezoid(image, array):
     return total * dx * dy
 
 
+def vtk_file_type(path):
+    """The `type` of the file's `VTKFile` element, or None when it is no VTK XML file."""
+    with open(path, "rb") as f:
+        head = f.read(512).decode("latin-1")
+    match = re.search(r'<VTKFile type="([A-Za-z]+)"', head)
+    return match.group(1) if head.startswith("<?xml") and match else None
+
+
 def read(path):
-    reader = READERS[os.path.splitext(path)[1]]()
+    ext = os.path.splitext(path)[1]
+    if ext not in READERS:
+        sys.exit(f"{path}: a collection may list VTK XML data sets only, not {ext}")
+    reader = READERS[ext]()
     errors = []
     reader.AddObserver("ErrorEvent", lambda obj, event: errors.append(event))
     reader.SetFileName(path)
@@ -87,6 +100,7 @@ def read(path):
                 counts[v] = counts.get(v, 0) + 1
             arrays["kind"]["counts"] = counts
     out = {
+        "type": vtk_file_type(path),
         "class": data.GetClassName(),
         "points": data.GetNumberOfPoints(),
         "cells": data.GetNumberOfCells(),

@@ -308,10 +308,11 @@ impl Server {
             }
         }
         let frame = frame.ok_or_else(|| EditError::bad("/api/mesh needs frame=N"))?;
-        let encode: fn(usize, &crate::mesh::Mesh) -> Vec<u8> = match format.as_str() {
-            "bin" => super::mesh_bin,
-            "ply" => |_, m| MeshFormat::Ply.encode(m),
-            "obj" => |_, m| MeshFormat::Obj.encode(m),
+        // A download is the frame's file of a batch run, in the stage's up axis.
+        let file_format = match format.as_str() {
+            "bin" => None,
+            "ply" => Some(MeshFormat::Ply),
+            "obj" => Some(MeshFormat::Obj),
             _ => {
                 return Err(EditError::bad(format!(
                     "format={format}: give bin (the page's layout), ply or obj"
@@ -354,7 +355,10 @@ impl Server {
         };
         Ok(Answer {
             status: 200,
-            body: encode(frame, &mesh),
+            body: match file_format {
+                None => super::mesh_bin(frame, &mesh),
+                Some(f) => f.encode(&mesh, self.session.up_axis()),
+            },
             content_type,
             headers: Vec::new(),
         }

@@ -6,15 +6,16 @@
 use super::Mesh;
 use std::fmt::Write;
 
-/// Serialises `mesh` as OBJ text.
-pub fn write(mesh: &Mesh) -> String {
+/// Serialises `mesh` as OBJ text; `axes` says in the first comment what the coordinates are
+/// ([`super::UpAxis::axes`]).
+pub fn write(mesh: &Mesh, axes: &str) -> String {
     let (nv, nf) = (mesh.vertex_count(), mesh.triangle_count());
     let with_normals = mesh.normals.len() == mesh.positions.len() && nv > 0;
     let mut s = String::with_capacity(nv * 60 + nf * 30 + 100);
     // Writing to a String cannot fail.
     let _ = writeln!(
         s,
-        "# wavedb water surface: {nv} vertices, {nf} triangles (x travel, y up, z lateral)"
+        "# wavedb water surface: {nv} vertices, {nf} triangles ({axes})"
     );
     for p in mesh.positions.chunks_exact(3) {
         let _ = writeln!(s, "v {} {} {}", p[0], p[1], p[2]);
@@ -46,7 +47,7 @@ mod tests {
             normals: [0.0f32, 0.0, 1.0].repeat(4),
             indices: vec![0, 1, 2, 0, 2, 3],
         };
-        let text = write(&mesh);
+        let text = write(&mesh, "x travel, y up, z lateral");
         let count = |p: &str| text.lines().filter(|l| l.starts_with(p)).count();
         assert_eq!((count("v "), count("vn "), count("f ")), (4, 4, 2));
         assert!(text.contains("\nf 1//1 3//3 4//4\n"), "{text}");
@@ -61,10 +62,13 @@ mod tests {
             .map(|x| x.parse().unwrap())
             .collect();
         assert_eq!(third, vec![0.0, 1.0, 0.1]);
-        let bare = write(&Mesh {
-            normals: vec![],
-            ..mesh
-        });
+        let bare = write(
+            &Mesh {
+                normals: vec![],
+                ..mesh
+            },
+            "axes",
+        );
         assert!(bare.contains("\nf 1 2 3\n") && !bare.contains("vn"));
     }
 }

@@ -32,11 +32,12 @@ pub enum PlyError {
     },
 }
 
-/// Serialises `mesh` as binary little-endian PLY with per-vertex normals.
-pub fn write_binary(mesh: &Mesh) -> Vec<u8> {
+/// Serialises `mesh` as binary little-endian PLY with per-vertex normals; `axes` says in the
+/// header what the coordinates are ([`super::UpAxis::axes`]).
+pub fn write_binary(mesh: &Mesh, axes: &str) -> Vec<u8> {
     let (nv, nf) = (mesh.vertex_count(), mesh.triangle_count());
     let header = format!(
-        "ply\nformat binary_little_endian 1.0\ncomment wavedb water surface (x travel, y up, z lateral)\n\
+        "ply\nformat binary_little_endian 1.0\ncomment wavedb water surface ({axes})\n\
          element vertex {nv}\nproperty float x\nproperty float y\nproperty float z\n\
          property float nx\nproperty float ny\nproperty float nz\n\
          element face {nf}\nproperty list uchar uint vertex_indices\nend_header\n"
@@ -329,7 +330,7 @@ mod tests {
     fn write_then_read_is_identity() {
         let m = sphere_mesh();
         assert!(m.triangle_count() > 100);
-        let bytes = write_binary(&m);
+        let bytes = write_binary(&m, crate::mesh::UpAxis::Y.axes());
         let back = read(&bytes).unwrap();
         assert_eq!(back, m);
         let header = bytes
@@ -345,14 +346,18 @@ mod tests {
         assert!(text.contains(&format!("element face {}", m.triangle_count())));
         // Empty meshes round-trip too.
         assert_eq!(
-            read(&write_binary(&Mesh::default())).unwrap(),
+            read(&write_binary(
+                &Mesh::default(),
+                crate::mesh::UpAxis::Y.axes()
+            ))
+            .unwrap(),
             Mesh::default()
         );
     }
 
     #[test]
     fn bad_files_are_errors_not_panics() {
-        let bytes = write_binary(&sphere_mesh());
+        let bytes = write_binary(&sphere_mesh(), crate::mesh::UpAxis::Y.axes());
         assert_eq!(read(&bytes[..bytes.len() - 5]), Err(PlyError::Truncated));
         assert!(matches!(read(b"hello"), Err(PlyError::Header(_))));
         let ascii = b"ply\nformat ascii 1.0\nelement vertex 0\nend_header\n";

@@ -1,9 +1,10 @@
-//! Text exports of a [`Simulation`] for external viewers (spreadsheets, ParaView). Pure: every
+//! Exports of a [`Simulation`] for external viewers (CSV for spreadsheets, VTK for ParaView). Pure: every
 //! function returns the file's contents; the caller writes them.
 
 use std::fmt::Write;
 
 use super::{KIND_DUMMY, Simulation};
+use crate::vtk::{Doc, Values};
 
 fn kind_name(kind: u8) -> &'static str {
     if kind == KIND_DUMMY { "dummy" } else { "wall" }
@@ -48,66 +49,49 @@ pub fn time_text(t: f64) -> String {
     if s == "-0" { "0".into() } else { s.into() }
 }
 
-/// One frame as a VTK XML UnstructuredGrid (ASCII): every particle (fluid, then boundary) is a
-/// vertex cell at z = 0, with point data `velocity` (3 components), `pressure` and `kind`
-/// (0 fluid, 1 wall, 2 dummy). Panics if `frame` is out of range.
-pub fn frame_vtu(sim: &Simulation, frame: usize) -> String {
+/// One frame as a VTK XML UnstructuredGrid (binary, [`crate::vtk`]): every particle (fluid,
+/// then boundary) is a vertex cell at z = 0, with point data `velocity` (3 components),
+/// `pressure` and `kind` (0 fluid, 1 wall, 2 dummy). Panics if `frame` is out of range.
+pub fn frame_vtu(sim: &Simulation, frame: usize) -> Vec<u8> {
     let f = &sim.frames[frame];
     let b = &sim.boundary;
     let (nf, n) = (f.x.len(), f.x.len() + b.x.len());
-    let mut s = String::with_capacity(n * 80 + 1024);
-    s.push_str("<?xml version=\"1.0\"?>\n");
-    s.push_str("<VTKFile type=\"UnstructuredGrid\" version=\"0.1\" byte_order=\"LittleEndian\">\n");
-    let _ = writeln!(
-        s,
-        "<UnstructuredGrid>\n<Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{n}\">"
-    );
-    s.push_str("<PointData Scalars=\"pressure\" Vectors=\"velocity\">\n");
-    s.push_str("<DataArray type=\"Float32\" Name=\"velocity\" NumberOfComponents=\"3\" format=\"ascii\">\n");
+    let mut velocity = Vec::with_capacity(3 * n);
+    let mut points = Vec::with_capacity(3 * n);
     for k in 0..nf {
-        let _ = writeln!(s, "{} {} 0", f.vx[k], f.vy[k]);
-    }
-    for _ in 0..b.x.len() {
-        s.push_str("0 0 0\n");
-    }
-    s.push_str("</DataArray>\n<DataArray type=\"Float32\" Name=\"pressure\" format=\"ascii\">\n");
-    for k in 0..nf {
-        let _ = writeln!(s, "{}", f.p[k]);
-    }
-    for _ in 0..b.x.len() {
-        s.push_str("0\n");
-    }
-    s.push_str("</DataArray>\n<DataArray type=\"UInt8\" Name=\"kind\" format=\"ascii\">\n");
-    for _ in 0..nf {
-        s.push_str("0\n");
-    }
-    for &kd in &b.kind {
-        let _ = writeln!(s, "{kd}");
-    }
-    s.push_str("</DataArray>\n</PointData>\n<Points>\n");
-    s.push_str("<DataArray type=\"Float32\" NumberOfComponents=\"3\" format=\"ascii\">\n");
-    for k in 0..nf {
-        let _ = writeln!(s, "{} {} 0", f.x[k], f.y[k]);
+        velocity.extend([f.vx[k], f.vy[k], 0.0]);
+        points.extend([f.x[k], f.y[k], 0.0]);
     }
     for k in 0..b.x.len() {
-        let _ = writeln!(s, "{} {} 0", b.x[k], b.y[k]);
+        velocity.extend([0.0; 3]);
+        points.extend([b.x[k], b.y[k], 0.0]);
     }
-    s.push_str("</DataArray>\n</Points>\n<Cells>\n");
-    s.push_str("<DataArray type=\"Int32\" Name=\"connectivity\" format=\"ascii\">\n");
-    for k in 0..n {
-        let _ = writeln!(s, "{k}");
-    }
-    s.push_str("</DataArray>\n<DataArray type=\"Int32\" Name=\"offsets\" format=\"ascii\">\n");
-    for k in 1..=n {
-        let _ = writeln!(s, "{k}");
-    }
+    let mut pressure = f.p.clone();
+    pressure.resize(n, 0.0);
+    let mut kind = vec![0u8; nf];
+    kind.extend(&b.kind);
+    let ids: Vec<i32> = (0..n as i32).collect();
+    let offsets: Vec<i32> = (1..=n as i32).collect();
     // VTK_VERTEX = 1.
-    s.push_str("</DataArray>\n<DataArray type=\"UInt8\" Name=\"types\" format=\"ascii\">\n");
-    for _ in 0..n {
-        s.push_str("1\n");
-    }
-    s.push_str("</DataArray>\n</Cells>\n</Piece>\n</UnstructuredGrid>\n</VTKFile>\n");
-    s
+    let types = vec![1u8; n];
+    let mut doc = Doc::new();
+    let arrays = [
+        doc.array(Some("velocity"), 3, Values::F32(&velocity)),
+        doc.array(Some("pressure"), 1, Values::F32(&pressure)),
+        doc.array(Some("kind"), 1, Values::U8(&kind)),
+        doc.array(None, 3, Values::F32(&points)),
+        doc.array(Some("connectivity"), 1, Values::I32(&ids)),
+        doc.array(Some("offsets"), 1, Values::I32(&offsets)),
+        doc.array(Some("types"), 1, Values::U8(&types)),
+    ];
+    let [v, p, k, pts, conn, offs, ty] = arrays;
+    let body = format!(
+        "<UnstructuredGrid>\n<Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{n}\">\n\
+         <PointData Scalars=\"pressure\" Vectors=\"velocity\">\n{v}\n{p}\n{k}\n</PointData>\n\
+         <Points>\n{pts}\n</Points>\n<Cells>\n{conn}\n{offs}\n{ty}\n</Cells>\n</Piece>\n\
+         </UnstructuredGrid>\n"
+    );
+    doc.finish("UnstructuredGrid", &body)
 }
 
 fn xml_escape(v: &str) -> String {
@@ -184,11 +168,22 @@ mod tests {
 
     #[test]
     fn vtu_and_pvd_are_consistent() {
-        let v = frame_vtu(&tiny(), 0);
+        let file = frame_vtu(&tiny(), 0);
+        let v = String::from_utf8_lossy(&file).into_owned();
         assert!(v.contains("NumberOfPoints=\"3\" NumberOfCells=\"3\""));
         assert_eq!(v.matches("<DataArray").count(), 7);
-        assert_eq!(v.matches("</DataArray>").count(), 7);
-        assert!(v.contains("1.5 -2 0\n"));
+        let floats = |after: &str| -> Vec<f32> {
+            crate::vtk::inflate_at(&file, crate::vtk::offset_after(&file, after))
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
+                .collect()
+        };
+        // The fluid particle first, then the wall and the dummy at rest.
+        assert_eq!(
+            floats("<PointData"),
+            [1.5, -2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        );
+        assert_eq!(floats("<Points>")[..3], [0.1, 0.2, 0.0]);
         let p = pvd(&[(0.0, "f_0.vtu".into()), (0.5, "a&b.vtu".into())]);
         assert!(p.contains("timestep=\"0.5\""));
         assert!(p.contains("file=\"a&amp;b.vtu\""));

@@ -157,6 +157,11 @@ impl Kind for MeshKind {
     fn streams_files(&self) -> bool {
         true
     }
+    /// 1: each frame also as VTK PolyData (`.vtp`, which `meshes.pvd` now lists) and as a clip
+    /// of the USD stage `water.usda`.
+    fn files_version(&self) -> u32 {
+        1
+    }
     /// File format and POV-Ray settings come from the parameters, not the output: changing
     /// them reruns this node but yields the same index, so `render` downstream stays cached
     /// (early cutoff; the engine test `file_format_change_stops_at_mesh` relies on it).
@@ -172,6 +177,7 @@ impl Kind for MeshKind {
         let files = Files {
             sink,
             dir: PathBuf::from(&ctx.node.variant).join("meshes"),
+            node: &ctx.node.id,
         };
         let index = mesh_frames(p, sel, &sdfs, ctx.progress, Some(&files))?;
         Ok(Output::Meshes(Box::new(index)))
@@ -192,6 +198,7 @@ impl Kind for MeshKind {
         let files = Files {
             sink,
             dir: PathBuf::from(&ctx.node.variant).join("meshes"),
+            node: &ctx.node.id,
         };
         let again = mesh_frames(p, sel, &sdfs, ctx.progress, Some(&files))?;
         if again != *stored {
@@ -205,10 +212,12 @@ impl Kind for MeshKind {
     }
 }
 
-/// Where [`mesh_frames`] writes: the engine's sink and the variant's `meshes` directory.
+/// Where [`mesh_frames`] writes: the engine's sink and the variant's `meshes` directory; the
+/// node's id names the USD stage.
 struct Files<'a> {
     sink: &'a dyn ArtifactSink,
     dir: PathBuf,
+    node: &'a str,
 }
 
 /// What one frame leaves behind once its files are written.
@@ -287,7 +296,20 @@ fn mesh_frames(
         .filter_map(|(k, i)| i.preview.map(|m| (k, m)))
         .collect();
     if let Some(out) = files {
-        write_collection(out, p, &index)?;
+        // The members' frames are evenly spaced in time (`simulate` stores every
+        // duration/frames seconds): their rate is the USD stage's.
+        let all = &sdfs[0].times;
+        let rate = match (all.first(), all.last()) {
+            (Some(&a), Some(&b)) if b > a => (all.len() - 1) as f64 / (b - a),
+            _ => 1.0,
+        };
+        // 40, not 39.99999999999999, when the spacing is 1/40 s in floating point.
+        let rate = if (rate - rate.round()).abs() < 1e-9 * rate {
+            rate.round()
+        } else {
+            rate
+        };
+        write_collection(out, p, &index, rate)?;
     }
     Ok(index)
 }
@@ -367,11 +389,24 @@ fn frame_name(f: usize, ext: &str) -> String {
     format!("frame_{f:04}.{ext}")
 }
 
-/// The mesh file of output frame `f`, and its POV-Ray include.
+/// The files of output frame `f`: the mesh in the chosen format, as VTK PolyData (for the
+/// ParaView collection) and as the USD stage's clip, all with the chosen up axis; and its
+/// POV-Ray include.
 fn write_frame(out: &Files, p: &MeshParams, f: usize, m: &Mesh) -> Result<(), StageError> {
+    let turned = p.up_axis.apply(m);
     let name = frame_name(f, p.format.extension());
-    out.sink
-        .write(Artifact::new(out.dir.join(name), p.format.encode(m)))?;
+    out.sink.write(Artifact::new(
+        out.dir.join(name),
+        p.format.encode(m, p.up_axis),
+    ))?;
+    out.sink.write(Artifact::new(
+        out.dir.join(frame_name(f, "vtp")),
+        mesh::vtp::write(&turned),
+    ))?;
+    out.sink.write(Artifact::new(
+        out.dir.join("usd").join(frame_name(f, "usda")),
+        mesh::usd::clip(&turned, f as f64),
+    ))?;
     if p.povray {
         out.sink.write(Artifact::new(
             out.dir.join("povray").join(frame_name(f, "inc")),
@@ -381,18 +416,49 @@ fn write_frame(out: &Files, p: &MeshParams, f: usize, m: &Mesh) -> Result<(), St
     Ok(())
 }
 
-/// The `.pvd` collection, and with `povray` the scene and the preview pictures.
-fn write_collection(out: &Files, p: &MeshParams, index: &MeshIndex) -> Result<(), StageError> {
-    let ext = p.format.extension();
+/// The `.pvd` collection of the `.vtp` frames, the USD stage (`water.usda`) and its clips'
+/// manifest, and with `povray` the scene and the preview pictures. `rate`: frames a second.
+fn write_collection(
+    out: &Files,
+    p: &MeshParams,
+    index: &MeshIndex,
+    rate: f64,
+) -> Result<(), StageError> {
     let entries: Vec<(f64, String)> = index
         .frames
         .iter()
         .zip(&index.times)
-        .map(|(&f, &t)| (t, frame_name(f, ext)))
+        .map(|(&f, &t)| (t, frame_name(f, "vtp")))
         .collect();
     out.sink.write(Artifact::new(
         out.dir.join("meshes.pvd"),
         crate::mps::export::pvd(&entries),
+    ))?;
+    let clips: Vec<(f64, String)> = index
+        .frames
+        .iter()
+        .map(|&f| (f as f64, format!("./usd/{}", frame_name(f, "usda"))))
+        .collect();
+    let (lo, hi) = index.bounds;
+    let stage = mesh::usd::Stage {
+        clips: &clips,
+        manifest: "./usd/manifest.usda",
+        codes_per_second: rate,
+        up: p.up_axis,
+        tank: (lo.map(|v| v as f32), hi.map(|v| v as f32)),
+        doc: &format!(
+            "wavedb {}: the water surface of {}",
+            env!("CARGO_PKG_VERSION"),
+            out.node
+        ),
+    };
+    out.sink.write(Artifact::new(
+        out.dir.join("water.usda"),
+        mesh::usd::stage(&stage),
+    ))?;
+    out.sink.write(Artifact::new(
+        out.dir.join("usd").join("manifest.usda"),
+        mesh::usd::manifest(),
     ))?;
     if !p.povray {
         return Ok(());
