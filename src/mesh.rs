@@ -234,6 +234,8 @@ pub const MAX_Z_CELLS: usize = 256;
 /// format = "ply"       # or "obj"
 /// frames = "0..120:4"  # or "all", or [0, 30, 60]
 /// up_axis = "y"        # or "z": the axis that points up in every mesh file
+/// vtk = true           # also frame_NNNN.vtp and meshes.pvd for ParaView
+/// usd = true           # also water.usda, the sequence as one USD stage
 /// povray = false       # also write POV-Ray mesh2 includes and a scene (and PNGs)
 /// preview = 4          # frames kept for `render` and rendered by POV-Ray
 /// povray_width = 640   # POV-Ray picture size in pixels
@@ -261,6 +263,14 @@ pub struct MeshParams {
     /// default, so nodes keep the keys they had before the parameter existed.
     #[serde(skip_serializing_if = "UpAxis::is_y")]
     pub up_axis: UpAxis,
+    /// Default true: also write each frame as VTK PolyData (`frame_NNNN.vtp`) and the ParaView
+    /// collection `meshes.pvd` of them. Left out of the canonical form at its default.
+    #[serde(skip_serializing_if = "is_true")]
+    pub vtk: bool,
+    /// Default true: also write the USD stage `water.usda` of the sequence, with its per-frame
+    /// layers under `usd/`. Left out of the canonical form at its default.
+    #[serde(skip_serializing_if = "is_true")]
+    pub usd: bool,
     /// Default false: also write a POV-Ray `mesh2` include per frame and a scene file, and
     /// render the preview frames to PNG when the `povray` program is installed.
     pub povray: bool,
@@ -274,6 +284,10 @@ pub struct MeshParams {
     pub povray_height: u32,
 }
 
+fn is_true(b: &bool) -> bool {
+    *b
+}
+
 /// Largest accepted `preview`.
 pub const MAX_PREVIEW: usize = 64;
 
@@ -285,6 +299,8 @@ impl Default for MeshParams {
             format: MeshFormat::Ply,
             frames: FrameSelection::All,
             up_axis: UpAxis::Y,
+            vtk: true,
+            usd: true,
             povray: false,
             preview: 4,
             povray_width: 640,

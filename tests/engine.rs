@@ -169,6 +169,41 @@ fn z_up_files_are_the_y_up_meshes_turned_exactly() {
 }
 
 #[test]
+fn vtk_and_usd_files_can_be_left_out() {
+    let env = Env::new(TINY);
+    env.run_ok(&[]);
+    let dir = env.dir.path().join("out/tiny/alpha-1/meshes");
+    let has = |ext: &str| {
+        walk(&dir)
+            .iter()
+            .filter(|p| p.extension() == Some(ext.as_ref()))
+            .count()
+    };
+    assert_eq!((has("ply"), has("vtp"), has("usda"), has("pvd")), (7, 7, 9, 1));
+    let off = ["--set", "stages.mesh.vtk=false", "--set", "stages.mesh.usd=false"];
+    assert_eq!(env.ran(&off), ["mesh[alpha=1]", "mesh[alpha=0.4]"]);
+    // The files the defaults wrote are removed with the manifest's record of them.
+    assert_eq!((has("ply"), has("vtp"), has("usda"), has("pvd")), (7, 0, 0, 0));
+}
+
+/// Every file under `dir`.
+fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(p);
+            }
+        }
+    }
+    out
+}
+
+#[test]
 fn plan_says_why() {
     let env = Env::new(TINY);
     env.run_ok(&[]);
@@ -345,18 +380,10 @@ fn thread_count_does_not_change_any_digest() {
     let files = |env: &Env| {
         let root = env.dir.path().join("out/tiny");
         let mut all = std::collections::BTreeMap::new();
-        let mut stack = vec![root.clone()];
-        while let Some(d) = stack.pop() {
-            for e in std::fs::read_dir(&d).unwrap() {
-                let p = e.unwrap().path();
-                if p.is_dir() {
-                    stack.push(p);
-                } else {
-                    let rel = p.strip_prefix(&root).unwrap().to_path_buf();
-                    if !matches!(rel.to_str(), Some("run.json" | "report.html")) {
-                        all.insert(rel, std::fs::read(&p).unwrap());
-                    }
-                }
+        for p in walk(&root) {
+            let rel = p.strip_prefix(&root).unwrap().to_path_buf();
+            if !matches!(rel.to_str(), Some("run.json" | "report.html")) {
+                all.insert(rel, std::fs::read(&p).unwrap());
             }
         }
         all

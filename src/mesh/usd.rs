@@ -27,11 +27,31 @@ const CLIP_ATTRIBUTES: &[(&str, &str)] = &[
     ("float3[]", "extent"),
 ];
 
-/// Writes `v` as USD tuples `(x, y, z), …`.
+/// Writes `v` as USD tuples `(x, y, z), …`, each number in its shortest round-trip form.
+/// Through `zmij` and `itoa` rather than `format!`: the text of a sequence is millions of
+/// numbers, and std's formatting took most of a re-edit's time.
 fn tuples(s: &mut String, v: &[f32]) {
+    let mut buf = zmij::Buffer::new();
     for (k, p) in v.chunks_exact(3).enumerate() {
-        let sep = if k == 0 { "" } else { ", " };
-        let _ = write!(s, "{sep}({}, {}, {})", p[0], p[1], p[2]);
+        s.push_str(if k == 0 { "(" } else { ", (" });
+        for (a, &x) in p.iter().enumerate() {
+            if a > 0 {
+                s.push_str(", ");
+            }
+            s.push_str(buf.format(x));
+        }
+        s.push(')');
+    }
+}
+
+/// Writes `v` as a USD list body `a, b, …`.
+fn ints(s: &mut String, v: impl Iterator<Item = u32>) {
+    let mut buf = itoa::Buffer::new();
+    for (k, i) in v.enumerate() {
+        if k > 0 {
+            s.push_str(", ");
+        }
+        s.push_str(buf.format(i));
     }
 }
 
@@ -64,17 +84,12 @@ pub fn clip(mesh: &Mesh, time: f64) -> String {
         s,
         "],\n        }}\n        int[] faceVertexCounts.timeSamples = {{\n            {t}: ["
     );
-    for k in 0..mesh.triangle_count() {
-        s.push_str(if k == 0 { "3" } else { ", 3" });
-    }
+    ints(&mut s, std::iter::repeat_n(3, mesh.triangle_count()));
     let _ = write!(
         s,
         "],\n        }}\n        int[] faceVertexIndices.timeSamples = {{\n            {t}: ["
     );
-    for (k, i) in mesh.indices.iter().enumerate() {
-        let sep = if k == 0 { "" } else { ", " };
-        let _ = write!(s, "{sep}{i}");
-    }
+    ints(&mut s, mesh.indices.iter().copied());
     let _ = write!(
         s,
         "],\n        }}\n        float3[] extent.timeSamples = {{\n            {t}: ["
@@ -162,10 +177,7 @@ pub fn stage(st: &Stage) -> String {
     let (lo, hi) = tank.bounds().unwrap_or(([0.0; 3], [0.0; 3]));
     tuples(&mut s, &[lo, hi].concat());
     s.push_str("]\n        int[] faceVertexCounts = [4, 4, 4, 4, 4, 4]\n        int[] faceVertexIndices = [");
-    for (k, i) in tank.indices.iter().enumerate() {
-        let sep = if k == 0 { "" } else { ", " };
-        let _ = write!(s, "{sep}{i}");
-    }
+    ints(&mut s, tank.indices.iter().copied());
     s.push_str("]\n        point3f[] points = [");
     tuples(&mut s, &tank.positions);
     s.push_str(
@@ -224,10 +236,12 @@ mod tests {
             );
         }
         assert!(c.contains(
-            "points.timeSamples = {\n            7: [(0, 0, 0), (1, 0, 0), (0, 0.5, 0)]"
+            "points.timeSamples = {\n            7: [(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.5, 0.0)]"
         ));
         assert!(c.contains("faceVertexIndices.timeSamples = {\n            7: [0, 1, 2]"));
-        assert!(c.contains("extent.timeSamples = {\n            7: [(0, 0, 0), (1, 0.5, 0)]"));
+        assert!(
+            c.contains("extent.timeSamples = {\n            7: [(0.0, 0.0, 0.0), (1.0, 0.5, 0.0)]")
+        );
         assert_eq!(code(0.5), "0.5");
     }
 
@@ -253,7 +267,7 @@ mod tests {
         assert!(s.contains("doc = \"wavedb \\\"quick\\\"\""));
         // z up: the tank's height (y, 0.3) is along z, its width (z, 0.2) along −y.
         assert!(
-            s.contains("float3[] extent = [(0, -0.2, 0), (0.6, 0, 0.3)]"),
+            s.contains("float3[] extent = [(0.0, -0.2, 0.0), (0.6, 0.0, 0.3)]"),
             "{s}"
         );
     }

@@ -399,14 +399,18 @@ fn write_frame(out: &Files, p: &MeshParams, f: usize, m: &Mesh) -> Result<(), St
         out.dir.join(name),
         p.format.encode(m, p.up_axis),
     ))?;
-    out.sink.write(Artifact::new(
-        out.dir.join(frame_name(f, "vtp")),
-        mesh::vtp::write(&turned),
-    ))?;
-    out.sink.write(Artifact::new(
-        out.dir.join("usd").join(frame_name(f, "usda")),
-        mesh::usd::clip(&turned, f as f64),
-    ))?;
+    if p.vtk {
+        out.sink.write(Artifact::new(
+            out.dir.join(frame_name(f, "vtp")),
+            mesh::vtp::write(&turned),
+        ))?;
+    }
+    if p.usd {
+        out.sink.write(Artifact::new(
+            out.dir.join("usd").join(frame_name(f, "usda")),
+            mesh::usd::clip(&turned, f as f64),
+        ))?;
+    }
     if p.povray {
         out.sink.write(Artifact::new(
             out.dir.join("povray").join(frame_name(f, "inc")),
@@ -416,50 +420,29 @@ fn write_frame(out: &Files, p: &MeshParams, f: usize, m: &Mesh) -> Result<(), St
     Ok(())
 }
 
-/// The `.pvd` collection of the `.vtp` frames, the USD stage (`water.usda`) and its clips'
-/// manifest, and with `povray` the scene and the preview pictures. `rate`: frames a second.
+/// With `vtk` the `.pvd` collection of the `.vtp` frames, with `usd` the USD stage, and with
+/// `povray` the scene and the preview pictures. `rate`: frames a second.
 fn write_collection(
     out: &Files,
     p: &MeshParams,
     index: &MeshIndex,
     rate: f64,
 ) -> Result<(), StageError> {
-    let entries: Vec<(f64, String)> = index
-        .frames
-        .iter()
-        .zip(&index.times)
-        .map(|(&f, &t)| (t, frame_name(f, "vtp")))
-        .collect();
-    out.sink.write(Artifact::new(
-        out.dir.join("meshes.pvd"),
-        crate::mps::export::pvd(&entries),
-    ))?;
-    let clips: Vec<(f64, String)> = index
-        .frames
-        .iter()
-        .map(|&f| (f as f64, format!("./usd/{}", frame_name(f, "usda"))))
-        .collect();
-    let (lo, hi) = index.bounds;
-    let stage = mesh::usd::Stage {
-        clips: &clips,
-        manifest: "./usd/manifest.usda",
-        codes_per_second: rate,
-        up: p.up_axis,
-        tank: (lo.map(|v| v as f32), hi.map(|v| v as f32)),
-        doc: &format!(
-            "wavedb {}: the water surface of {}",
-            env!("CARGO_PKG_VERSION"),
-            out.node
-        ),
-    };
-    out.sink.write(Artifact::new(
-        out.dir.join("water.usda"),
-        mesh::usd::stage(&stage),
-    ))?;
-    out.sink.write(Artifact::new(
-        out.dir.join("usd").join("manifest.usda"),
-        mesh::usd::manifest(),
-    ))?;
+    if p.vtk {
+        let entries: Vec<(f64, String)> = index
+            .frames
+            .iter()
+            .zip(&index.times)
+            .map(|(&f, &t)| (t, frame_name(f, "vtp")))
+            .collect();
+        out.sink.write(Artifact::new(
+            out.dir.join("meshes.pvd"),
+            crate::mps::export::pvd(&entries),
+        ))?;
+    }
+    if p.usd {
+        write_stage(out, p, index, rate)?;
+    }
     if !p.povray {
         return Ok(());
     }
@@ -492,6 +475,42 @@ fn write_collection(
             }
         }
     }
+    Ok(())
+}
+
+/// The USD stage of the sequence and its clips' manifest (the clips are the frames' files).
+fn write_stage(
+    out: &Files,
+    p: &MeshParams,
+    index: &MeshIndex,
+    rate: f64,
+) -> Result<(), StageError> {
+    let clips: Vec<(f64, String)> = index
+        .frames
+        .iter()
+        .map(|&f| (f as f64, format!("./usd/{}", frame_name(f, "usda"))))
+        .collect();
+    let (lo, hi) = index.bounds;
+    let stage = mesh::usd::Stage {
+        clips: &clips,
+        manifest: "./usd/manifest.usda",
+        codes_per_second: rate,
+        up: p.up_axis,
+        tank: (lo.map(|v| v as f32), hi.map(|v| v as f32)),
+        doc: &format!(
+            "wavedb {}: the water surface of {}",
+            env!("CARGO_PKG_VERSION"),
+            out.node
+        ),
+    };
+    out.sink.write(Artifact::new(
+        out.dir.join("water.usda"),
+        mesh::usd::stage(&stage),
+    ))?;
+    out.sink.write(Artifact::new(
+        out.dir.join("usd").join("manifest.usda"),
+        mesh::usd::manifest(),
+    ))?;
     Ok(())
 }
 
