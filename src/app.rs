@@ -14,6 +14,8 @@ use crate::engine::stale::{self, StaleNode};
 use crate::pipeline::{ConfigError, Pipeline};
 use crate::stages::facts::MemoryLimit;
 
+mod report;
+
 /// A command's failure.
 #[derive(Debug, thiserror::Error)]
 pub enum AppError {
@@ -212,7 +214,9 @@ pub fn run(
         files: true,
         memo: None,
     };
+    let started = Instant::now();
     let mut report = exec::run(&g, &store, &tg, &opts);
+    let wall = started.elapsed();
     if only.is_none() {
         report.stale = stale::find(&g, &out_dir)
             .into_iter()
@@ -220,7 +224,8 @@ pub fn run(
             .map(|s| s.node)
             .collect();
         let record = RunRecord::new(c, &g, stages, &report);
-        let _ = write_html_report(&g, &report, &record, &out_dir);
+        // Before run.json is replaced: the report tells what changed since the last run.
+        let _ = report::write(&g, &report, &record, &out_dir, wall);
         if let Ok(bytes) = serde_json::to_vec_pretty(&record) {
             let _ = crate::durable::write(&out_dir.join(RUN_RECORD), &bytes, DirSync::Now);
         }
@@ -614,99 +619,6 @@ pub fn parse_size(s: &str) -> Result<u64, String> {
         .filter(|v| *v >= 0.0 && v.is_finite())
         .map(|v| (v * mult as f64) as u64)
         .ok_or_else(|| format!("`{s}`: use a number with an optional K, M, G or T suffix"))
-}
-
-fn write_html_report(
-    g: &Graph,
-    r: &RunReport,
-    record: &RunRecord<'_>,
-    out: &Path,
-) -> std::io::Result<()> {
-    let esc = |s: &str| {
-        s.replace('&', "&amp;")
-            .replace('<', "&lt;")
-            .replace('>', "&gt;")
-    };
-    let mut h = String::new();
-    h.push_str(&format!("<!doctype html><meta charset=utf-8><title>wavedb: {0}</title><style>body{{font-family:sans-serif;margin:2em}}td,th{{padding:2px 8px;text-align:left}}img{{max-width:100%}}</style><h1>wavedb run: {0}</h1>", esc(&g.pipeline.name)));
-    let sets = if record.sets.is_empty() {
-        String::new()
-    } else {
-        let s: Vec<String> = record
-            .sets
-            .iter()
-            .map(|s| format!("<code>--set {}</code>", esc(s)))
-            .collect();
-        format!(", with {}", s.join(" "))
-    };
-    h.push_str(&format!(
-        "<p>wavedb {}, pipeline <code>{}</code> (blake3 <code>{}</code>){sets}; every node's key and output digest are in <a href=\"{RUN_RECORD}\">{RUN_RECORD}</a>.</p>",
-        esc(&record.wavedb),
-        esc(&record.pipeline),
-        &record.pipeline_blake3[..16],
-    ));
-    let pngs: Vec<String> = r
-        .outputs
-        .iter()
-        .filter_map(|p| p.strip_prefix(out).ok())
-        .map(|p| p.to_string_lossy().into_owned())
-        .collect();
-    // The summary first, then every other picture except the single preview frames (the
-    // contact sheets show those).
-    let summary = |p: &&String| p.starts_with("summary/");
-    let others = |p: &&String| !p.starts_with("summary/") && !p.contains("/frame_");
-    for pick in [&summary as &dyn Fn(&&String) -> bool, &others] {
-        for p in pngs.iter().filter(|p| p.ends_with(".png")).filter(pick) {
-            h.push_str(&format!(
-                "<h3>{0}</h3><a href=\"{0}\"><img src=\"{0}\"></a>",
-                esc(p)
-            ));
-        }
-    }
-    h.push_str("<h2>Tables</h2><ul>");
-    for p in pngs
-        .iter()
-        .filter(|p| p.ends_with(".csv") || p.ends_with(".json") || p.ends_with(".pvd"))
-    {
-        h.push_str(&format!("<li><a href=\"{0}\">{0}</a></li>", esc(p)));
-    }
-    h.push_str("</ul><h2>Nodes</h2><table><tr><th>node</th><th>kind</th><th>status</th><th>seconds</th><th>bytes</th><th>digest</th></tr>");
-    for n in &r.nodes {
-        let digest = n.digest.as_deref().map_or("", |d| &d[..d.len().min(16)]);
-        h.push_str(&format!(
-            "<tr><td>{}</td><td>{} v{}</td><td>{:?}</td><td>{:.3}</td><td>{}</td><td><code>{digest}</code></td></tr>",
-            esc(&n.id),
-            esc(&n.kind),
-            n.version,
-            n.status,
-            n.seconds,
-            n.bytes
-        ));
-    }
-    h.push_str("</table>");
-    let notices: Vec<String> = r
-        .nodes
-        .iter()
-        .flat_map(|n| n.notices.iter().map(move |m| format!("{}: {m}", n.id)))
-        .collect();
-    if !notices.is_empty() {
-        h.push_str("<h2>Notices</h2><ul>");
-        for m in &notices {
-            h.push_str(&format!("<li>{}</li>", esc(m)));
-        }
-        h.push_str("</ul>");
-    }
-    if !record.stale.is_empty() {
-        h.push_str(&format!(
-            "<h2>Stale files</h2><p>This directory also holds the files of {} nodes this pipeline does not have (from earlier runs); <code>wavedb clean</code> with this run's pipeline and overrides removes them.</p><ul>",
-            record.stale.len()
-        ));
-        for n in record.stale {
-            h.push_str(&format!("<li>{}</li>", esc(n)));
-        }
-        h.push_str("</ul>");
-    }
-    crate::durable::write(&out.join("report.html"), h.as_bytes(), DirSync::Now)
 }
 
 #[cfg(test)]
