@@ -70,6 +70,7 @@ impl Browser {
         let profile = tempfile::tempdir().unwrap().keep();
         let caps = json!({"capabilities": {"alwaysMatch": {
             "browserName": "chrome",
+            "goog:loggingPrefs": {"browser": "ALL"},
             "goog:chromeOptions": {
                 "binary": std::env::var("WAVEDB_CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into()),
                 "args": [
@@ -171,6 +172,50 @@ impl Browser {
             "POST",
             &self.at(&format!("/element/{id}/click")),
             Some(&json!({})),
+        );
+    }
+
+    /// What the page wrote to the console and the browser logged for it (failed loads among
+    /// them) since the last call: `(level, message)`.
+    pub fn console(&self) -> Vec<(String, String)> {
+        let v = call(
+            &self.addr,
+            "POST",
+            &self.at("/se/log"),
+            Some(&json!({"type": "browser"})),
+        );
+        v.as_array()
+            .map(|a| {
+                a.iter()
+                    .map(|e| {
+                        let text = |k: &str| e[k].as_str().unwrap_or("").to_string();
+                        (text("level"), text("message"))
+                    })
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+
+    /// A Chrome DevTools Protocol command through the driver.
+    pub fn cdp(&self, cmd: &str, params: Value) -> Value {
+        call(
+            &self.addr,
+            "POST",
+            &self.at("/goog/cdp/execute"),
+            Some(&json!({"cmd": cmd, "params": params})),
+        )
+    }
+
+    /// Makes the viewport as tall as the document, so that everything on the page is laid out
+    /// in view (lazy images load) and [`Browser::screenshot`] shows the whole page.
+    pub fn fit_viewport_to_page(&self, width: u32) {
+        let height = self.eval(
+            "return Math.ceil(document.documentElement.scrollHeight)",
+            json!([]),
+        );
+        self.cdp(
+            "Emulation.setDeviceMetricsOverride",
+            json!({"width": width, "height": height, "deviceScaleFactor": 1, "mobile": false}),
         );
     }
 
