@@ -645,7 +645,7 @@ dl.facts dd{margin:0}
 .status{font-size:1.05rem;padding:.6rem .8rem;background:var(--band);border-left:4px solid var(--accent);border-radius:3px}
 .status.failed{border-left-color:#b3261e;background:#fbeceb}
 .scroll{overflow-x:auto}
-dl.numbers{display:grid;grid-template-columns:repeat(auto-fill,minmax(190px,1fr));gap:.5rem;margin:.6rem 0 1rem}
+dl.numbers{display:grid;grid-template-columns:repeat(auto-fill,minmax(160px,1fr));gap:.5rem;margin:1rem 0;align-content:start}
 dl.numbers>div{background:var(--band);border-radius:4px;padding:.35rem .6rem}
 dl.numbers dt{font-size:.8rem;color:var(--muted)}
 dl.numbers dd{margin:0;font-size:1.1rem;font-variant-numeric:tabular-nums}
@@ -861,6 +861,17 @@ fn page(
             esc(&anchor(dir)),
             esc(&title)
         );
+        let pick = |pred: &dyn Fn(&str) -> bool| -> Vec<&str> {
+            vf.iter().copied().filter(|f| pred(f)).collect()
+        };
+        let sheet = pick(&|f| f.ends_with("/preview/contact_sheet.png"));
+        let selection = pick(&|f| f.ends_with("/selection.png"));
+        // The selection plot beside the variant's numbers, the contact sheet (wide, one
+        // picture per frame) below them.
+        body.push_str("<div class=\"pair\">");
+        for f in &selection {
+            body.push_str(&figure(out, f, &names, ""));
+        }
         let key = names.metrics_keys.iter().find(|(d, _)| d == dir);
         if let (Some((_, key)), Some((head, rows))) = (key, metrics.split_first())
             && let Some(row) = rows.iter().find(|r| r.first() == Some(key))
@@ -878,16 +889,10 @@ fn page(
             }
             body.push_str("</dl>");
         }
-        let pick = |pred: &dyn Fn(&str) -> bool| -> Vec<&str> {
-            vf.iter().copied().filter(|f| pred(f)).collect()
-        };
-        let sheet = pick(&|f| f.ends_with("/preview/contact_sheet.png"));
-        let selection = pick(&|f| f.ends_with("/selection.png"));
-        body.push_str("<div class=\"pair\">");
-        for f in selection.iter().chain(&sheet) {
-            body.push_str(&figure(out, f, &names, ""));
-        }
         body.push_str("</div>");
+        for f in &sheet {
+            body.push_str(&figure(out, f, &names, "wide"));
+        }
         let frames = pick(&|f| f.contains("/preview/frame_") && f.ends_with(".png"));
         if !frames.is_empty() {
             let _ = write!(
@@ -1006,7 +1011,10 @@ fn page(
             "<section id=\"database\"><h2>Database</h2><details><summary>Maximum heights H and \
              dissimilarity D ({pictures} pictures)</summary><div class=\"pair\">"
         );
-        for f in db.iter().filter(|f| f.ends_with(".png")) {
+        let mut plots: Vec<&str> = db.iter().copied().filter(|f| f.ends_with(".png")).collect();
+        // H (eq. 4) before D (eq. 5), as the method defines them.
+        plots.sort_by_key(|f| (!f.ends_with("max_heights.png"), f.to_string()));
+        for f in plots {
             body.push_str(&figure(out, f, &names, ""));
         }
         body.push_str("</div><ul class=\"files\">");
