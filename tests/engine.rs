@@ -881,7 +881,7 @@ fn povray_renders_preview_frames_or_says_it_is_missing() {
     assert_eq!(n.len(), 2, "{n:?}");
     assert!(n[0].contains("apt-get install povray"), "{n:?}");
     let html = std::fs::read_to_string(env.dir.path().join("out/tiny/report.html")).unwrap();
-    assert!(html.contains("<h2>Notices</h2>") && html.contains("apt-get install povray"));
+    assert!(html.contains("<h3>Notices</h3>") && html.contains("apt-get install povray"));
     // Run again, still without povray: the files stand (not written again) and the notice is
     // still reported.
     let stamp = |p: &std::path::Path| std::fs::metadata(p).unwrap().modified().unwrap();
@@ -1048,7 +1048,7 @@ fn clean_removes_the_files_of_nodes_a_pipeline_no_longer_has() {
     assert_eq!(report["stale"], serde_json::json!(stale));
     let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
     assert!(
-        html.contains("Stale files") && html.contains("<li>select[alpha=0.7]</li>"),
+        html.contains("Stale files") && html.contains("<li><code>select[alpha=0.7]</code></li>"),
         "the report names the stale nodes"
     );
     let text = env.wavedb_ok(&["run", "p.toml"]);

@@ -787,10 +787,13 @@ fn page(
             body,
             "<h3>Stale files</h3><p>This directory also holds the files of {} nodes this \
              pipeline does not have (from earlier runs); <code>wavedb clean</code> with this \
-             run's pipeline and overrides removes them.</p><p>{}</p>",
+             run's pipeline and overrides removes them.</p><ul class=\"files\">",
             record.stale.len(),
-            id_list(&record.stale.iter().map(String::as_str).collect::<Vec<_>>())
         );
+        for id in record.stale {
+            let _ = write!(body, "<li><code>{}</code></li>", esc(id));
+        }
+        body.push_str("</ul>");
     }
     body.push_str("</section>");
 
