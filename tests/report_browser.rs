@@ -140,6 +140,12 @@ fn check_report(report: &Path, variants: &[&str], name: &str) {
         );
         let links = s["links"].to_string();
         assert!(links.contains(&format!("{v}/meshes/meshes.pvd")), "{s}");
+        assert!(links.contains(&format!("{v}/meshes/water.usda")), "{s}");
+        // The stage's per-frame layers and the collection's frames are not listed one by one.
+        assert!(
+            !links.contains("/meshes/usd/") && !links.contains(".vtp"),
+            "{s}"
+        );
         assert!(links.contains(&format!("\"{v}/meshes/\"")), "{s}");
         assert!(!s["title"].as_str().unwrap().contains('/'), "{s}");
     }

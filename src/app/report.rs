@@ -360,6 +360,9 @@ pub fn caption(path: &str, names: &Names) -> String {
                 (["meshes", "meshes.pvd"], _) => {
                     format!("Mesh sequence{v} (ParaView collection)")
                 }
+                (["meshes", "water.usda"], _) => {
+                    format!("Mesh sequence{v} as one USD stage (Blender, Houdini)")
+                }
                 (["meshes", "povray", "scene.pov"], _) => format!("POV-Ray scene{v}"),
                 (["meshes", "povray", _], Some(f)) if file.ends_with(".png") => {
                     format!("POV-Ray rendering{v}, frame {f}")
@@ -921,9 +924,10 @@ fn page(
             let rest = &f[dir.len() + 1..];
             rest.starts_with("meshes/")
                 && rest.matches('/').count() == 1
+                && !rest.ends_with(".vtp")
                 && frame_number(rest.rsplit('/').next().unwrap_or("")).is_some()
         });
-        for f in pick(&|f| f.ends_with("/meshes/meshes.pvd")) {
+        for f in pick(&|f| f.ends_with("/meshes/meshes.pvd") || f.ends_with("/meshes/water.usda")) {
             let _ = write!(
                 body,
                 "<li>{} <a class=\"path\" href=\"{}\">{}</a></li>",
@@ -954,10 +958,14 @@ fn page(
             .copied()
             .filter(|f| !f.ends_with(".pvd"))
             .collect();
-        for f in vf
-            .iter()
-            .filter(|f| !shown.contains(**f) && !f.ends_with("/meshes/meshes.pvd"))
-        {
+        // The collection's `.vtp` frames and the stage's layers open through those two files.
+        for f in vf.iter().filter(|f| {
+            !shown.contains(**f)
+                && !f.ends_with("/meshes/meshes.pvd")
+                && !f.ends_with("/meshes/water.usda")
+                && !f.contains("/meshes/usd/")
+                && !f.ends_with(".vtp")
+        }) {
             if f.contains("/meshes/povray/") && !f.ends_with("scene.pov") {
                 continue;
             }
