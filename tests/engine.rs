@@ -179,11 +179,22 @@ fn vtk_and_usd_files_can_be_left_out() {
             .filter(|p| p.extension() == Some(ext.as_ref()))
             .count()
     };
-    assert_eq!((has("ply"), has("vtp"), has("usda"), has("pvd")), (7, 7, 9, 1));
-    let off = ["--set", "stages.mesh.vtk=false", "--set", "stages.mesh.usd=false"];
+    assert_eq!(
+        (has("ply"), has("vtp"), has("usda"), has("pvd")),
+        (7, 7, 9, 1)
+    );
+    let off = [
+        "--set",
+        "stages.mesh.vtk=false",
+        "--set",
+        "stages.mesh.usd=false",
+    ];
     assert_eq!(env.ran(&off), ["mesh[alpha=1]", "mesh[alpha=0.4]"]);
     // The files the defaults wrote are removed with the manifest's record of them.
-    assert_eq!((has("ply"), has("vtp"), has("usda"), has("pvd")), (7, 0, 0, 0));
+    assert_eq!(
+        (has("ply"), has("vtp"), has("usda"), has("pvd")),
+        (7, 0, 0, 0)
+    );
 }
 
 /// Every file under `dir`.
