@@ -14,6 +14,7 @@ use crate::engine::stale::{self, StaleNode};
 use crate::pipeline::{ConfigError, Pipeline};
 use crate::stages::facts::MemoryLimit;
 
+pub mod panics;
 mod report;
 
 /// A command's failure.

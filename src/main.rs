@@ -256,10 +256,9 @@ fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
-    // Kernel bugs surface as a one-line node failure, never as a backtrace.
-    std::panic::set_hook(Box::new(|info| {
-        tracing::debug!("panic: {info}");
-    }));
+    // Kernel bugs surface as a one-line node failure, any other panic as one line below;
+    // never as a backtrace.
+    wavedb::app::panics::install_hook();
     let level = if cli.quiet {
         "error"
     } else {
@@ -274,16 +273,20 @@ fn main() -> ExitCode {
             tracing_subscriber::EnvFilter::try_from_env("WAVEDB_LOG")
                 .unwrap_or_else(|_| level.into()),
         )
-        .with_writer(std::io::stderr)
+        .with_writer(wavedb::engine::exec::LogWriter::stderr)
         .with_ansi(std::io::stderr().is_terminal())
         .with_target(false)
         .without_time()
         .init();
-    match dispatch(cli) {
-        Ok(code) => ExitCode::from(code),
-        Err(e) => {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| dispatch(cli))) {
+        Ok(Ok(code)) => ExitCode::from(code),
+        Ok(Err(e)) => {
             eprintln!("error: {e}");
             ExitCode::from(e.exit_code() as u8)
+        }
+        Err(p) => {
+            eprintln!("{}", wavedb::app::panics::report(&*p));
+            ExitCode::from(101)
         }
     }
 }

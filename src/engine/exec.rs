@@ -216,7 +216,7 @@ fn run_inner(
             files_written: vec![false; n],
         }),
         load_locks: (0..n).map(|_| Mutex::new(())).collect(),
-        bars: opts.progress.then(indicatif::MultiProgress::new),
+        bars: opts.progress.then(|| progress_bars().clone()),
     };
     // The roots are found before any is started: a node whose inputs finish while the roots
     // are being started is started by its last input, so it must not count as a root too
@@ -503,7 +503,7 @@ impl<'a> Runner<'a> {
         let t0 = Instant::now();
         let guarded = |f: &dyn Fn() -> Result<Output, StageError>| {
             std::panic::catch_unwind(std::panic::AssertUnwindSafe(f))
-                .map_err(|p| format!("{}: internal error: {}", node.meta.id, panic_text(&p)))?
+                .map_err(|p| format!("{}: internal error: {}", node.meta.id, panic_text(&*p)))?
                 .map_err(|e| format!("{}: {e}", node.meta.id))
         };
         let stream = files
@@ -647,7 +647,7 @@ impl<'a> Runner<'a> {
                 format!(
                     "{}: internal error writing outputs: {}",
                     node.meta.id,
-                    panic_text(&p)
+                    panic_text(&*p)
                 )
             })?
             .map_err(|e| format!("{}: {e}", node.meta.id))
@@ -750,7 +750,43 @@ impl<'a> Runner<'a> {
     }
 }
 
-fn panic_text(p: &Box<dyn std::any::Any + Send>) -> String {
+/// The progress bars of this process's runs, drawn on standard error when it is a terminal.
+/// One set, shared with [`LogWriter`], so a log line never lands inside a bar.
+pub fn progress_bars() -> &'static indicatif::MultiProgress {
+    static BARS: OnceLock<indicatif::MultiProgress> = OnceLock::new();
+    BARS.get_or_init(indicatif::MultiProgress::new)
+}
+
+/// Where log lines go: standard error, with the progress bars hidden while a line is written
+/// and drawn again below it.
+pub struct LogWriter<'a, W: std::io::Write> {
+    bars: &'a indicatif::MultiProgress,
+    out: W,
+}
+
+impl LogWriter<'static, std::io::Stderr> {
+    /// Log lines to standard error, around [`progress_bars`].
+    pub fn stderr() -> Self {
+        LogWriter {
+            bars: progress_bars(),
+            out: std::io::stderr(),
+        }
+    }
+}
+
+impl<W: std::io::Write> std::io::Write for LogWriter<'_, W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let out = &mut self.out;
+        self.bars.suspend(|| out.write_all(buf))?;
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.out.flush()
+    }
+}
+
+/// A panic payload as text.
+pub fn panic_text(p: &(dyn std::any::Any + Send)) -> String {
     p.downcast_ref::<&str>()
         .map(|s| s.to_string())
         .or_else(|| p.downcast_ref::<String>().cloned())
@@ -774,4 +810,100 @@ pub(super) fn input_digests(
             Ok((port.mode.tag(), ds))
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write as _;
+
+    /// A terminal that records what is drawn on it, one entry a call.
+    #[derive(Debug, Clone, Default)]
+    struct Screen(Arc<Mutex<Vec<String>>>);
+
+    impl Screen {
+        fn log(&self, s: String) {
+            self.0.lock().unwrap().push(s);
+        }
+    }
+
+    impl indicatif::TermLike for Screen {
+        fn width(&self) -> u16 {
+            80
+        }
+        fn move_cursor_up(&self, n: usize) -> std::io::Result<()> {
+            self.log(format!("up {n}"));
+            Ok(())
+        }
+        fn move_cursor_down(&self, n: usize) -> std::io::Result<()> {
+            self.log(format!("down {n}"));
+            Ok(())
+        }
+        fn move_cursor_right(&self, _: usize) -> std::io::Result<()> {
+            Ok(())
+        }
+        fn move_cursor_left(&self, _: usize) -> std::io::Result<()> {
+            Ok(())
+        }
+        fn write_line(&self, s: &str) -> std::io::Result<()> {
+            self.log(format!("line {s}"));
+            Ok(())
+        }
+        fn write_str(&self, s: &str) -> std::io::Result<()> {
+            self.log(format!("str {s}"));
+            Ok(())
+        }
+        fn clear_line(&self) -> std::io::Result<()> {
+            self.log("clear".into());
+            Ok(())
+        }
+        fn flush(&self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    /// The log's own output, into the same record as the bars' drawing.
+    struct Out(Screen);
+
+    impl std::io::Write for Out {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            self.0.log(format!("log {}", String::from_utf8_lossy(buf)));
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_log_line_is_written_with_the_bars_cleared_and_drawn_again_below() {
+        let screen = Screen::default();
+        let bars = indicatif::MultiProgress::with_draw_target(
+            indicatif::ProgressDrawTarget::term_like(Box::new(screen.clone())),
+        );
+        let bar = bars.add(indicatif::ProgressBar::new(10));
+        bar.set_style(indicatif::ProgressStyle::with_template("{msg} {pos}/{len}").unwrap());
+        bar.set_message("simulate[h=0.3]");
+        bar.set_position(4);
+        bars.println("").unwrap();
+        screen.0.lock().unwrap().clear();
+        let mut w = LogWriter {
+            bars: &bars,
+            out: Out(screen.clone()),
+        };
+        w.write_all(b"WARN something to know\n").unwrap();
+        let seen = screen.0.lock().unwrap().clone();
+        let at = seen
+            .iter()
+            .position(|s| s.starts_with("log WARN"))
+            .unwrap_or_else(|| panic!("{seen:?}"));
+        // The bar's line was cleared before the log line, and drawn again after it.
+        assert!(seen[..at].iter().any(|s| s == "clear"), "{seen:?}");
+        assert!(
+            seen[at + 1..]
+                .iter()
+                .any(|s| s.contains("simulate[h=0.3] 4/10")),
+            "{seen:?}"
+        );
+    }
 }
