@@ -12,33 +12,20 @@
 
 mod common;
 
-use std::path::Path;
-use std::process::Command;
-
 use common::{Env, TINY};
 use wavedb::mesh::{Mesh, ply};
 
 fn blender(env: &Env, args: &[&str]) -> serde_json::Value {
-    let python = match std::env::var("WAVEDB_BLENDER_PYTHON") {
-        Ok(p) if p.contains('/') => std::path::absolute(&p).unwrap().display().to_string(),
-        Ok(p) => p,
-        Err(_) => "python3".into(),
-    };
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/blender_read.py");
-    let out = Command::new(&python)
-        .arg(script)
-        .args(args)
-        .current_dir(env.dir.path())
-        .output()
-        .unwrap_or_else(|e| panic!("cannot start `{python}` ({e}): set WAVEDB_BLENDER_PYTHON"));
-    assert!(
-        out.status.success(),
-        "{python} with bpy failed (set WAVEDB_BLENDER_PYTHON to a Python with `bpy`): {}",
-        String::from_utf8_lossy(&out.stderr)
+    // Blender prints lines of its own (the import's timing) beside the script's one object.
+    let mut got = common::program_json(
+        env,
+        "WAVEDB_BLENDER_PYTHON",
+        "python3",
+        "blender_read.py",
+        args,
     );
-    // Blender prints its own lines (timings of the import) before the script's.
-    let text = String::from_utf8(out.stdout).unwrap();
-    serde_json::from_str(text.lines().last().unwrap()).unwrap()
+    assert_eq!(got.len(), 1, "{got:?}");
+    got.remove(0)
 }
 
 /// The highest y of the mesh: what Blender's z must be once it turned y up to z up.

@@ -8,9 +8,6 @@
 
 mod common;
 
-use std::path::Path;
-use std::process::Command;
-
 use common::{Env, TINY};
 use wavedb::mesh::ply;
 
@@ -38,25 +35,8 @@ fn paraview_opens_every_collection_as_a_time_series() {
         "grid/density.pvd".into(),
         format!("{meshes}/meshes.pvd"),
     ];
-    let pvbatch = std::env::var("WAVEDB_PVBATCH").unwrap_or_else(|_| "pvbatch".into());
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/paraview_read.py");
-    let out = Command::new(&pvbatch)
-        .arg(script)
-        .args(&collections)
-        .current_dir(env.dir.path())
-        .output()
-        .unwrap_or_else(|e| panic!("cannot start `{pvbatch}` ({e}): install ParaView"));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let got: Vec<serde_json::Value> = String::from_utf8(out.stdout)
-        .unwrap()
-        .lines()
-        .filter(|l| l.starts_with('{'))
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let args: Vec<&str> = collections.iter().map(String::as_str).collect();
+    let got = common::program_json(&env, "WAVEDB_PVBATCH", "pvbatch", "paraview_read.py", &args);
     assert_eq!(got.len(), 3);
     // Tiny stores 7 frames, 0.04 s apart.
     for c in &got {

@@ -12,34 +12,12 @@
 mod common;
 
 use std::path::Path;
-use std::process::Command;
 
 use common::{Env, TINY};
 use wavedb::mesh::ply;
 
 fn usd_read(env: &Env, stages: &[&str]) -> Vec<serde_json::Value> {
-    let python = match std::env::var("WAVEDB_USD_PYTHON") {
-        Ok(p) if p.contains('/') => std::path::absolute(&p).unwrap().display().to_string(),
-        Ok(p) => p,
-        Err(_) => "python3".into(),
-    };
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/usd_read.py");
-    let out = Command::new(&python)
-        .arg(script)
-        .args(stages)
-        .current_dir(env.dir.path())
-        .output()
-        .unwrap_or_else(|e| panic!("cannot start `{python}` ({e}): set WAVEDB_USD_PYTHON"));
-    assert!(
-        out.status.success(),
-        "{python} with USD failed (set WAVEDB_USD_PYTHON to a Python with `usd-core`): {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect()
+    common::program_json(env, "WAVEDB_USD_PYTHON", "python3", "usd_read.py", stages)
 }
 
 fn point(m: &wavedb::mesh::Mesh, k: usize) -> Vec<f64> {

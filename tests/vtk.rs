@@ -12,37 +12,19 @@
 mod common;
 
 use std::path::Path;
-use std::process::Command;
 
 use common::{Env, TINY};
 
 /// Runs the reader script on `collections` (paths relative to the work directory); one JSON
 /// value per collection.
 fn vtk_read(env: &Env, collections: &[&str]) -> Vec<serde_json::Value> {
-    // A path is taken relative to where the test starts (the crate root), not to the work
-    // directory the script runs in.
-    let python = match std::env::var("WAVEDB_VTK_PYTHON") {
-        Ok(p) if p.contains('/') => std::path::absolute(&p).unwrap().display().to_string(),
-        Ok(p) => p,
-        Err(_) => "python3".into(),
-    };
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/vtk_read.py");
-    let out = Command::new(&python)
-        .arg(script)
-        .args(collections)
-        .current_dir(env.dir.path())
-        .output()
-        .unwrap_or_else(|e| panic!("cannot start `{python}` ({e}): set WAVEDB_VTK_PYTHON"));
-    assert!(
-        out.status.success(),
-        "{python} with VTK failed (set WAVEDB_VTK_PYTHON to a Python with the `vtk` package): {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect()
+    common::program_json(
+        env,
+        "WAVEDB_VTK_PYTHON",
+        "python3",
+        "vtk_read.py",
+        collections,
+    )
 }
 
 /// One CSV frame's rows: (vx, vy, p, kind) of every particle.

@@ -189,3 +189,42 @@ impl Env {
         out
     }
 }
+
+/// Runs `script` (a file under `tests/`) in the work directory with `args`, by the program the
+/// environment variable `var` names (`default` when unset; a path is taken relative to the
+/// crate root), and parses each line of its output that is a JSON object. Panics saying which
+/// variable to set when the program is missing or fails.
+pub fn program_json(
+    env: &Env,
+    var: &str,
+    default: &str,
+    script: &str,
+    args: &[&str],
+) -> Vec<serde_json::Value> {
+    let program = match std::env::var(var) {
+        Ok(p) if p.contains('/') => std::path::absolute(&p).unwrap().display().to_string(),
+        Ok(p) => p,
+        Err(_) => default.into(),
+    };
+    let script = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests")
+        .join(script);
+    let out = Command::new(&program)
+        .arg(&script)
+        .args(args)
+        .current_dir(env.dir.path())
+        .output()
+        .unwrap_or_else(|e| panic!("cannot start `{program}` ({e}): set {var}"));
+    assert!(
+        out.status.success(),
+        "{program} {} failed (set {var}): {}",
+        script.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .filter(|l| l.starts_with('{'))
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
