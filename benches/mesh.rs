@@ -96,6 +96,17 @@ fn bench(c: &mut Criterion) {
     group.bench_function("frame_ply_and_digest/z_cells=4", |b| {
         b.iter(|| black_box((MeshFormat::Ply.encode(black_box(&m), UpAxis::Y), m.digest())))
     });
+    // The other two files of a frame: the compressed VTK PolyData and the USD clip's text.
+    group.throughput(Throughput::Bytes(wavedb::mesh::vtp::write(&m).len() as u64));
+    group.bench_function("frame_vtp/z_cells=4", |b| {
+        b.iter(|| black_box(wavedb::mesh::vtp::write(black_box(&m))))
+    });
+    group.throughput(Throughput::Bytes(
+        wavedb::mesh::usd::clip(&m, 1.0).len() as u64
+    ));
+    group.bench_function("frame_usd_clip/z_cells=4", |b| {
+        b.iter(|| black_box(wavedb::mesh::usd::clip(black_box(&m), 1.0)))
+    });
     group.finish();
 }
 
