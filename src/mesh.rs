@@ -156,10 +156,15 @@ impl MeshFormat {
 
     /// The file contents of `mesh` in this format, with `up` pointing up.
     pub fn encode(self, mesh: &Mesh, up: UpAxis) -> Vec<u8> {
-        let turned = up.apply(mesh);
+        self.encode_turned(&up.apply(mesh), up)
+    }
+
+    /// The file contents of `turned`, a mesh already in `up`'s convention ([`UpAxis::apply`]),
+    /// for a caller that writes it in other formats too and turns it once.
+    pub fn encode_turned(self, turned: &Mesh, up: UpAxis) -> Vec<u8> {
         match self {
-            MeshFormat::Ply => ply::write_binary(&turned, up.axes()),
-            MeshFormat::Obj => obj::write(&turned, up.axes()).into_bytes(),
+            MeshFormat::Ply => ply::write_binary(turned, up.axes()),
+            MeshFormat::Obj => obj::write(turned, up.axes()).into_bytes(),
         }
     }
 }

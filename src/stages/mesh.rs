@@ -397,7 +397,7 @@ fn write_frame(out: &Files, p: &MeshParams, f: usize, m: &Mesh) -> Result<(), St
     let name = frame_name(f, p.format.extension());
     out.sink.write(Artifact::new(
         out.dir.join(name),
-        p.format.encode(m, p.up_axis),
+        p.format.encode_turned(&turned, p.up_axis),
     ))?;
     if p.vtk {
         out.sink.write(Artifact::new(
