@@ -4,7 +4,7 @@
 use std::fmt::Write;
 
 use super::{KIND_DUMMY, Simulation};
-use crate::vtk::{Doc, Values};
+use crate::vtk::{Doc, Values, xml_attr};
 
 fn kind_name(kind: u8) -> &'static str {
     if kind == KIND_DUMMY { "dummy" } else { "wall" }
@@ -94,13 +94,6 @@ pub fn frame_vtu(sim: &Simulation, frame: usize) -> Vec<u8> {
     doc.finish("UnstructuredGrid", &body)
 }
 
-fn xml_escape(v: &str) -> String {
-    v.replace('&', "&amp;")
-        .replace('"', "&quot;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-}
-
 /// A ParaView collection (`.pvd`) listing `(time, file)` entries in the given order.
 pub fn pvd(entries: &[(f64, String)]) -> String {
     let mut s = String::from(
@@ -112,7 +105,7 @@ pub fn pvd(entries: &[(f64, String)]) -> String {
             s,
             "<DataSet timestep=\"{}\" group=\"\" part=\"0\" file=\"{}\"/>",
             time_text(*t),
-            xml_escape(file)
+            xml_attr(file)
         );
     }
     s.push_str("</Collection>\n</VTKFile>\n");
