@@ -716,26 +716,19 @@ fn page(
         failed.len(),
         seconds(wall.as_secs_f64()),
     );
-    let sets = if record.sets.is_empty() {
-        "none".to_string()
-    } else {
-        record
-            .sets
+    // Each item as code after `prefix`, joined by `sep`; `none` when there is none.
+    let codes = |items: &[String], prefix: &str, sep: &str, none: &str| {
+        if items.is_empty() {
+            return none.to_string();
+        }
+        let coded: Vec<String> = items
             .iter()
-            .map(|s| format!("<code>--set {}</code>", esc(s)))
-            .collect::<Vec<_>>()
-            .join(" ")
+            .map(|s| format!("<code>{prefix}{}</code>", esc(s)))
+            .collect();
+        coded.join(sep)
     };
-    let targets = if record.targets.is_empty() {
-        "every final stage".to_string()
-    } else {
-        record
-            .targets
-            .iter()
-            .map(|s| format!("<code>{}</code>", esc(s)))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
+    let sets = codes(&record.sets, "--set ", " ", "none");
+    let targets = codes(&record.targets, "", ", ", "every final stage");
     let _ = write!(
         body,
         "<dl class=\"facts\"><dt>Pipeline</dt><dd>{} from <code>{}</code> (blake3 <code>{}</code>)\
