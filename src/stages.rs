@@ -217,8 +217,11 @@ pub trait Kind: Sync {
     /// and layout, say), apart from [`Kind::version`]: bumping it rewrites the files of every
     /// existing output directory from the cached outputs, which are neither recomputed nor
     /// given new keys. Output directories written before a kind had one hold version 0.
+    ///
+    /// Most kinds' files are pictures drawn from their output, so the default is the shared
+    /// drawing's version; a kind whose files are something else says its own.
     fn files_version(&self) -> u32 {
-        0
+        crate::render::DRAWING_VERSION
     }
     /// Files written into the output directory for this output.
     fn artifacts(

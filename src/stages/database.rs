@@ -58,9 +58,6 @@ impl Kind for Grid {
         // heights (so such outputs cached by version 1 are not reused).
         2
     }
-    fn files_version(&self) -> u32 {
-        crate::render::DRAWING_VERSION
-    }
     fn ports(&self) -> &'static [Port] {
         &[Port {
             name: "simulation",
@@ -259,9 +256,6 @@ impl Kind for Features {
     fn version(&self) -> u32 {
         1
     }
-    fn files_version(&self) -> u32 {
-        crate::render::DRAWING_VERSION
-    }
     fn ports(&self) -> &'static [Port] {
         &[Port {
             name: "grids",
@@ -364,9 +358,6 @@ impl Kind for Sdf {
     }
     fn version(&self) -> u32 {
         1
-    }
-    fn files_version(&self) -> u32 {
-        crate::render::DRAWING_VERSION
     }
     fn ports(&self) -> &'static [Port] {
         &[Port {

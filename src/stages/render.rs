@@ -118,6 +118,11 @@ impl Kind for Render {
         //    quantities and units named (render::DRAWING_VERSION 4).
         7
     }
+    /// Its pictures are drawn by `run` and stored in the output ([`Kind::version`] covers
+    /// their drawing); the files are copies of them.
+    fn files_version(&self) -> u32 {
+        0
+    }
     fn ports(&self) -> &'static [Port] {
         &[
             Port {
@@ -278,6 +283,11 @@ impl Kind for Report {
         // 7: markers at the range's ends drawn whole; the nearer of two tick steps; the
         //    quantities and units named (render::DRAWING_VERSION 4).
         7
+    }
+    /// Its pictures are drawn by `run` and stored in the output ([`Kind::version`] covers
+    /// their drawing); the files are copies of them.
+    fn files_version(&self) -> u32 {
+        0
     }
     fn ports(&self) -> &'static [Port] {
         &[Port {

@@ -21,9 +21,6 @@ impl Kind for Select {
         // 2: the selection names the database's members (`member_ids`).
         2
     }
-    fn files_version(&self) -> u32 {
-        crate::render::DRAWING_VERSION
-    }
     fn ports(&self) -> &'static [Port] {
         &[Port {
             name: "database",

@@ -35,9 +35,6 @@ impl Kind for Simulate {
         // above `re_laplacian − 1`, the lists now reach the number density's radius.
         6
     }
-    fn files_version(&self) -> u32 {
-        crate::render::DRAWING_VERSION
-    }
     fn ports(&self) -> &'static [Port] {
         &[]
     }
