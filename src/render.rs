@@ -2,16 +2,19 @@
 //! particle and field previews, a shaded preview of a water mesh, and contact sheets.
 //!
 //! Everything is drawn by wavedb's own small raster toolkit ([`raster`]) with an embedded
-//! bitmap font ([`font`]), so pictures render identically on any machine, with no external
-//! program, system library or installed font. Every kernel is pure and deterministic: the
+//! font ([`font`]), so pictures render identically on any machine, with no external program,
+//! system library or installed font; charts are also written as SVG through the same drawing
+//! calls ([`canvas`]). Every kernel is pure and deterministic: the
 //! same inputs give the same bytes for any rayon thread count (the mesh shader parallelises
 //! over independent bands of rows and writes each output row from exactly one band).
 //!
-//! Submodules: [`raster`] (pixels, anti-aliased lines and discs), [`font`] (glyphs and text),
+//! Submodules: [`raster`] (pixels, anti-aliased lines and discs), [`font`] (text),
+//! [`canvas`] (the surface a chart draws on: a raster or SVG),
 //! [`colormap`] (sequential and diverging maps), [`plot`] (axes, line charts, heat maps),
 //! [`preview`] (particles and 2D fields), [`shade`] (camera and z-buffered mesh shading),
 //! [`figures`] (the previews and plots the pipeline's outputs show as).
 
+pub mod canvas;
 pub mod colormap;
 pub mod figures;
 pub mod font;
@@ -32,9 +35,12 @@ mod gallery;
 /// 4: a chart's markers at its range's ends drawn whole (the data inset from the box); a
 /// linear axis takes the smaller 1-2-5 step when its tick count is nearer the target; the
 /// metric panels and the previews name their quantities and units.
-pub const DRAWING_VERSION: u32 = 4;
+/// 5: lettering in Inter (anti-aliased, most European scripts and mathematical
+/// symbols) instead of a 5×7 bitmap font; charts written as SVG.
+pub const DRAWING_VERSION: u32 = 5;
 
-pub use plot::{heatmap, line_chart};
+pub use canvas::{Canvas, Svg};
+pub use plot::{heatmap, heatmap_svg, line_chart, line_chart_svg};
 pub use preview::{field, particles};
 pub use shade::{Camera, shade_mesh};
 
@@ -240,7 +246,7 @@ pub fn compose_grid(
     }
     for (r, label) in row_labels.iter().take(rows).enumerate() {
         let lw = text_width(label, scale) as i32;
-        let y = top + r as i32 * (slot_h + SHEET_GAP) + (slot_h - 7 * scale as i32) / 2;
+        let y = top + r as i32 * (slot_h + SHEET_GAP) + slot_h / 2 - font::middle(scale);
         draw_text(&mut img, left - pad - lw, y, label, plot::INK, scale);
     }
     for (i, cell) in cells.iter().enumerate() {
@@ -250,6 +256,51 @@ pub fn compose_grid(
         img.blit(cell, x, y);
     }
     img
+}
+
+/// [`compose_grid`] for SVG charts: `cells` left to right in rows of `columns`, each in a
+/// slot the size of the largest, under `title`.
+pub fn compose_svg(cells: Vec<Svg>, columns: usize, title: &str) -> Svg {
+    let columns = columns.max(1).min(cells.len().max(1));
+    let rows = cells.len().div_ceil(columns);
+    let slot_w = cells.iter().map(|c| c.size().0).max().unwrap_or(0) as i32;
+    let slot_h = cells.iter().map(|c| c.size().1).max().unwrap_or(0) as i32;
+    let scale = if slot_w.min(slot_h) >= 300 { 2 } else { 1 };
+    let pad = SHEET_GAP * scale as i32;
+    let title_scale = 2 * scale;
+    let grid_w = columns as i32 * slot_w + (columns as i32 - 1) * SHEET_GAP;
+    let grid_h = rows as i32 * slot_h + (rows as i32 - 1).max(0) * SHEET_GAP;
+    let width = (pad + grid_w + pad)
+        .max(text_width(title, title_scale) as i32 + 2 * pad)
+        .max(1);
+    let top = if title.is_empty() {
+        pad
+    } else {
+        pad + text_height(title_scale) as i32 + pad
+    };
+    let mut svg = Svg::new(
+        width as u32,
+        (top + grid_h + pad).max(1) as u32,
+        SHEET_BACKGROUND,
+    );
+    if !title.is_empty() {
+        svg.text(
+            width / 2,
+            pad,
+            title,
+            plot::INK,
+            title_scale,
+            canvas::Anchor::Middle,
+        );
+    }
+    for (i, cell) in cells.into_iter().enumerate() {
+        let (r, c) = ((i / columns) as i32, (i % columns) as i32);
+        let (w, h) = cell.size();
+        let x = pad + c * (slot_w + SHEET_GAP) + (slot_w - w as i32) / 2;
+        let y = top + r * (slot_h + SHEET_GAP) + (slot_h - h as i32) / 2;
+        svg.embed(x, y, cell);
+    }
+    svg
 }
 
 #[cfg(test)]

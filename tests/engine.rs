@@ -24,8 +24,8 @@ fn rerun_computes_nothing() {
     let report = std::fs::read_to_string(env.dir.path().join("out/tiny/report.html")).unwrap();
     for want in [
         "summary/composite.png",
-        "alpha-0.4/selection.png",
-        "max_heights.png",
+        "alpha-0.4/selection.svg",
+        "max_heights.svg",
         "particles.png",
     ] {
         assert!(report.contains(want), "report.html lacks {want}");

@@ -127,7 +127,7 @@ fn check_report(report: &Path, variants: &[&str], name: &str) {
     assert_eq!(ids, want);
     for ((s, v), line) in sections.iter().zip(variants).zip(&csv_rows) {
         let imgs = s["imgs"].to_string();
-        assert!(imgs.contains(&format!("{v}/selection.png")), "{s}");
+        assert!(imgs.contains(&format!("{v}/selection.svg")), "{s}");
         assert!(
             imgs.contains(&format!("{v}/preview/contact_sheet.png")),
             "{s}"
@@ -171,16 +171,25 @@ fn check_report(report: &Path, variants: &[&str], name: &str) {
         let src = i[0].as_str().unwrap();
         let alt = i[1].as_str().unwrap();
         assert!(
-            !alt.is_empty() && alt != src && !alt.contains(".png"),
+            !alt.is_empty() && alt != src && !alt.contains(".png") && !alt.contains(".svg"),
             "{i}"
         );
         assert_eq!(i[2], json!("lazy"), "{i}");
-        let png = std::fs::read(out.join(src)).unwrap();
-        let be = |k: usize| u32::from_be_bytes(png[k..k + 4].try_into().unwrap());
-        assert_eq!(
-            (i[3].as_u64(), i[4].as_u64()),
-            (Some(be(16) as u64), Some(be(20) as u64))
-        );
+        let bytes = std::fs::read(out.join(src)).unwrap();
+        let size = if src.ends_with(".svg") {
+            // The root element's first line: `<svg xmlns=".." width="W" height="H" ..`.
+            let text = String::from_utf8(bytes).unwrap();
+            let root = text.lines().next().unwrap().to_string();
+            let attr = |name: &str| -> u64 {
+                let at = root.find(&format!(" {name}=\"")).unwrap() + name.len() + 3;
+                root[at..].split('"').next().unwrap().parse().unwrap()
+            };
+            (attr("width"), attr("height"))
+        } else {
+            let be = |k: usize| u32::from_be_bytes(bytes[k..k + 4].try_into().unwrap());
+            (be(16) as u64, be(20) as u64)
+        };
+        assert_eq!((i[3].as_u64(), i[4].as_u64()), (Some(size.0), Some(size.1)));
     }
 
     // As it opens: the folds closed.

@@ -101,14 +101,14 @@ fn study_tables_hold_every_variant_with_errors_and_times() {
         "{orders}"
     );
     for f in [
-        "dambreak_front/pareto_front_rms_m.png",
-        "dambreak_front/convergence_dam_l0.png",
-        "heights/pareto_h_rms_m.png",
-        "heights/convergence_cell.png",
-        "section/pareto_sdf_mean_m.png",
+        "dambreak_front/pareto_front_rms_m.svg",
+        "dambreak_front/convergence_dam_l0.svg",
+        "heights/pareto_h_rms_m.svg",
+        "heights/convergence_cell.svg",
+        "section/pareto_sdf_mean_m.svg",
     ] {
-        let b = std::fs::read(out.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
-        assert_eq!(&b[1..4], b"PNG", "{f}");
+        let b = std::fs::read_to_string(out.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+        assert!(b.starts_with("<svg xmlns") && b.contains("<path"), "{f}");
     }
 
     // Wall times come from the store's records: rewriting the files from the cache gives the

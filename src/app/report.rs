@@ -75,10 +75,49 @@ pub fn png_size(head: &[u8]) -> Option<(u32, u32)> {
     (w > 0 && h > 0).then_some((w, h))
 }
 
-fn png_file_size(path: &Path) -> Option<(u32, u32)> {
-    let mut head = [0u8; 24];
-    std::fs::File::open(path).ok()?.read_exact(&mut head).ok()?;
-    png_size(&head)
+/// Width and height from the root element of an SVG document wavedb wrote: its `width` and
+/// `height` attributes, whole pixels.
+pub fn svg_size(head: &str) -> Option<(u32, u32)> {
+    let root = head
+        .strip_prefix("<svg")
+        .filter(|r| r.starts_with(char::is_whitespace))?;
+    let root = &root[..root.find('>')?];
+    let attr = |name: &str| -> Option<u32> {
+        let at = root.find(&format!(" {name}=\""))? + name.len() + 3;
+        root[at..].split('"').next()?.parse().ok()
+    };
+    let (w, h) = (attr("width")?, attr("height")?);
+    (w > 0 && h > 0).then_some((w, h))
+}
+
+/// True for the files the report shows as pictures.
+fn is_picture(path: &str) -> bool {
+    path.ends_with(".png") || path.ends_with(".svg")
+}
+
+/// A picture file's width and height, from its PNG header or its SVG root.
+fn picture_size(path: &Path) -> Option<(u32, u32)> {
+    let mut head = [0u8; 512];
+    let mut f = std::fs::File::open(path).ok()?;
+    let mut n = 0;
+    while n < head.len() {
+        match f.read(&mut head[n..]) {
+            Ok(0) => break,
+            Ok(k) => n += k,
+            Err(_) => return None,
+        }
+    }
+    let head = &head[..n];
+    if path.extension().is_some_and(|e| e == "svg") {
+        // The root element is short; a cut inside a character only loses text after it.
+        let text = match std::str::from_utf8(head) {
+            Ok(t) => t,
+            Err(e) => std::str::from_utf8(&head[..e.valid_up_to()]).ok()?,
+        };
+        svg_size(text)
+    } else {
+        png_size(head)
+    }
 }
 
 /// Rows of a CSV text (RFC 4180 quoting: `"a,b"`, `""` inside quotes).
@@ -343,14 +382,14 @@ pub fn caption(path: &str, names: &Names) -> String {
                  (Fig. 7)"
                     .into()
             }
-            "metrics.png" => "Edit quality against α: shape errors and seams".into(),
+            "metrics.svg" => "Edit quality against α: shape errors and seams".into(),
             "metrics.csv" => "Edit quality of every variant (CSV)".into(),
             _ => path.into(),
         },
         Place::Variant(_) => {
             let v = for_variant(parts[0]);
             match (&parts[1..], frame_number(file)) {
-                (["selection.png"], _) => format!("Selection{v}: target and chosen heights"),
+                (["selection.svg"], _) => format!("Selection{v}: target and chosen heights"),
                 (["selection.csv"], _) => format!("Selection{v}: the chosen slices (CSV)"),
                 (["selection.json"], _) => format!("Selection{v} (JSON)"),
                 (["preview", "contact_sheet.png"], _) => {
@@ -376,15 +415,15 @@ pub fn caption(path: &str, names: &Names) -> String {
             }
         }
         Place::Study(stage) => {
-            let stem = file.trim_end_matches(".png");
+            let stem = file.trim_end_matches(".svg");
             match file {
                 "compare.csv" => format!("Resolution study {stage}: errors and cost (CSV)"),
                 "orders.csv" => format!("Resolution study {stage}: observed orders (CSV)"),
-                _ if stem.starts_with("pareto_") && file.ends_with(".png") => format!(
+                _ if stem.starts_with("pareto_") && file.ends_with(".svg") => format!(
                     "Error in {} against wall time, with the Pareto front",
                     stem["pareto_".len()..].replace('_', " ")
                 ),
-                _ if stem.starts_with("convergence_") && file.ends_with(".png") => format!(
+                _ if stem.starts_with("convergence_") && file.ends_with(".svg") => format!(
                     "Convergence in {}: errors and observed orders",
                     stem["convergence_".len()..].replace('_', " ")
                 ),
@@ -397,10 +436,10 @@ pub fn caption(path: &str, names: &Names) -> String {
                 Some(d) => format!(" ({})", names.variant(d).unwrap_or(d)),
             };
             match file {
-                "max_heights.png" => {
+                "max_heights.svg" => {
                     format!("Maximum wave height H of every member (eq. 4){v}")
                 }
-                "dissimilarity.png" => {
+                "dissimilarity.svg" => {
                     format!("Dissimilarity D between every two members (eq. 5){v}")
                 }
                 "max_heights.csv" => format!("Maximum wave heights H (CSV){v}"),
@@ -596,11 +635,11 @@ fn seconds(s: f64) -> String {
     }
 }
 
-/// A figure: the picture (its size from its PNG header) linked to itself, the caption and the
-/// path as a link. A file that is not a readable PNG becomes a link.
+/// A figure: the picture (its size from its PNG header or SVG root) linked to itself, the
+/// caption and the path as a link. A file that is not a readable picture becomes a link.
 fn figure(out: &Path, path: &str, names: &Names, class: &str) -> String {
     let cap = caption(path, names);
-    let Some((w, h)) = png_file_size(&out.join(path)) else {
+    let Some((w, h)) = picture_size(&out.join(path)) else {
         return link(path, &cap);
     };
     format!(
@@ -834,7 +873,7 @@ fn page(
         for f in summary.iter().filter(|f| {
             !(f.ends_with("composite.png") || (f.ends_with("metrics.csv") && metrics.len() > 1))
         }) {
-            body.push_str(&if f.ends_with(".png") {
+            body.push_str(&if is_picture(f) {
                 figure(out, f, &names, "")
             } else {
                 link(f, &caption(f, &names))
@@ -864,7 +903,7 @@ fn page(
             vf.iter().copied().filter(|f| pred(f)).collect()
         };
         let sheet = pick(&|f| f.ends_with("/preview/contact_sheet.png"));
-        let selection = pick(&|f| f.ends_with("/selection.png"));
+        let selection = pick(&|f| f.ends_with("/selection.svg"));
         // The selection plot beside the variant's numbers, the contact sheet (wide, one
         // picture per frame) below them.
         body.push_str("<div class=\"pair\">");
@@ -1000,7 +1039,7 @@ fn page(
             );
         }
         body.push_str("<div class=\"grid\">");
-        for f in sf.iter().filter(|f| f.ends_with(".png")) {
+        for f in sf.iter().filter(|f| is_picture(f)) {
             body.push_str(&figure(out, f, &names, ""));
         }
         body.push_str("</div></section>");
@@ -1009,20 +1048,20 @@ fn page(
     // The database and its members, folded.
     if let Some(db) = by_place.get(&Place::Database) {
         nav.push(("database".into(), "Database".into()));
-        let pictures = db.iter().filter(|f| f.ends_with(".png")).count();
+        let pictures = db.iter().filter(|f| is_picture(f)).count();
         let _ = write!(
             body,
             "<section id=\"database\"><h2>Database</h2><details><summary>Maximum heights H and \
              dissimilarity D ({pictures} pictures)</summary><div class=\"pair\">"
         );
-        let mut plots: Vec<&str> = db.iter().copied().filter(|f| f.ends_with(".png")).collect();
+        let mut plots: Vec<&str> = db.iter().copied().filter(|f| is_picture(f)).collect();
         // H (eq. 4) before D (eq. 5), as the method defines them.
-        plots.sort_by_key(|f| (!f.ends_with("max_heights.png"), f.to_string()));
+        plots.sort_by_key(|f| (!f.ends_with("max_heights.svg"), f.to_string()));
         for f in plots {
             body.push_str(&figure(out, f, &names, ""));
         }
         body.push_str("</div><ul class=\"files\">");
-        for f in db.iter().filter(|f| !f.ends_with(".png")) {
+        for f in db.iter().filter(|f| !is_picture(f)) {
             let _ = write!(
                 body,
                 "<li>{} <a class=\"path\" href=\"{}\">{}</a></li>",
@@ -1234,8 +1273,35 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let wide = crate::render::Image::new(1300, 2, [0, 0, 0]).to_png();
         std::fs::write(dir.path().join("w.png"), wide).unwrap();
-        assert_eq!(png_file_size(&dir.path().join("w.png")), Some((1300, 2)));
-        assert_eq!(png_file_size(&dir.path().join("missing.png")), None);
+        assert_eq!(picture_size(&dir.path().join("w.png")), Some((1300, 2)));
+        assert_eq!(picture_size(&dir.path().join("missing.png")), None);
+    }
+
+    #[test]
+    fn svg_size_reads_the_root_element_and_refuses_anything_else() {
+        let chart = crate::render::line_chart_svg(&crate::render::Chart {
+            width: 640,
+            height: 400,
+            ..Default::default()
+        })
+        .finish();
+        assert_eq!(svg_size(&chart), Some((640, 400)));
+        assert_eq!(svg_size("<svg width=\"3\">"), None, "no height");
+        assert_eq!(svg_size("<svg width=\"0\" height=\"4\">"), None, "empty");
+        assert_eq!(
+            svg_size("<html width=\"3\" height=\"4\">"),
+            None,
+            "not an svg"
+        );
+        assert_eq!(svg_size("<svg width=\"3\" height=\"4\""), None, "cut short");
+        let dir = tempfile::tempdir().unwrap();
+        // The head read is 512 bytes; a character cut at its end does not hide the root.
+        std::fs::write(dir.path().join("c.svg"), &chart).unwrap();
+        assert_eq!(picture_size(&dir.path().join("c.svg")), Some((640, 400)));
+        let mut odd = String::from("<svg width=\"5\" height=\"6\">");
+        odd.push_str(&"α".repeat(400));
+        std::fs::write(dir.path().join("o.svg"), &odd).unwrap();
+        assert_eq!(picture_size(&dir.path().join("o.svg")), Some((5, 6)));
     }
 
     #[test]
@@ -1243,7 +1309,7 @@ mod tests {
         let n = names();
         let cases = [
             (
-                "alpha-0.4/selection.png",
+                "alpha-0.4/selection.svg",
                 "Selection for α = 0.4: target and chosen heights",
             ),
             (
@@ -1267,11 +1333,11 @@ mod tests {
                 "POV-Ray rendering for α = 1, frame 3",
             ),
             (
-                "database/default/max_heights.png",
+                "database/default/max_heights.svg",
                 "Maximum wave height H of every member (eq. 4)",
             ),
             (
-                "database/default/dissimilarity.png",
+                "database/default/dissimilarity.svg",
                 "Dissimilarity D between every two members (eq. 5)",
             ),
             (
@@ -1288,7 +1354,7 @@ mod tests {
                  (Fig. 7)",
             ),
             (
-                "compare/pareto_front_error.png",
+                "compare/pareto_front_error.svg",
                 "Error in front error against wall time, with the Pareto front",
             ),
             ("elsewhere/thing.png", "elsewhere/thing.png"),
@@ -1300,7 +1366,7 @@ mod tests {
         let mut default = Names::default();
         default.variants.push(("default".into(), String::new()));
         assert_eq!(
-            caption("default/selection.png", &default),
+            caption("default/selection.svg", &default),
             "Selection: target and chosen heights"
         );
     }

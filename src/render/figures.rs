@@ -2,7 +2,9 @@
 //! particles, its density and distance fields, the database's features, a selection against
 //! its target. The stage kinds name the files; the drawing lives here.
 
-use super::{Chart, Image, Series, Style, compose_grid, field, heatmap, line_chart, particles};
+use super::{
+    Chart, Image, Series, Style, compose_grid, field, heatmap_svg, line_chart_svg, particles,
+};
 use crate::features::Database;
 use crate::field::Fields;
 use crate::mps::Simulation;
@@ -11,7 +13,8 @@ use crate::selection::Selection;
 const RED: [u8; 3] = [220, 40, 40];
 const BLUE: [u8; 3] = [40, 80, 220];
 
-/// The paper's Fig. 7 left: the target (red) and the chosen members' heights (blue) against z.
+/// The paper's Fig. 7 left: the target (red) and the chosen members' heights (blue) against z,
+/// as SVG.
 pub fn selection_plot(sel: &Selection, title: &str) -> Vec<u8> {
     let target: Vec<(f64, f64)> = sel.slices.iter().map(|s| (s.z, s.target)).collect();
     let chosen: Vec<(f64, f64)> = sel.slices.iter().map(|s| (s.z, s.height)).collect();
@@ -41,10 +44,10 @@ pub fn selection_plot(sel: &Selection, title: &str) -> Vec<u8> {
         width: 640,
         height: 400,
     };
-    line_chart(&chart).to_png()
+    line_chart_svg(&chart).finish().into_bytes()
 }
 
-/// H_n(a) of every member and the dissimilarity matrix as a heat map.
+/// H_n(a) of every member and the dissimilarity matrix as a heat map, both as SVG.
 pub fn database_plots(db: &Database) -> (Vec<u8>, Vec<u8>) {
     let nx = db.grid.nx;
     let n = db.members.len();
@@ -80,7 +83,7 @@ pub fn database_plots(db: &Database) -> (Vec<u8>, Vec<u8>) {
         height: 420,
     };
     let labels: Vec<String> = (0..n).map(|i| i.to_string()).collect();
-    let heat = heatmap(
+    let heat = heatmap_svg(
         &db.dissimilarity,
         n,
         n,
@@ -88,7 +91,10 @@ pub fn database_plots(db: &Database) -> (Vec<u8>, Vec<u8>) {
         &labels,
         &labels,
     );
-    (line_chart(&chart).to_png(), heat.to_png())
+    (
+        line_chart_svg(&chart).finish().into_bytes(),
+        heat.finish().into_bytes(),
+    )
 }
 
 /// Particles of a few frames coloured by speed, walls grey.

@@ -1,7 +1,8 @@
-//! A gallery of example pictures for looking at by eye (an ignored test writing PNGs).
+//! A gallery of example pictures for looking at by eye (an ignored test writing PNGs and SVGs).
 //!
 //! Run with `WAVEDB_GALLERY=/tmp/wavedb-gallery cargo test --lib render::gallery -- --ignored`;
-//! it writes one PNG per kernel into that folder. Only this test touches the file system.
+//! it writes one PNG per kernel into that folder, and each chart also as SVG. Only this test
+//! touches the file system.
 
 use super::shade::testmesh::{sphere, torus, wave};
 use super::*;
@@ -9,6 +10,10 @@ use crate::field::Grid2;
 
 fn save(dir: &std::path::Path, name: &str, img: &Image) {
     std::fs::write(dir.join(name), img.to_png()).unwrap();
+}
+
+fn save_svg(dir: &std::path::Path, name: &str, svg: Svg) {
+    std::fs::write(dir.join(name), svg.finish()).unwrap();
 }
 
 /// The paper's Fig. 7 left: target heights (red line) against the chosen members' heights
@@ -64,6 +69,7 @@ fn gallery() {
     std::fs::create_dir_all(&dir).unwrap();
 
     save(&dir, "chart_fig7.png", &line_chart(&fig7_chart(0.7)));
+    save_svg(&dir, "chart_fig7.svg", line_chart_svg(&fig7_chart(0.7)));
 
     let conv: Vec<(f64, f64)> = (1..=60)
         .map(|i| {
@@ -87,6 +93,7 @@ fn gallery() {
         ..Chart::default()
     };
     save(&dir, "chart_log.png", &line_chart(&log));
+    save_svg(&dir, "chart_log.svg", line_chart_svg(&log));
     save(&dir, "chart_empty.png", &line_chart(&Chart::default()));
 
     let n = 15;
@@ -102,12 +109,22 @@ fn gallery() {
         "heatmap.png",
         &heatmap(&m, n, n, "Similarity S_h(n, m)", &labels, &labels),
     );
+    save_svg(
+        &dir,
+        "heatmap.svg",
+        heatmap_svg(&m, n, n, "Similarity S_h(n, m)", &labels, &labels),
+    );
     let long: Vec<String> = (0..6).map(|i| format!("member {i}")).collect();
     let m6: Vec<f64> = (0..36).map(|k| ((k * 7) % 11) as f64 * 120.0).collect();
     save(
         &dir,
         "heatmap_long_labels.png",
         &heatmap(&m6, 6, 6, "Cost", &long, &long),
+    );
+    save_svg(
+        &dir,
+        "heatmap_long_labels.svg",
+        heatmap_svg(&m6, 6, 6, "Cost", &long, &long),
     );
 
     // Dam break at rest: a 1 m × 2 m block in a 4 m × 2.5 m tank, 2 cm spacing, coloured by

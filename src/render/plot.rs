@@ -4,8 +4,9 @@
 //! shared with the particle and field previews, which draw world coordinates the same way.
 //! Everything is drawn in a fixed order on one thread, so output bytes are deterministic.
 
+use super::canvas::{Anchor, Canvas, Svg};
 use super::colormap::{self, ValueRange};
-use super::font::{draw_text, draw_text_up, text_height, text_width};
+use super::font::{self, text_height, text_width};
 use super::raster::Rect;
 use super::{Chart, Image, Style};
 
@@ -40,15 +41,19 @@ pub(super) fn title_scale(title: &str, width: u32, scale: u32) -> u32 {
 }
 
 /// Draws `title` centred at the top; returns the y just below it (plus padding).
-pub(super) fn draw_title(img: &mut Image, title: &str, scale: u32) -> i32 {
+pub(super) fn draw_title(img: &mut impl Canvas, title: &str, scale: u32) -> i32 {
     let pad = PAD * scale as i32;
     if title.is_empty() {
         return pad;
     }
-    let ts = title_scale(title, img.width, scale);
+    let width = img.size().0;
+    let ts = title_scale(title, width, scale);
     let w = text_width(title, ts) as i32;
-    let x = ((img.width as i32 - w) / 2).max(pad);
-    draw_text(img, x, pad, title, INK, ts);
+    if w + 2 * pad <= width as i32 {
+        img.text(width as i32 / 2, pad, title, INK, ts, Anchor::Middle);
+    } else {
+        img.text(pad, pad, title, INK, ts, Anchor::Start);
+    }
     pad + text_height(ts) as i32 + pad
 }
 
@@ -344,7 +349,7 @@ impl Frame<'_> {
     }
 
     /// Draws grid lines inside `plot`, returning the axes for mapping data.
-    pub(super) fn grid(&self, img: &mut Image, plot: Rect, scale: u32) -> (Axis, Axis) {
+    pub(super) fn grid(&self, img: &mut impl Canvas, plot: Rect, scale: u32) -> (Axis, Axis) {
         let (xa, ya) = self.axes(plot);
         for (v, _) in xa.ticks(X_TICK_SPACING * scale as f64) {
             let px = xa.map(v).floor() as i32;
@@ -372,7 +377,7 @@ impl Frame<'_> {
     }
 
     /// Draws the box, ticks, tick numbers and axis labels around `plot`.
-    pub(super) fn decorate(&self, img: &mut Image, plot: Rect, scale: u32) {
+    pub(super) fn decorate(&self, img: &mut impl Canvas, plot: Rect, scale: u32) {
         let s = scale as i32;
         let th = text_height(scale) as i32;
         let (xa, ya) = self.axes(plot);
@@ -392,10 +397,9 @@ impl Frame<'_> {
                 continue;
             }
             img.fill_rect(plot.x0 - 1 - TICK * s, py, TICK * s, s, INK);
-            let w = text_width(&label, scale) as i32;
-            widest = widest.max(w);
-            let x = plot.x0 - 1 - TICK * s - 3 * s - w;
-            draw_text(img, x, py - (7 * s) / 2, &label, INK, scale);
+            widest = widest.max(text_width(&label, scale) as i32);
+            let x = plot.x0 - 1 - TICK * s - 3 * s;
+            img.text(x, py - font::middle(scale), &label, INK, scale, Anchor::End);
         }
         let mut last_right = i32::MIN;
         for (v, label) in xa.ticks(X_TICK_SPACING * scale as f64) {
@@ -408,40 +412,48 @@ impl Frame<'_> {
             let x = px - w / 2;
             // Skip a number that would overprint its left neighbour.
             if x > last_right + 2 * s {
-                draw_text(img, x, plot.y1 + 1 + TICK * s + 3 * s, &label, INK, scale);
+                let y = plot.y1 + 1 + TICK * s + 3 * s;
+                img.text(px, y, &label, INK, scale, Anchor::Middle);
                 last_right = x + w;
             }
         }
         if !self.x_label.is_empty() {
-            let w = text_width(self.x_label, scale) as i32;
             let y = plot.y1 + 1 + TICK * s + 3 * s + th + PAD * s;
-            let x = plot.x0 + (plot.width() - w) / 2;
-            draw_text(img, x, y, self.x_label, INK, scale);
+            let x = plot.x0 + plot.width() / 2;
+            img.text(x, y, self.x_label, INK, scale, Anchor::Middle);
         }
         if !self.y_label.is_empty() {
             let h = text_width(self.y_label, scale) as i32;
             let x = plot.x0 - 1 - TICK * s - 3 * s - widest - PAD * s - th;
             let y = plot.y0 + (plot.height() - h) / 2;
-            draw_text_up(img, x.max(0), y, self.y_label, INK, scale);
+            img.text_up(x.max(0), y, self.y_label, INK, scale);
         }
     }
 }
 
 /// Draws a vertical colour bar in `bar` with tick numbers to its right.
-pub(super) fn colorbar(img: &mut Image, bar: Rect, range: ValueRange, diverging: bool, scale: u32) {
+pub(super) fn colorbar(
+    img: &mut impl Canvas,
+    bar: Rect,
+    range: ValueRange,
+    diverging: bool,
+    scale: u32,
+) {
     let s = scale as i32;
     let h = bar.height().max(1);
-    for y in bar.y0..bar.y1 {
+    let mut strip = Image::new(1, h as u32, BACKGROUND);
+    for y in 0..h {
         // Row centre → value, top = hi.
-        let f = 1.0 - ((y - bar.y0) as f64 + 0.5) / h as f64;
+        let f = 1.0 - (y as f64 + 0.5) / h as f64;
         let v = range.lo + f * (range.hi - range.lo);
         let c = if diverging {
             colormap::diverging(range.diverging_unit(v))
         } else {
             colormap::sequential(range.unit(v))
         };
-        img.fill_rect(bar.x0, y, bar.width(), 1, c);
+        strip.put(0, y, c);
     }
+    img.image(bar, &strip);
     img.stroke_rect(
         Rect {
             x0: bar.x0 - 1,
@@ -458,13 +470,13 @@ pub(super) fn colorbar(img: &mut Image, bar: Rect, range: ValueRange, diverging:
             continue;
         }
         img.fill_rect(bar.x1 + 1, py, TICK * s, s, INK);
-        draw_text(
-            img,
+        img.text(
             bar.x1 + 1 + TICK * s + 3 * s,
-            py - (7 * s) / 2,
+            py - font::middle(scale),
             &label,
             INK,
             scale,
+            Anchor::Start,
         );
     }
 }
@@ -498,23 +510,37 @@ fn data_inset(scale: u32) -> f64 {
 /// not positive on a log axis, are skipped (they break a line). Sizes are clamped into
 /// [`MIN_SIDE`]..=[`MAX_SIDE`]; with no data the axes span (0, 1).
 pub fn line_chart(chart: &Chart) -> Image {
-    let (img, crowded) = draw_line_chart(chart, None);
+    chart_on(chart, |w, h| Image::new(w, h, BACKGROUND))
+}
+
+/// [`line_chart`] as an SVG document: the same layout, drawn as vector shapes and text.
+pub fn line_chart_svg(chart: &Chart) -> Svg {
+    chart_on(chart, |w, h| Svg::new(w, h, BACKGROUND))
+}
+
+fn chart_on<C: Canvas>(chart: &Chart, new: impl Fn(u32, u32) -> C) -> C {
+    let w = chart.width.clamp(MIN_SIDE, MAX_SIDE);
+    let h = chart.height.clamp(MIN_SIDE, MAX_SIDE);
+    let mut img = new(w, h);
+    let crowded = draw_line_chart(&mut img, chart, None);
     // When the legend covers data in every corner and the y range is the data's own, the
     // range grows upward until the top band above the data holds the legend.
     match crowded {
-        Some(band) if chart.y_range.is_none() => draw_line_chart(chart, Some(band)).0,
+        Some(band) if chart.y_range.is_none() => {
+            let mut img = new(w, h);
+            draw_line_chart(&mut img, chart, Some(band));
+            img
+        }
         _ => img,
     }
 }
 
-/// Draws [`line_chart`], with `band` pixels of headroom above the data when given. Returns
-/// the picture and, when its legend covers data, the headroom that would free the top corners.
-fn draw_line_chart(chart: &Chart, band: Option<i32>) -> (Image, Option<i32>) {
-    let w = chart.width.clamp(MIN_SIDE, MAX_SIDE);
-    let h = chart.height.clamp(MIN_SIDE, MAX_SIDE);
+/// Draws [`line_chart`] on `img`, with `band` pixels of headroom above the data when given.
+/// Returns, when its legend covers data, the headroom that would free the top corners.
+fn draw_line_chart(img: &mut impl Canvas, chart: &Chart, band: Option<i32>) -> Option<i32> {
+    let (w, h) = img.size();
     let scale = text_scale(w, h);
     let s = scale as i32;
-    let mut img = Image::new(w, h, BACKGROUND);
 
     let xs = chart
         .series
@@ -564,7 +590,7 @@ fn draw_line_chart(chart: &Chart, band: Option<i32>) -> (Image, Option<i32>) {
     let plot_w = (w as i32 - left - right).max(8);
     let plot = Rect::new(left, top, plot_w, plot_h);
 
-    let (xa, ya) = frame.grid(&mut img, plot, scale);
+    let (xa, ya) = frame.grid(img, plot, scale);
     let (lw, mr) = pen(scale);
     for &(vx, color) in &chart.vlines {
         let px = xa.map(vx);
@@ -589,10 +615,10 @@ fn draw_line_chart(chart: &Chart, band: Option<i32>) -> (Image, Option<i32>) {
         }
         drawn.push((se.style, pts));
     }
-    frame.decorate(&mut img, plot, scale);
-    let crowded = legend(&mut img, plot, chart, &drawn, scale);
-    draw_title(&mut img, &chart.title, scale);
-    (img, crowded)
+    frame.decorate(img, plot, scale);
+    let crowded = legend(img, plot, chart, &drawn, scale);
+    draw_title(img, &chart.title, scale);
+    crowded
 }
 
 /// How much of the drawn data (markers, and lines sampled every few pixels) falls inside
@@ -634,7 +660,7 @@ fn data_inside(r: Rect, margin: f64, drawn: &[(Style, Vec<(f64, f64)>)]) -> usiz
 /// band at the top of the plot that would hold the panel clear of the data, if it takes less
 /// than two thirds of the plot.
 fn legend(
-    img: &mut Image,
+    img: &mut impl Canvas,
     plot: Rect,
     chart: &Chart,
     drawn: &[(Style, Vec<(f64, f64)>)],
@@ -671,16 +697,12 @@ fn legend(
         .min_by_key(|&(_, n)| n)
         .expect("four corners");
     let (x0, y0) = (panel.x0, panel.y0);
-    for y in panel.y0..panel.y1 {
-        for x in panel.x0..panel.x1 {
-            img.blend(x, y, BACKGROUND, 0.85);
-        }
-    }
+    img.wash(panel, BACKGROUND, 0.85);
     img.stroke_rect(panel, [170, 170, 170]);
     let (lw, mr) = pen(scale);
     for (i, se) in named.iter().enumerate() {
         let ty = y0 + PAD * s + i as i32 * row;
-        let cy = ty as f64 + 3.5 * s as f64;
+        let cy = ty as f64 + font::middle(scale) as f64;
         let sx0 = (x0 + PAD * s) as f64;
         let sx1 = sx0 + swatch as f64;
         if matches!(se.style, Style::Line | Style::LineMarkers) {
@@ -689,14 +711,8 @@ fn legend(
         if matches!(se.style, Style::Markers | Style::LineMarkers) {
             img.disc(img.bounds(), ((sx0 + sx1) * 0.5, cy), mr, se.color);
         }
-        draw_text(
-            img,
-            x0 + PAD * s + swatch + PAD * s,
-            ty,
-            &se.name,
-            INK,
-            scale,
-        );
+        let x = x0 + PAD * s + swatch + PAD * s;
+        img.text(x, ty, &se.name, INK, scale, Anchor::Start);
     }
     // Room for the panel at the top, if the plot is tall enough to give it.
     let band = PAD * s + bh + PAD * s + mr.ceil() as i32 + 1;
@@ -715,14 +731,61 @@ pub fn heatmap(
     row_labels: &[String],
     col_labels: &[String],
 ) -> Image {
+    let m = Matrix {
+        values,
+        rows,
+        cols,
+        row_labels,
+        col_labels,
+    };
+    draw_heatmap(&m, title, |w, h| Image::new(w, h, BACKGROUND))
+}
+
+/// [`heatmap`] as an SVG document: the cells as one embedded block picture, the numbers,
+/// labels and colour bar's ticks as text.
+pub fn heatmap_svg(
+    values: &[f64],
+    rows: usize,
+    cols: usize,
+    title: &str,
+    row_labels: &[String],
+    col_labels: &[String],
+) -> Svg {
+    let m = Matrix {
+        values,
+        rows,
+        cols,
+        row_labels,
+        col_labels,
+    };
+    draw_heatmap(&m, title, |w, h| Svg::new(w, h, BACKGROUND))
+}
+
+/// A heat map's data.
+struct Matrix<'a> {
+    values: &'a [f64],
+    rows: usize,
+    cols: usize,
+    row_labels: &'a [String],
+    col_labels: &'a [String],
+}
+
+fn draw_heatmap<C: Canvas>(m: &Matrix, title: &str, new: impl Fn(u32, u32) -> C) -> C {
+    let Matrix {
+        values,
+        rows,
+        cols,
+        row_labels,
+        col_labels,
+    } = *m;
     let scale = 1u32;
     let s = scale as i32;
     let th = text_height(scale) as i32;
     let cells = rows.saturating_mul(cols);
     if rows == 0 || cols == 0 || cells > (MAX_SIDE as usize).pow(2) {
-        let mut img = Image::new(320, 120, BACKGROUND);
+        let mut img = new(320, 120);
         let y = draw_title(&mut img, title, scale);
-        draw_text(&mut img, PAD, y, "no data", INK, scale);
+        img.text(PAD, y, "no data", INK, scale, Anchor::Start);
         return img;
     }
     let value = |r: usize, c: usize| values.get(r * cols + c).copied().unwrap_or(f64::NAN);
@@ -761,67 +824,65 @@ pub fn heatmap(
         .clamp(MIN_SIDE, MAX_SIDE);
     let height =
         ((title_h + grid_h + PAD * s + col_block + PAD * s) as u32).clamp(MIN_SIDE, MAX_SIDE);
-    let mut img = Image::new(width, height, BACKGROUND);
+    let mut img = new(width, height);
     let top = draw_title(&mut img, title, scale);
 
+    // One pixel per cell, drawn as blocks.
+    let mut block = Image::new(cols as u32, rows as u32, BACKGROUND);
+    for r in 0..rows {
+        for c in 0..cols {
+            block.put(
+                c as i32,
+                r as i32,
+                colormap::sequential(range.unit(value(r, c))),
+            );
+        }
+    }
+    img.image(Rect::new(left, top, grid_w, grid_h), &block);
     let decimals = if range.hi.abs().max(range.lo.abs()) < 10.0 {
         2
     } else {
         0
     };
     let show_numbers = rows * cols <= 900;
+    let cap = font::cap_height(scale);
     for r in 0..rows {
         for c in 0..cols {
             let v = value(r, c);
-            let color = colormap::sequential(range.unit(v));
-            let (x, y) = (left + c as i32 * cell, top + r as i32 * cell);
-            img.fill_rect(x, y, cell, cell, color);
-            if show_numbers && v.is_finite() {
-                let label = format!("{v:.decimals$}");
-                let lw = text_width(&label, scale) as i32;
-                if lw + 2 <= cell && 7 * s + 2 <= cell {
-                    let luma = 0.2126 * color[0] as f64
-                        + 0.7152 * color[1] as f64
-                        + 0.0722 * color[2] as f64;
-                    let ink = if luma > 140.0 {
-                        [0, 0, 0]
-                    } else {
-                        [255, 255, 255]
-                    };
-                    draw_text(
-                        &mut img,
-                        x + (cell - lw) / 2,
-                        y + (cell - 7 * s) / 2,
-                        &label,
-                        ink,
-                        scale,
-                    );
-                }
+            if !(show_numbers && v.is_finite()) {
+                continue;
+            }
+            let label = format!("{v:.decimals$}");
+            let lw = text_width(&label, scale) as i32;
+            if lw + 2 <= cell && cap + 4 <= cell {
+                let color = colormap::sequential(range.unit(v));
+                let luma =
+                    0.2126 * color[0] as f64 + 0.7152 * color[1] as f64 + 0.0722 * color[2] as f64;
+                let ink = if luma > 140.0 {
+                    [0, 0, 0]
+                } else {
+                    [255, 255, 255]
+                };
+                let (x, y) = (left + c as i32 * cell, top + r as i32 * cell);
+                let y = y + cell / 2 - font::middle(scale);
+                img.text(x + cell / 2, y, &label, ink, scale, Anchor::Middle);
             }
         }
     }
     img.stroke_rect(Rect::new(left - 1, top - 1, grid_w + 2, grid_h + 2), INK);
     for (r, label) in row_labels.iter().take(rows).enumerate() {
-        let lw = text_width(label, scale) as i32;
-        let y = top + r as i32 * cell + (cell - 7 * s) / 2;
-        draw_text(&mut img, left - PAD * s - lw, y, label, INK, scale);
+        let y = top + r as i32 * cell + cell / 2 - font::middle(scale);
+        img.text(left - PAD * s, y, label, INK, scale, Anchor::End);
     }
     for (c, label) in col_labels.iter().take(cols).enumerate() {
-        let lw = text_width(label, scale) as i32;
         let y0 = top + grid_h + PAD * s;
         if col_upright {
-            draw_text(
-                &mut img,
-                left + c as i32 * cell + (cell - lw) / 2,
-                y0,
-                label,
-                INK,
-                scale,
-            );
+            let x = left + c as i32 * cell + cell / 2;
+            img.text(x, y0, label, INK, scale, Anchor::Middle);
         } else {
-            let x = left + c as i32 * cell + (cell - 7 * s) / 2;
+            let x = left + c as i32 * cell + (cell - th) / 2;
             // Reading upward, each label ends next to the grid.
-            draw_text_up(&mut img, x, y0, label, INK, scale);
+            img.text_up(x, y0, label, INK, scale);
         }
     }
     let bar = Rect::new(left + grid_w + 2 * PAD * s, top, bar_w, grid_h);
@@ -833,6 +894,13 @@ pub fn heatmap(
 mod tests {
     use super::super::Series;
     use super::*;
+
+    /// The chart drawn as a raster, with the headroom its legend asks for.
+    fn draw(c: &Chart, band: Option<i32>) -> (Image, Option<i32>) {
+        let mut img = Image::new(c.width, c.height, BACKGROUND);
+        let crowded = draw_line_chart(&mut img, c, band);
+        (img, crowded)
+    }
 
     fn chart(series: Vec<Series>) -> Chart {
         Chart {
@@ -952,19 +1020,17 @@ mod tests {
         };
         let mut c = chart(vec![line("high", 9.0), line("low", 1.0)]);
         c.y_range = None;
-        let (_, crowded) = draw_line_chart(&c, None);
+        let (_, crowded) = draw(&c, None);
         let band = crowded.expect("both lines pass under every corner's panel");
         assert!(band > 0);
-        assert_eq!(draw_line_chart(&c, Some(band)).1, None);
+        assert_eq!(draw(&c, Some(band)).1, None);
         // The same on a log axis, and never when the range is the caller's.
         c.log_y = true;
-        let band = draw_line_chart(&c, None)
-            .1
-            .expect("covered on a log axis too");
-        assert_eq!(draw_line_chart(&c, Some(band)).1, None);
+        let band = draw(&c, None).1.expect("covered on a log axis too");
+        assert_eq!(draw(&c, Some(band)).1, None);
         c.log_y = false;
         c.y_range = Some((0.0, 10.0));
-        let (first, crowded) = draw_line_chart(&c, None);
+        let (first, crowded) = draw(&c, None);
         assert!(crowded.is_some());
         let fixed = line_chart(&c);
         let same =

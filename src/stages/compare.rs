@@ -274,6 +274,8 @@ impl Kind for Compare {
         // 6: a log axis spanning less than a decade is labelled in linear steps.
         // 7: markers at the range's ends drawn whole; the nearer of two tick steps; the
         //    quantities and units named (render::DRAWING_VERSION 4).
+        // The plots are drawn from the output, so later drawing changes redraw them through
+        // `files_version` instead.
         7
     }
     fn ports(&self) -> &'static [Port] {
@@ -489,13 +491,13 @@ impl Kind for Compare {
         ];
         for (k, col) in c.columns.iter().enumerate() {
             out.push(Artifact::new(
-                dir.join(format!("pareto_{}.png", col.name)),
+                dir.join(format!("pareto_{}.svg", col.name)),
                 plots::pareto(c, k, &seconds, &ctx.node.id),
             ));
         }
         for (k, p) in c.parameters.iter().enumerate() {
             out.push(Artifact::new(
-                dir.join(format!("convergence_{}.png", crate::node::sanitize(p))),
+                dir.join(format!("convergence_{}.svg", crate::node::sanitize(p))),
                 plots::convergence(c, k, &ctx.node.id),
             ));
         }

@@ -330,8 +330,8 @@ impl Kind for Features {
         let dir = std::path::PathBuf::from("database").join(&ctx.node.variant);
         let (h, d) = crate::render::figures::database_plots(db);
         Ok(vec![
-            Artifact::new(dir.join("max_heights.png"), h),
-            Artifact::new(dir.join("dissimilarity.png"), d),
+            Artifact::new(dir.join("max_heights.svg"), h),
+            Artifact::new(dir.join("dissimilarity.svg"), d),
             Artifact::new(dir.join("max_heights.csv"), features::heights_csv(db)),
         ])
     }

@@ -116,7 +116,8 @@ impl Kind for Render {
         // 6: a log axis spanning less than a decade is labelled in linear steps.
         // 7: markers at the range's ends drawn whole; the nearer of two tick steps; the
         //    quantities and units named (render::DRAWING_VERSION 4).
-        7
+        // 8: lettering in Inter; the metrics chart as SVG (DRAWING_VERSION 5).
+        8
     }
     /// Its pictures are drawn by `run` and stored in the output ([`Kind::version`] covers
     /// their drawing); the files are copies of them.
@@ -282,7 +283,8 @@ impl Kind for Report {
         // 6: a log axis spanning less than a decade is labelled in linear steps.
         // 7: markers at the range's ends drawn whole; the nearer of two tick steps; the
         //    quantities and units named (render::DRAWING_VERSION 4).
-        7
+        // 8: lettering in Inter; the metrics chart as SVG (DRAWING_VERSION 5).
+        8
     }
     /// Its pictures are drawn by `run` and stored in the output ([`Kind::version`] covers
     /// their drawing); the files are copies of them.
@@ -349,8 +351,8 @@ impl Kind for Report {
             serde_bytes::ByteBuf::from(metrics_csv(&rows).into_bytes()),
         ));
         files.push((
-            "metrics.png".into(),
-            serde_bytes::ByteBuf::from(metrics_plot(&rows).to_png()),
+            "metrics.svg".into(),
+            serde_bytes::ByteBuf::from(metrics_plot(&rows).finish().into_bytes()),
         ));
         Ok(Output::Images(Box::new(ImageSet {
             files,
@@ -397,7 +399,7 @@ fn metrics_csv(rows: &[VariantSummary]) -> String {
 }
 
 /// Shape error, simultaneous error and seam against α, one line per (slices, method, align).
-fn metrics_plot(rows: &[VariantSummary]) -> Image {
+fn metrics_plot(rows: &[VariantSummary]) -> render::Svg {
     let palette = [
         [220, 40, 40],
         [40, 80, 220],
@@ -429,7 +431,7 @@ fn metrics_plot(rows: &[VariantSummary]) -> Image {
                 }
             })
             .collect();
-        render::line_chart(&Chart {
+        render::line_chart_svg(&Chart {
             title: title.into(),
             x_label: "alpha".into(),
             y_label: y_label.into(),
@@ -453,5 +455,5 @@ fn metrics_plot(rows: &[VariantSummary]) -> Image {
         panel("seam at the section", "seam [m]", &|r| r.seam),
         panel("seam over the tank", "seam [m]", &|r| r.seam_field),
     ];
-    render::compose_grid(&cells, 4, &[], &[], "edit quality against alpha")
+    render::compose_svg(cells, 2, "edit quality against alpha")
 }

@@ -138,7 +138,7 @@ impl Kind for Select {
             ),
             Artifact::new(dir.join("selection.csv"), selection::slices_csv(sel)),
             Artifact::new(
-                dir.join("selection.png"),
+                dir.join("selection.svg"),
                 crate::render::figures::selection_plot(sel, &ctx.node.id),
             ),
         ])

@@ -2,7 +2,7 @@
 //! the errors along each swept parameter with their observed orders, on log-log axes.
 
 use super::Comparison;
-use crate::render::{Chart, Series, Style, line_chart};
+use crate::render::{Chart, Series, Style, line_chart_svg};
 
 /// Line colours, in series order.
 const PALETTE: [[u8; 3]; 6] = [
@@ -91,7 +91,7 @@ pub fn pareto(c: &Comparison, k: usize, seconds: &[Option<f64>], title: &str) ->
     } else {
         "problem size (particles or samples)"
     };
-    log_log_png(
+    log_log_svg(
         format!("{title}: {} against cost", c.columns[k].name),
         x_label,
         &c.columns[k].name,
@@ -118,7 +118,7 @@ pub fn convergence(c: &Comparison, k: usize, title: &str) -> Vec<u8> {
             style: Style::LineMarkers,
         })
         .collect();
-    log_log_png(
+    log_log_svg(
         format!("{title}: convergence in {p}"),
         p,
         "error against the finest variant",
@@ -126,9 +126,9 @@ pub fn convergence(c: &Comparison, k: usize, title: &str) -> Vec<u8> {
     )
 }
 
-/// A 720 × 480 chart with both axes logarithmic, as PNG bytes.
-fn log_log_png(title: String, x_label: &str, y_label: &str, series: Vec<Series>) -> Vec<u8> {
-    line_chart(&Chart {
+/// A 720 × 480 chart with both axes logarithmic, as SVG bytes.
+fn log_log_svg(title: String, x_label: &str, y_label: &str, series: Vec<Series>) -> Vec<u8> {
+    line_chart_svg(&Chart {
         title,
         x_label: x_label.into(),
         y_label: y_label.into(),
@@ -139,7 +139,8 @@ fn log_log_png(title: String, x_label: &str, y_label: &str, series: Vec<Series>)
         height: 480,
         ..Chart::default()
     })
-    .to_png()
+    .finish()
+    .into_bytes()
 }
 
 #[cfg(test)]
@@ -149,12 +150,17 @@ mod tests {
     #[test]
     fn plots_are_pictures_whatever_the_data() {
         let c = crate::study::table::tests::two_rows();
-        for png in [
+        for svg in [
             pareto(&c, 0, &[Some(1.0), Some(4.0)], "t"),
             pareto(&c, 0, &[None, None], "t"),
             convergence(&c, 0, "t"),
         ] {
-            assert_eq!(&png[1..4], b"PNG");
+            let svg = String::from_utf8(svg).unwrap();
+            assert!(
+                svg.starts_with("<svg xmlns") && svg.ends_with("</svg>\n"),
+                "{svg}"
+            );
+            assert!(svg.contains("<text"), "{svg}");
         }
     }
 }
