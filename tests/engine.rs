@@ -1301,3 +1301,56 @@ fn fast_cache_hits_never_start_a_node_twice() {
         );
     }
 }
+
+/// Two sweeps in the `simulate` stage make one database of every pair of values: `features`
+/// gathers all four members, each named by both values, and the edit chooses among them.
+#[test]
+fn a_database_over_two_parameters_gathers_every_pair() {
+    let env = Env::new(TINY);
+    let rows = env.run_ok(&[
+        "--set",
+        "stages.simulate.column.width={ sweep = [0.1, 0.14] }",
+    ]);
+    let sims: Vec<&str> = rows
+        .iter()
+        .filter(|n| n.stage == "simulate")
+        .map(|n| n.id.as_str())
+        .collect();
+    assert_eq!(
+        sims,
+        [
+            "simulate[column_height=0.1,column_width=0.1]",
+            "simulate[column_height=0.1,column_width=0.14]",
+            "simulate[column_height=0.14,column_width=0.1]",
+            "simulate[column_height=0.14,column_width=0.14]",
+        ]
+    );
+    assert_eq!(rows.iter().filter(|n| n.stage == "features").count(), 1);
+    let out = env.dir.path().join("out/tiny");
+    let sel: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("alpha-1/selection.json")).unwrap())
+            .unwrap();
+    let ids: Vec<&str> = sel["member_ids"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert_eq!(
+        ids,
+        [
+            "column_height=0.1,column_width=0.1",
+            "column_height=0.1,column_width=0.14",
+            "column_height=0.14,column_width=0.1",
+            "column_height=0.14,column_width=0.14",
+        ]
+    );
+    let heights = sel["section_heights"].as_array().unwrap();
+    assert_eq!(heights.len(), 4);
+    for s in sel["slices"].as_array().unwrap() {
+        assert!(s["member"].as_u64().unwrap() < 4, "{s}");
+    }
+    let csv = std::fs::read_to_string(out.join("database/default/max_heights.csv")).unwrap();
+    let header = csv.lines().next().unwrap();
+    assert_eq!(header.matches("column_width=").count(), 4, "{header}");
+}
