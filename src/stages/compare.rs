@@ -25,6 +25,9 @@ pub enum Metric {
     Heights,
     /// The signed distance field at a cross-section, of `sdf` stages.
     Section,
+    /// The quality of the edits of `select` stages: each against its own target, so no
+    /// variant is a reference (a study of database sizes and slice counts).
+    Edit,
 }
 
 impl Metric {
@@ -33,6 +36,7 @@ impl Metric {
             Metric::Front => "simulate",
             Metric::Heights => "features",
             Metric::Section => "sdf",
+            Metric::Edit => "select",
         }
     }
     fn name(self) -> &'static str {
@@ -40,6 +44,7 @@ impl Metric {
             Metric::Front => "front",
             Metric::Heights => "heights",
             Metric::Section => "section",
+            Metric::Edit => "edit",
         }
     }
 }
@@ -49,7 +54,7 @@ impl Metric {
 #[serde(deny_unknown_fields)]
 pub struct CompareParams {
     /// What is compared (required): `"front"` (input: a `simulate` stage), `"heights"`
-    /// (a `features` stage) or `"section"` (an `sdf` stage).
+    /// (a `features` stage), `"section"` (an `sdf` stage) or `"edit"` (a `select` stage).
     pub metric: Metric,
     /// `front` only: height in metres a column's water must exceed to count as the front;
     /// 0 (default) is the dry-bed surge front, a level above the still water finds a bore.
@@ -214,11 +219,11 @@ fn martin_moyce_fits(p: &CompareParams, s: &SceneFacts) -> Result<(), Conflict> 
     Ok(())
 }
 
-/// The variants must be told apart by numbers, with a finest one among them: the rule
-/// [`table::parameters`] and [`table::finest`] apply when the node runs, checked on the
-/// variants' sweep coordinates, which the plan knows. A refusal points at the sweeps of the
-/// parameters it names, where they are declared upstream.
-fn resolution_sweep(variants: &[&NodeMeta]) -> Result<(), Conflict> {
+/// The variants must be told apart by numbers, with a finest one among them when `finest`
+/// (a resolution sweep): the rule [`table::parameters`] and [`table::finest`] apply when the
+/// node runs, checked on the variants' sweep coordinates, which the plan knows. A refusal
+/// points at the sweeps of the parameters it names, where they are declared upstream.
+fn resolution_sweep(variants: &[&NodeMeta], finest: bool) -> Result<(), Conflict> {
     if variants.is_empty() {
         return Ok(());
     }
@@ -237,8 +242,10 @@ fn resolution_sweep(variants: &[&NodeMeta]) -> Result<(), Conflict> {
         };
         refuse(e, &labels)
     })?;
-    table::finest(&values)
-        .ok_or_else(|| refuse(CompareError::NoFinest(parameters.join(", ")), &parameters))?;
+    if finest {
+        table::finest(&values)
+            .ok_or_else(|| refuse(CompareError::NoFinest(parameters.join(", ")), &parameters))?;
+    }
     Ok(())
 }
 
@@ -281,7 +288,7 @@ impl Kind for Compare {
     fn ports(&self) -> &'static [Port] {
         &[Port {
             name: "variants",
-            kinds: &["simulate", "features", "sdf"],
+            kinds: &["simulate", "features", "sdf", "select"],
             mode: PortMode::All,
         }]
     }
@@ -318,9 +325,9 @@ impl Kind for Compare {
         let Ok(p) = params.get::<CompareParams>() else {
             return Ok(Facts::default());
         };
-        resolution_sweep(&ctx.inputs[0])?;
+        resolution_sweep(&ctx.inputs[0], p.metric != Metric::Edit)?;
         let variants = &inputs[0];
-        if p.metric != Metric::Heights {
+        if !matches!(p.metric, Metric::Heights | Metric::Edit) {
             agreed(
                 variants,
                 |f| f.scene.as_ref(),
@@ -390,6 +397,8 @@ impl Kind for Compare {
                     }
                 }
             }
+            // Each edit is judged against its own target; its inputs were checked by `select`.
+            Metric::Edit => {}
         }
         Ok(Facts::default())
     }
@@ -406,8 +415,13 @@ impl Kind for Compare {
             return Err(StageError("`compare` got no variant".into()));
         }
         let (parameters, values) = table::parameters(&coords).map_err(err)?;
-        let reference = table::finest(&values)
-            .ok_or_else(|| err(CompareError::NoFinest(parameters.join(", "))))?;
+        // Edits are measured against their own targets: a variant stands as the table's
+        // reference only by name, and no error is measured against it.
+        let reference = match p.metric {
+            Metric::Edit => table::finest(&values).unwrap_or(0),
+            _ => table::finest(&values)
+                .ok_or_else(|| err(CompareError::NoFinest(parameters.join(", "))))?,
+        };
         let outs = &inputs[0];
         let (columns, errors, sizes) = match p.metric {
             Metric::Front => {
@@ -446,6 +460,21 @@ impl Kind for Compare {
                 let s = p.section.unwrap_or_default();
                 let (c, e) = compare::sections(&fields, reference, s).map_err(err)?;
                 (c, e, fields.iter().map(|f| f.grid.len() as u64).collect())
+            }
+            Metric::Edit => {
+                let sels = outs
+                    .iter()
+                    .map(|o| o.selection())
+                    .collect::<Result<Vec<_>, _>>()?;
+                let (c, e) = compare::edits(&sels);
+                // The problem size of an edit is its database's size.
+                (
+                    c,
+                    e,
+                    sels.iter()
+                        .map(|s| s.section_heights.len() as u64)
+                        .collect(),
+                )
             }
         };
         let rows: Vec<Row> = metas
@@ -555,7 +584,7 @@ mod tests {
             member: String::new(),
         };
         let (a, b) = (meta("0.02", "0.5"), meta("0.01", "1"));
-        let c = resolution_sweep(&[&a, &b]).unwrap_err();
+        let c = resolution_sweep(&[&a, &b], true).unwrap_err();
         assert_eq!(c.path, "inputs");
         assert!(
             c.message.contains("no variant has the smallest value"),
@@ -573,7 +602,7 @@ mod tests {
         );
         // A product sweep has its finest variant.
         let (c2, d) = (meta("0.01", "0.5"), meta("0.02", "1"));
-        assert!(resolution_sweep(&[&a, &b, &c2, &d]).is_ok());
+        assert!(resolution_sweep(&[&a, &b, &c2, &d], true).is_ok());
     }
 
     #[test]

@@ -1,5 +1,6 @@
 //! Error columns of each metric: the surge front of simulations, the maximum heights `H_n(a)`
-//! (eq. 4) of databases, the signed distance field at a cross-section.
+//! (eq. 4) of databases, the signed distance field at a cross-section, and the quality of
+//! edits.
 
 use serde::{Deserialize, Serialize};
 
@@ -10,6 +11,7 @@ use super::table::ErrorColumn;
 use crate::features::Database;
 use crate::field::Fields;
 use crate::mps::Simulation;
+use crate::selection::Selection;
 
 /// An experiment a simulated front can be compared with.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -235,6 +237,80 @@ pub fn sections(
     Ok((columns, rows))
 }
 
+/// The edit quality of each selection: its own metrics (`selection::timing`) against its own
+/// target, with no reference variant, and how far its target lies outside what its database
+/// reaches at the section, the part of the error no choice of members can remove.
+pub fn edits(sels: &[&Selection]) -> (Vec<ErrorColumn>, Vec<Vec<f64>>) {
+    let columns = vec![
+        column(
+            "peak_error_m",
+            "RMS over slices of the chosen member's maximum height at the section minus the target (m)",
+            false,
+        ),
+        column(
+            "simultaneous_error_m",
+            "the smallest RMS over slices, at one instant, of the height at the section minus the target (m)",
+            false,
+        ),
+        column(
+            "seam_m",
+            "mean difference between neighbouring slices' heights at the section (m)",
+            false,
+        ),
+        column(
+            "seam_field_m",
+            "mean difference between neighbouring slices' heights over the tank (m)",
+            false,
+        ),
+        column(
+            "band_gap_m",
+            "RMS over slices of the target's distance outside the band of the members' maximum heights at the section, 0 when every slice's target is reachable (m)",
+            false,
+        ),
+    ];
+    let rows = sels
+        .iter()
+        .map(|s| {
+            let m = &s.metrics;
+            vec![
+                m.peak_error,
+                m.simultaneous_error,
+                m.seam,
+                m.seam_field,
+                band_gap(s),
+            ]
+        })
+        .collect();
+    (columns, rows)
+}
+
+/// RMS over slices of the distance from each slice's target to the interval of the members'
+/// maximum heights at the section; NaN without slices or members.
+pub fn band_gap(s: &Selection) -> f64 {
+    let lo = s
+        .section_heights
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    let hi = s
+        .section_heights
+        .iter()
+        .copied()
+        .fold(f64::NEG_INFINITY, f64::max);
+    if s.slices.is_empty() || lo > hi {
+        return f64::NAN;
+    }
+    let sum: f64 = s
+        .slices
+        .iter()
+        .map(|c| {
+            let d = (lo - c.target).max(c.target - hi).max(0.0);
+            d * d
+        })
+        .sum();
+    (sum / s.slices.len() as f64).sqrt()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -345,5 +421,59 @@ mod tests {
             fronts(&[&short, &r], 1, &s),
             Err(CompareError::Frames(1, 6))
         ));
+    }
+
+    fn edited(targets: &[f64], heights: &[f64]) -> Selection {
+        use crate::selection::{Align, Method, Metrics, SliceChoice};
+        Selection {
+            slices: targets
+                .iter()
+                .enumerate()
+                .map(|(i, &t)| SliceChoice {
+                    z: i as f64,
+                    target: t,
+                    member: 0,
+                    height: heights[0],
+                    shape_term: 0.0,
+                    neighbour_term: 0.0,
+                    shift: 0.0,
+                })
+                .collect(),
+            section_heights: heights.to_vec(),
+            member_ids: vec![],
+            objective: 1.0,
+            alpha: 0.7,
+            method: Method::Greedy,
+            align: Align::None,
+            fixed_slice: 0,
+            metrics: Metrics {
+                peak_error: 0.01,
+                simultaneous_error: 0.02,
+                simultaneous_time: 0.5,
+                seam: 0.003,
+                seam_field: 0.004,
+            },
+        }
+    }
+
+    #[test]
+    fn an_edit_is_scored_by_its_own_metrics_and_its_target_outside_the_band() {
+        // Members reach 0.1 to 0.2 m: targets of 0.05 and 0.26 m lie 0.05 and 0.06 m outside,
+        // 0.15 m inside.
+        let s = edited(&[0.05, 0.15, 0.26], &[0.2, 0.1, 0.15]);
+        let want = ((0.05f64.powi(2) + 0.06f64.powi(2)) / 3.0).sqrt();
+        assert!((band_gap(&s) - want).abs() < 1e-12, "{}", band_gap(&s));
+        let inside = edited(&[0.1, 0.2, 0.12], &[0.2, 0.1]);
+        assert_eq!(band_gap(&inside), 0.0);
+        let (columns, rows) = edits(&[&s, &inside]);
+        assert_eq!(columns.len(), rows[0].len());
+        assert!(
+            columns
+                .iter()
+                .all(|c| !c.against_finest && c.name.ends_with("_m"))
+        );
+        assert_eq!(rows[0][..4], [0.01, 0.02, 0.003, 0.004]);
+        assert_eq!(rows[1][4], 0.0);
+        assert!(band_gap(&edited(&[], &[0.1])).is_nan());
     }
 }
