@@ -705,7 +705,9 @@ fn find_sweeps(
     Ok(())
 }
 
-fn range_values(p: &Pipeline, k: &str, t: &toml::Table) -> Result<Vec<Value>, ConfigError> {
+/// The ends of a range sweep, and whether both are integers (its values are then integers
+/// where they fall on one).
+fn range_ends(p: &Pipeline, k: &str, t: &toml::Table) -> Result<(f64, f64, bool), ConfigError> {
     let num = |name: &str| -> Result<f64, ConfigError> {
         match t.get(name) {
             Some(Value::Float(f)) if f.is_finite() => Ok(*f),
@@ -717,8 +719,29 @@ fn range_values(p: &Pipeline, k: &str, t: &toml::Table) -> Result<Vec<Value>, Co
             )),
         }
     };
-    let from = num("from")?;
-    let to = num("to")?;
+    let ints = matches!(t.get("from"), Some(Value::Integer(_)))
+        && matches!(t.get("to"), Some(Value::Integer(_)));
+    Ok((num("from")?, num("to")?, ints))
+}
+
+/// The point `i / n` of the way from `from` to `to` (`n` ≥ 1).
+fn range_point(from: f64, to: f64, ints: bool, i: u64, n: u64) -> Value {
+    // The fraction first: `i / n` is the double nearest the rational, the same for the same
+    // point of any count (the 3rd of 5 is the 5th of 9), so the members of nested counts are
+    // bit-identical and share their keys. Rounded to 12 significant digits, so that
+    // 0.2 + 0.325 reads 0.525 in node ids and keys rather than 0.5250000000000001.
+    let r = i as f64 / n as f64;
+    let x = from + (to - from) * r;
+    let x = format!("{x:.11e}").parse::<f64>().unwrap_or(x);
+    if ints && x.fract() == 0.0 {
+        Value::Integer(x as i64)
+    } else {
+        Value::Float(x)
+    }
+}
+
+fn range_values(p: &Pipeline, k: &str, t: &toml::Table) -> Result<Vec<Value>, ConfigError> {
+    let (from, to, ints) = range_ends(p, k, t)?;
     let count = match t.get("count") {
         Some(Value::Integer(c)) if *c >= 1 && *c <= 100_000 => *c as usize,
         Some(Value::Integer(_)) => {
@@ -732,25 +755,15 @@ fn range_values(p: &Pipeline, k: &str, t: &toml::Table) -> Result<Vec<Value>, Co
             ));
         }
     };
-    let ints = matches!(t.get("from"), Some(Value::Integer(_)))
-        && matches!(t.get("to"), Some(Value::Integer(_)));
-    let mut out = Vec::with_capacity(count);
-    for i in 0..count {
-        let x = if count == 1 {
-            from
+    if count == 1 {
+        return Ok(vec![if ints && from.fract() == 0.0 {
+            Value::Integer(from as i64)
         } else {
-            // Rounded to 12 significant digits, so that 0.2 + 0.325 reads 0.525 in node ids
-            // and keys rather than 0.5250000000000001.
-            let x = from + (to - from) * i as f64 / (count - 1) as f64;
-            format!("{x:.11e}").parse::<f64>().unwrap_or(x)
-        };
-        if ints && x.fract() == 0.0 {
-            out.push(Value::Integer(x as i64));
-        } else {
-            out.push(Value::Float(x));
-        }
+            Value::Float(from)
+        }]);
     }
-    Ok(out)
+    let n = count as u64 - 1;
+    Ok((0..=n).map(|i| range_point(from, to, ints, i, n)).collect())
 }
 
 /// Sets the value at `path` inside `table` (the path exists: it was found there).
@@ -913,6 +926,62 @@ column = { height = { from = 0.2, to = 0.4, count = 3 } }
         )
         .unwrap_err();
         assert!(e.message.contains("same length"), "{e}");
+    }
+
+    /// The same point of two counts is the same double over any range: the fraction is
+    /// computed first, and the nearest double of a rational does not depend on how it is
+    /// written.
+    #[test]
+    fn the_same_point_of_two_counts_is_the_same_value_over_any_range() {
+        let mut state = 0x2545_f491_u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..300 {
+            let (from, to) = (next() * 3.0 - 1.0, next() * 3.0 - 1.0);
+            for (small, big) in [(5u64, 9u64), (9, 17), (3, 101), (6, 11)] {
+                let (n, m) = (small - 1, big - 1);
+                for i in 0..=n {
+                    let a = range_point(from, to, false, i, n);
+                    let b = range_point(from, to, false, i * (m / n), m);
+                    assert_eq!(a, b, "{from}..{to}: point {i}/{n}");
+                }
+            }
+        }
+    }
+
+    /// The fraction-first formula gives the shipped pipelines' members the values the
+    /// formula before it (`from + (to - from) * i / (count - 1)`) gave, so their keys and
+    /// caches stand.
+    #[test]
+    fn the_shipped_ranges_keep_their_values() {
+        for (name, text) in [
+            ("quick", include_str!("../pipelines/quick.toml")),
+            ("paper", include_str!("../pipelines/paper.toml")),
+        ] {
+            let p = parse(text, &[]).unwrap();
+            let doc: toml::Table = toml::from_str(text).unwrap();
+            let range = &doc["stages"]["simulate"]["column"]["height"];
+            let (from, to) = (
+                range["from"].as_float().unwrap(),
+                range["to"].as_float().unwrap(),
+            );
+            let count = range["count"].as_integer().unwrap() as usize;
+            let before: Vec<Vec<Value>> = (0..count)
+                .map(|i| {
+                    let x = from + (to - from) * i as f64 / (count - 1) as f64;
+                    vec![Value::Float(format!("{x:.11e}").parse::<f64>().unwrap())]
+                })
+                .collect();
+            assert_eq!(
+                p.stage("simulate").unwrap().axes[0].values,
+                before,
+                "{name}"
+            );
+        }
     }
 
     #[test]
