@@ -84,7 +84,11 @@ impl Graph {
             // The stage's own sweeps.
             let first_axis = axes.len();
             axes.extend(stage.axes.iter().cloned());
-            let own: Vec<usize> = (first_axis..axes.len()).collect();
+            // A database-size sweep makes no nodes of its own: its values pick members where
+            // they are gathered, so the members its counts share are one node each.
+            let own: Vec<usize> = (first_axis..axes.len())
+                .filter(|&a| axes[a].thins.is_none())
+                .collect();
             check_node_count(&pipeline, &key, &axes, &own, nodes.len(), combos.len())?;
             let (variants, checked) =
                 check_variants(&pipeline, &key, kind, stage, &axes, &own, &input_kinds)?;
@@ -279,6 +283,7 @@ fn combine_inputs(
     axes: &[Axis],
 ) -> Vec<(Coords, Vec<Vec<usize>>)> {
     let ports = kind.ports();
+    let thin = thinnings(axes);
     let mut combos: Vec<(Coords, Vec<Vec<usize>>)> = vec![(BTreeMap::new(), vec![])];
     for (port, input) in ports.iter().zip(&stage.inputs) {
         let ups = &by_stage[input];
@@ -308,6 +313,9 @@ fn combine_inputs(
                 let (fixed, members) = &candidates[k];
                 let mut c = coords.clone();
                 c.extend(fixed.iter().map(|(a, v)| (*a, *v)));
+                if outside_its_database(&thin, &c) {
+                    continue;
+                }
                 let mut i = ins.clone();
                 i.push(members.clone());
                 next.push((c, i));
@@ -441,8 +449,35 @@ fn derive_facts(
     Ok(())
 }
 
+/// Each database-size axis, the member axis it thins and the members each of its values
+/// keeps ([`crate::pipeline::Thinning`]), by axis index.
+fn thinnings(axes: &[Axis]) -> Vec<Thin<'_>> {
+    axes.iter()
+        .enumerate()
+        .filter_map(|(t, a)| {
+            let th = a.thins.as_ref()?;
+            let m = axes.iter().position(|m| m.label == th.members)?;
+            Some((t, m, th.keep.as_slice()))
+        })
+        .collect()
+}
+
+/// A database-size axis, the member axis it thins, and the members each value keeps.
+type Thin<'a> = (usize, usize, &'a [Vec<usize>]);
+
+/// Whether coordinates `c` put a member into a database-size variant that does not keep it:
+/// a node that maps both a member and a gathered database joins only its own members.
+fn outside_its_database(thin: &[Thin<'_>], c: &Coords) -> bool {
+    thin.iter()
+        .any(|&(t, m, keep)| match (c.get(&t), c.get(&m)) {
+            (Some(&s), Some(v)) => keep[s].binary_search(v).is_err(),
+            _ => false,
+        })
+}
+
 /// The members of a gathering port's upstream nodes grouped by their variant coordinates, in
-/// order of first appearance.
+/// order of first appearance; a database-size sweep over their member axis splits each group
+/// into the members each of its values keeps.
 fn gather_groups(nodes: &[Node], axes: &[Axis], ups: &[usize]) -> Vec<(Coords, Vec<usize>)> {
     let mut groups: Vec<(Coords, Vec<usize>)> = Vec::new();
     let mut at: HashMap<Coords, usize> = HashMap::new();
@@ -460,6 +495,35 @@ fn gather_groups(nodes: &[Node], axes: &[Axis], ups: &[usize]) -> Vec<(Coords, V
                 groups.push((proj, vec![u]));
             }
         }
+    }
+    for (t, m, keep) in thinnings(axes) {
+        let has_member = |g: &[usize]| g.iter().any(|&u| nodes[u].coords.contains_key(&m));
+        groups = groups
+            .into_iter()
+            .flat_map(|(fixed, members)| {
+                if fixed.contains_key(&t) || !has_member(&members) {
+                    return vec![(fixed, members)];
+                }
+                keep.iter()
+                    .enumerate()
+                    .map(|(s, kept)| {
+                        let mut f = fixed.clone();
+                        f.insert(t, s);
+                        let picked = members
+                            .iter()
+                            .copied()
+                            .filter(|&u| {
+                                nodes[u]
+                                    .coords
+                                    .get(&m)
+                                    .is_none_or(|v| kept.binary_search(v).is_ok())
+                            })
+                            .collect();
+                        (f, picked)
+                    })
+                    .collect()
+            })
+            .collect();
     }
     groups
 }
@@ -773,5 +837,76 @@ mod facts_tests {
             "{}",
             e.message
         );
+    }
+
+    /// Tiny's heights as a range from 0.08 to 0.16 m at `count` (a number or a count sweep).
+    fn heights(count: &str) -> Graph {
+        let set = format!(
+            "stages.simulate.column={{ width = 0.12, height = {{ from = 0.08, to = 0.16, count = {count} }} }}"
+        );
+        build(TINY, &[&set]).unwrap()
+    }
+
+    /// A nested family of database sizes (5, 9 and 17 members over one range) simulates the
+    /// 17 runs of the largest, and each size is the computation a plain `count = n` makes.
+    #[test]
+    fn nested_database_sizes_share_their_members() {
+        let g = heights("{ sweep = [5, 9, 17] }");
+        let recipes = super::key::recipes(&g);
+        let sims = g.stage_nodes("simulate");
+        assert_eq!(sims.len(), 17, "17 simulations, not 5 + 9 + 17");
+        let distinct: std::collections::BTreeSet<&String> =
+            sims.iter().map(|&i| &recipes[i]).collect();
+        assert_eq!(distinct.len(), 17);
+        let ids = |stage: &str| -> Vec<String> {
+            g.stage_nodes(stage)
+                .into_iter()
+                .map(|i| g.nodes[i].meta.id.clone())
+                .collect()
+        };
+        assert_eq!(
+            ids("features"),
+            [
+                "features[members=5]",
+                "features[members=9]",
+                "features[members=17]"
+            ]
+        );
+        assert_eq!(ids("report"), ["report"]);
+        for n in [5, 9, 17] {
+            let plain = heights(&n.to_string());
+            let plain_recipes = super::key::recipes(&plain);
+            let same = |id: &str, plain_id: &str| {
+                assert_eq!(
+                    recipes[g.find(id).unwrap()],
+                    plain_recipes[plain.find(plain_id).unwrap()],
+                    "{id}"
+                );
+            };
+            same(&format!("features[members={n}]"), "features");
+            same(&format!("mesh[members={n},alpha=0.4]"), "mesh[alpha=0.4]");
+            let mesh = &g.nodes[g.find(&format!("mesh[members={n},alpha=1]")).unwrap()];
+            assert_eq!(
+                mesh.inputs[1].len(),
+                n,
+                "mesh gathers the size's members only"
+            );
+        }
+        // The size names the variant like any sweep: in ids, directories and sweep sites.
+        let sel = &g.nodes[g.find("select[members=9,alpha=1]").unwrap()].meta;
+        assert_eq!(sel.variant, "members-9_alpha-1");
+        assert_eq!(sel.coords[0], ("members".to_string(), "9".to_string()));
+        assert_eq!(sel.sweeps[0].keys, ["stages.simulate.column.height.count"]);
+        // A node that met a member outside its size's database would not join it.
+        let thin = thinnings(&g.axes);
+        let (t, m, _) = thin[0];
+        assert!(outside_its_database(
+            &thin,
+            &[(m, 1), (t, 0)].into_iter().collect()
+        ));
+        assert!(!outside_its_database(
+            &thin,
+            &[(m, 4), (t, 0)].into_iter().collect()
+        ));
     }
 }

@@ -40,6 +40,19 @@ pub struct Axis {
     pub values: Vec<Vec<Value>>,
     /// Members form a database (gathered); variants stay apart.
     pub role: Role,
+    /// Set for a database-size sweep (`count = { sweep = [..] }` in a member range): the
+    /// axis sets no parameter, and picks its members where they are gathered.
+    pub thins: Option<Thinning>,
+}
+
+/// The members each value of a database-size sweep keeps. One member axis holds every point
+/// of every count, so a point that several counts share is one member, simulated once.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Thinning {
+    /// Label of the member axis it thins.
+    pub members: String,
+    /// Per value of the sweep, the indices of the member axis's values it keeps, ascending.
+    pub keep: Vec<Vec<usize>>,
 }
 
 /// Whether a gathering stage collapses an axis (members) or keeps it (variants).
@@ -618,6 +631,7 @@ fn find_sweeps(
                     }
                 }
             }
+            let mut thinning = None;
             let values = if let Some(s) = t.get("sweep") {
                 if t.contains_key("from") || t.contains_key("to") || t.contains_key("count") {
                     return Err(p.error(
@@ -635,6 +649,24 @@ fn find_sweeps(
                     }
                     _ => return Err(p.error(&format!("{k}.sweep"), "must be a list of values")),
                 }
+            } else if let Some(Value::Table(c)) = t.get("count") {
+                if role != Role::Member {
+                    return Err(p.error(
+                        &format!("{k}.count"),
+                        "a swept count sizes a database, so it needs a member sweep: one in a \
+                         `simulate` stage, or one with `role = \"member\"`",
+                    ));
+                }
+                if zip.is_some() {
+                    return Err(p.error(
+                        &format!("{k}.zip"),
+                        "a range whose count is swept cannot be zipped: give it its own sweep",
+                    ));
+                }
+                let (counts, name) = count_sweep(p, &k, c)?;
+                let (values, keep) = nested_range_values(p, &k, t, &counts)?;
+                thinning = Some((name, counts, keep));
+                values
             } else {
                 range_values(p, &k, t)?
             };
@@ -649,10 +681,20 @@ fn find_sweeps(
             for (i, x) in values.iter().enumerate() {
                 let alike = seen.entry(x.to_string()).or_default();
                 if alike.iter().any(|&j| values[j] == *x) {
-                    return Err(p.error(
-                        &format!("{k}.sweep[{i}]"),
-                        format!("the value {x} appears twice in the sweep"),
-                    ));
+                    return Err(if thinning.is_some() {
+                        p.error(
+                            &format!("{k}.count"),
+                            format!(
+                                "two points of the counts round to the same value {x} (12 \
+                                 significant digits): sweep fewer members over this range"
+                            ),
+                        )
+                    } else {
+                        p.error(
+                            &format!("{k}.sweep[{i}]"),
+                            format!("the value {x} appears twice in the sweep"),
+                        )
+                    });
                 }
                 alike.push(i);
             }
@@ -679,12 +721,31 @@ fn find_sweeps(
                 label = z;
             }
             axes.push(Axis {
-                label,
+                label: label.clone(),
                 stage: stage.to_string(),
                 paths: vec![path.clone()],
                 values,
                 role,
+                thins: None,
             });
+            if let Some((name, counts, keep)) = thinning {
+                let mut at = path.clone();
+                at.push(PathSeg::Key("count".into()));
+                axes.push(Axis {
+                    label: name,
+                    stage: stage.to_string(),
+                    paths: vec![at],
+                    values: counts
+                        .iter()
+                        .map(|&c| vec![Value::Integer(c as i64)])
+                        .collect(),
+                    role: Role::Variant,
+                    thins: Some(Thinning {
+                        members: label,
+                        keep,
+                    }),
+                });
+            }
         }
         Value::Table(t) => {
             for (name, x) in t.iter_mut() {
@@ -747,7 +808,12 @@ fn range_values(p: &Pipeline, k: &str, t: &toml::Table) -> Result<Vec<Value>, Co
         Some(Value::Integer(_)) => {
             return Err(p.error(&format!("{k}.count"), "must be between 1 and 100000"));
         }
-        Some(_) => return Err(p.error(&format!("{k}.count"), "must be a whole number")),
+        Some(_) => {
+            return Err(p.error(
+                &format!("{k}.count"),
+                "must be a whole number, or a sweep of them (`{ sweep = [5, 9, 17] }`)",
+            ));
+        }
         None => {
             return Err(p.error(
                 k,
@@ -764,6 +830,141 @@ fn range_values(p: &Pipeline, k: &str, t: &toml::Table) -> Result<Vec<Value>, Co
     }
     let n = count as u64 - 1;
     Ok((0..=n).map(|i| range_point(from, to, ints, i, n)).collect())
+}
+
+/// The most members a database-size sweep may make: as many as one range may hold.
+const MAX_MEMBERS: usize = 100_000;
+
+/// The counts of a database-size sweep, `count = { sweep = [5, 9, 17] }`, and its label
+/// (`members`, or the sweep's `name`).
+fn count_sweep(
+    p: &Pipeline,
+    k: &str,
+    c: &toml::Table,
+) -> Result<(Vec<usize>, String), ConfigError> {
+    let ck = format!("{k}.count");
+    let mut name = "members".to_string();
+    for (key, x) in c {
+        match (key.as_str(), x) {
+            ("sweep", _) => {}
+            ("name", Value::String(n)) if valid_name(n) => name = n.clone(),
+            ("name", _) => {
+                return Err(p.error(
+                    &format!("{ck}.name"),
+                    "must be a label of letters, digits, `-` and `_`",
+                ));
+            }
+            _ => {
+                return Err(p.error(
+                    &format!("{ck}.{key}"),
+                    "unknown key in a swept count: it is `{ sweep = [5, 9, 17] }`, optionally \
+                     with `name` (the label in node ids, `members` by default)",
+                ));
+            }
+        }
+    }
+    let list = match c.get("sweep") {
+        Some(Value::Array(a)) if !a.is_empty() => a,
+        Some(Value::Array(_)) => {
+            return Err(p.error(
+                &format!("{ck}.sweep"),
+                "an empty sweep: give at least one member count",
+            ));
+        }
+        Some(_) => {
+            return Err(p.error(
+                &format!("{ck}.sweep"),
+                "must be a list of member counts, e.g. `[5, 9, 17]`",
+            ));
+        }
+        None => {
+            return Err(p.error(
+                &ck,
+                "must be a whole number, or a sweep of them (`{ sweep = [5, 9, 17] }`)",
+            ));
+        }
+    };
+    let mut counts = Vec::with_capacity(list.len());
+    let mut seen = BTreeSet::new();
+    for (i, x) in list.iter().enumerate() {
+        let at = format!("{ck}.sweep[{i}]");
+        let n = match x {
+            Value::Integer(n) if (1..=MAX_MEMBERS as i64).contains(n) => *n as usize,
+            _ => {
+                return Err(p.error(
+                    &at,
+                    format!(
+                        "{x} is not a member count: give a whole number from 1 to {MAX_MEMBERS}"
+                    ),
+                ));
+            }
+        };
+        if !seen.insert(n) {
+            return Err(p.error(&at, format!("the count {n} appears twice in the sweep")));
+        }
+        counts.push(n);
+    }
+    Ok((counts, name))
+}
+
+/// The members of a range swept at several `counts`: every count's points once, in order
+/// along the range, and per count the indices of its points among them.
+fn nested_range_values(
+    p: &Pipeline,
+    k: &str,
+    t: &toml::Table,
+    counts: &[usize],
+) -> Result<(Vec<Value>, Vec<Vec<usize>>), ConfigError> {
+    let (from, to, ints) = range_ends(p, k, t)?;
+    // A point is the fraction i/(count - 1) in lowest terms, so the points two counts share
+    // are found exactly. A count of 1 has the one point 0/1, rounded like every other point
+    // (a plain `count = 1` keeps `from` as written), so that it is the start of the others.
+    let mut points: std::collections::HashMap<(u64, u64), usize> = Default::default();
+    let mut per_count: Vec<Vec<(u64, u64)>> = Vec::with_capacity(counts.len());
+    for &c in counts {
+        let n = (c as u64 - 1).max(1);
+        let pts: Vec<(u64, u64)> = (0..c as u64)
+            .map(|i| {
+                let g = gcd(i, n);
+                (i / g, n / g)
+            })
+            .collect();
+        for q in &pts {
+            let next = points.len();
+            points.entry(*q).or_insert(next);
+            if points.len() > MAX_MEMBERS {
+                return Err(p.error(
+                    &format!("{k}.count"),
+                    format!(
+                        "the counts make more than {MAX_MEMBERS} distinct members: sweep fewer \
+                         or smaller counts"
+                    ),
+                ));
+            }
+        }
+        per_count.push(pts);
+    }
+    let mut order: Vec<(u64, u64)> = points.keys().copied().collect();
+    order.sort_by(|a, b| (a.0 as u128 * b.1 as u128).cmp(&(b.0 as u128 * a.1 as u128)));
+    for (i, q) in order.iter().enumerate() {
+        points.insert(*q, i);
+    }
+    let keep = per_count
+        .iter()
+        .map(|pts| pts.iter().map(|q| points[q]).collect())
+        .collect();
+    let values = order
+        .iter()
+        .map(|&(i, n)| range_point(from, to, ints, i, n))
+        .collect();
+    Ok((values, keep))
+}
+
+fn gcd(mut a: u64, mut b: u64) -> u64 {
+    while b != 0 {
+        (a, b) = (b, a % b);
+    }
+    a
 }
 
 /// Sets the value at `path` inside `table` (the path exists: it was found there).
@@ -928,6 +1129,61 @@ column = { height = { from = 0.2, to = 0.4, count = 3 } }
         assert!(e.message.contains("same length"), "{e}");
     }
 
+    fn path(keys: &[&str]) -> Vec<PathSeg> {
+        keys.iter().map(|k| PathSeg::Key(k.to_string())).collect()
+    }
+
+    /// The heights of `SRC` swept from 0.2 to 0.4 at `count` (a number or a count sweep).
+    fn heights(count: &str) -> Result<Pipeline, ConfigError> {
+        parse(
+            &SRC.replace("count = 3 }", &format!("count = {count} }}")),
+            &[],
+        )
+    }
+
+    #[test]
+    fn a_swept_count_makes_one_member_per_point_and_keeps_each_counts_own() {
+        let p = heights("{ sweep = [5, 9, 17] }").unwrap();
+        let axes = &p.stages[0].axes;
+        assert_eq!(axes.len(), 2);
+        let (members, size) = (&axes[0], &axes[1]);
+        assert_eq!(
+            (members.label.as_str(), members.role),
+            ("column_height", Role::Member)
+        );
+        assert_eq!(members.values.len(), 17, "17 points, not 5 + 9 + 17");
+        assert_eq!((size.label.as_str(), size.role), ("members", Role::Variant));
+        assert_eq!(size.paths, [path(&["column", "height", "count"])]);
+        let size_values: Vec<&Value> = size.values.iter().map(|v| &v[0]).collect();
+        assert_eq!(
+            size_values,
+            [&Value::Integer(5), &Value::Integer(9), &Value::Integer(17)]
+        );
+        let thin = size.thins.as_ref().unwrap();
+        assert_eq!(thin.members, "column_height");
+        assert_eq!(thin.keep[0], [0, 4, 8, 12, 16]);
+        assert_eq!(thin.keep[1], (0..17).step_by(2).collect::<Vec<_>>());
+        assert_eq!(thin.keep[2], (0..17).collect::<Vec<_>>());
+        // Each count keeps exactly the values a plain `count = n` gives, bit for bit.
+        for (k, n) in [5, 9, 17].into_iter().enumerate() {
+            let plain = heights(&n.to_string()).unwrap();
+            let kept: Vec<&Vec<Value>> = thin.keep[k].iter().map(|&i| &members.values[i]).collect();
+            assert_eq!(
+                kept,
+                plain.stages[0].axes[0].values.iter().collect::<Vec<_>>()
+            );
+        }
+        // `name` relabels the size; the counts need not nest, and their order is kept.
+        let p = heights("{ sweep = [4, 3], name = \"size\" }").unwrap();
+        let axes = &p.stages[0].axes;
+        assert_eq!(axes[1].label, "size");
+        assert_eq!(axes[0].values.len(), 5, "0, 1/3, 1/2, 2/3, 1");
+        assert_eq!(
+            axes[1].thins.as_ref().unwrap().keep,
+            [vec![0, 1, 3, 4], vec![0, 2, 4]]
+        );
+    }
+
     /// The same point of two counts is the same double over any range: the fraction is
     /// computed first, and the nearest double of a rational does not depend on how it is
     /// written.
@@ -982,6 +1238,95 @@ column = { height = { from = 0.2, to = 0.4, count = 3 } }
                 "{name}"
             );
         }
+    }
+
+    #[test]
+    fn bad_swept_counts_are_located() {
+        let line = SRC.lines().position(|l| l.starts_with("column =")).unwrap() + 1;
+        for (count, key, says) in [
+            (
+                "{ sweep = [5, 2.5] }",
+                "count.sweep[1]",
+                "2.5 is not a member count",
+            ),
+            ("{ sweep = [0, 5] }", "count.sweep[0]", "from 1 to 100000"),
+            (
+                "{ sweep = [5, 100001] }",
+                "count.sweep[1]",
+                "from 1 to 100000",
+            ),
+            (
+                "{ sweep = [\"5\"] }",
+                "count.sweep[0]",
+                "not a member count",
+            ),
+            (
+                "{ sweep = [5, 9, 5] }",
+                "count.sweep[2]",
+                "the count 5 appears twice",
+            ),
+            ("{ sweep = [] }", "count.sweep", "empty sweep"),
+            ("{ sweep = 5 }", "count.sweep", "a list of member counts"),
+            (
+                "{ from = 3, to = 9, count = 2 }",
+                "count.count",
+                "unknown key in a swept count",
+            ),
+            (
+                "{ sweep = [5], name = \"a b\" }",
+                "count.name",
+                "a label of letters",
+            ),
+            ("{ }", "count", "a whole number, or a sweep of them"),
+            ("2.5", "count", "a whole number, or a sweep of them"),
+        ] {
+            let e = heights(count).unwrap_err();
+            assert_eq!(
+                e.key,
+                format!("stages.simulate.column.height.{key}"),
+                "{count}"
+            );
+            assert!(
+                e.location.starts_with(&format!("p.toml:{line}:")),
+                "{count}: {e}"
+            );
+            assert!(e.message.contains(says), "{count}: {e}");
+        }
+        // The size of a database needs a database: a member sweep, unzipped.
+        let swept = "{ from = 0.2, to = 0.4, count = { sweep = [3, 5] }";
+        let e = parse(
+            &SRC.replace(
+                "height = { from = 0.2, to = 0.4, count = 3 }",
+                &format!("height = {swept}, role = \"variant\" }}"),
+            ),
+            &[],
+        )
+        .unwrap_err();
+        assert_eq!(e.key, "stages.simulate.column.height.count");
+        assert!(e.message.contains("needs a member sweep"), "{e}");
+        let e = parse(
+            &SRC.replace(
+                "height = { from = 0.2, to = 0.4, count = 3 }",
+                &format!("height = {swept}, zip = \"z\" }}"),
+            ),
+            &[],
+        )
+        .unwrap_err();
+        assert_eq!(e.key, "stages.simulate.column.height.zip");
+        let e = parse(
+            SRC,
+            &["stages.select.alpha={ from = 0.2, to = 1, count = { sweep = [3, 5] } }"],
+        )
+        .unwrap_err();
+        assert_eq!(e.location, "--set stages.select.alpha");
+        assert!(e.message.contains("needs a member sweep"), "{e}");
+        // Two sizes of one pipeline need two labels.
+        let e = parse(
+            &SRC.replace("0.4, count = 3 }", "0.4, count = { sweep = [3, 5] } }, width = { from = 0.1, to = 0.2, count = { sweep = [2, 3] } }"),
+            &[],
+        )
+        .unwrap_err();
+        assert!(e.message.contains("the sweep label `members`"), "{e}");
     }
 
     #[test]
