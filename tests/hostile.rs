@@ -11,12 +11,13 @@ use proptest::prelude::*;
 use toml_edit::{DocumentMut, Item, Table, Value};
 use wavedb::app::{AppError, Common, plan};
 
-const SHIPPED: [&str; 5] = [
+const SHIPPED: [&str; 6] = [
     include_str!("../pipelines/quick.toml"),
     include_str!("../pipelines/paper.toml"),
     include_str!("../pipelines/dambreak.toml"),
     include_str!("../pipelines/hydrostatic.toml"),
     include_str!("../pipelines/study-resolution.toml"),
+    include_str!("../pipelines/members.toml"),
 ];
 
 /// Planning one pipeline may take this long at most (a shipped one takes milliseconds).
