@@ -11,14 +11,42 @@ use proptest::prelude::*;
 use toml_edit::{DocumentMut, Item, Table, Value};
 use wavedb::app::{AppError, Common, plan};
 
-const SHIPPED: [&str; 6] = [
+const SHIPPED: [&str; 8] = [
     include_str!("../pipelines/quick.toml"),
     include_str!("../pipelines/paper.toml"),
     include_str!("../pipelines/dambreak.toml"),
     include_str!("../pipelines/hydrostatic.toml"),
     include_str!("../pipelines/study-resolution.toml"),
     include_str!("../pipelines/members.toml"),
+    include_str!("../pipelines/two-parameters.toml"),
+    include_str!("../pipelines/study-members.toml"),
 ];
+
+/// Every pipeline in `pipelines/` is among those mutated, and each plans as shipped.
+#[test]
+fn every_shipped_pipeline_is_mutated_and_plans() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
+    let mut files: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| std::fs::read_to_string(e.unwrap().path()).unwrap())
+        .collect();
+    files.sort();
+    let mut shipped: Vec<String> = SHIPPED.iter().map(|s| s.to_string()).collect();
+    shipped.sort();
+    assert_eq!(files, shipped, "pipelines/ and SHIPPED differ");
+    for text in SHIPPED {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("p.toml");
+        std::fs::write(&file, text).unwrap();
+        let common = Common {
+            pipeline: file,
+            sets: vec![],
+            cache_dir: dir.path().join("cache"),
+        };
+        let rows = plan(&common, &[]).unwrap_or_else(|e| panic!("{e}\n{text}"));
+        assert!(!rows.is_empty());
+    }
+}
 
 /// Planning one pipeline may take this long at most (a shipped one takes milliseconds).
 const BOUND: Duration = Duration::from_secs(20);

@@ -181,3 +181,63 @@ fn a_sweep_that_is_not_a_resolution_is_refused_before_anything_runs() {
         "a refused pipeline touched the cache"
     );
 }
+
+/// `metric = "edit"` tabulates each edit's own errors against the database size and the slice
+/// count, with each variant's cost, and says how far the target lies beyond what the members
+/// reach: here a target rising to 0.5 m, far above any member.
+#[test]
+fn edit_quality_is_tabulated_against_members_and_slices() {
+    let env = Env::new(include_str!("data/tiny-members.toml"));
+    let rows = env.run_ok(&[]);
+    assert_eq!(rows.iter().filter(|n| n.stage == "simulate").count(), 3);
+    let out = env.dir.path().join("out/tiny-members/quality");
+    let (h, rows) = csv(&std::fs::read_to_string(out.join("compare.csv")).unwrap());
+    assert_eq!(
+        h,
+        [
+            "node",
+            "members",
+            "slices",
+            "size",
+            "seconds",
+            "peak_error_m",
+            "simultaneous_error_m",
+            "seam_m",
+            "seam_field_m",
+            "band_gap_m"
+        ]
+    );
+    assert_eq!(column(&h, &rows, "members"), [2.0, 2.0, 3.0, 3.0]);
+    assert_eq!(column(&h, &rows, "slices"), [3.0, 5.0, 3.0, 5.0]);
+    assert_eq!(column(&h, &rows, "size"), [2.0, 2.0, 3.0, 3.0]);
+    // A larger database costs more: its simulations are part of each variant's cost.
+    let seconds = column(&h, &rows, "seconds");
+    assert!(seconds.iter().all(|&s| s > 0.0), "{seconds:?}");
+    assert!(seconds[2] > seconds[0], "{seconds:?}");
+    // Each row's errors are the variant's own, as its selection reports them.
+    let sel: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(
+            env.dir
+                .path()
+                .join("out/tiny-members/members-3_slices-5/selection.json"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    let m = &sel["metrics"];
+    assert_eq!(
+        column(&h, &rows, "peak_error_m")[3],
+        m["peak_error"].as_f64().unwrap()
+    );
+    assert_eq!(column(&h, &rows, "seam_m")[3], m["seam"].as_f64().unwrap());
+    // The target's top is far above every member: the gap is reported, and it bounds the
+    // peak error from below (the error cannot be smaller than what no member reaches).
+    let gap = column(&h, &rows, "band_gap_m");
+    let peak = column(&h, &rows, "peak_error_m");
+    for (g, p) in gap.iter().zip(&peak) {
+        assert!(*g > 0.1 && p >= g, "gap {g}, peak error {p}");
+    }
+    // No error is measured against a reference, so there are no orders.
+    assert!(!out.join("orders.csv").exists());
+    assert!(out.join("pareto_band_gap_m.svg").exists());
+}

@@ -500,7 +500,8 @@ impl Kind for Compare {
         })))
     }
     /// The table with each variant's wall time (the store's records of its node and everything
-    /// upstream), the orders, and plots of error against wall time and against each parameter.
+    /// upstream), the orders, and plots of error against wall time and against each parameter
+    /// (the last two only for errors measured against the finest variant).
     fn artifacts(
         &self,
         ctx: &Ctx,
@@ -514,17 +515,22 @@ impl Kind for Compare {
             .iter()
             .map(|r| (ctx.upstream_seconds)(&r.node))
             .collect();
-        let mut out = vec![
-            Artifact::new(dir.join("compare.csv"), c.table_csv(&seconds)),
-            Artifact::new(dir.join("orders.csv"), c.orders_csv()),
-        ];
+        let mut out = vec![Artifact::new(
+            dir.join("compare.csv"),
+            c.table_csv(&seconds),
+        )];
+        // Orders exist only for errors measured against the finest variant (not for edits).
+        let converges = c.columns.iter().any(|col| col.against_finest);
+        if converges {
+            out.push(Artifact::new(dir.join("orders.csv"), c.orders_csv()));
+        }
         for (k, col) in c.columns.iter().enumerate() {
             out.push(Artifact::new(
                 dir.join(format!("pareto_{}.svg", col.name)),
                 plots::pareto(c, k, &seconds, &ctx.node.id),
             ));
         }
-        for (k, p) in c.parameters.iter().enumerate() {
+        for (k, p) in c.parameters.iter().enumerate().filter(|_| converges) {
             out.push(Artifact::new(
                 dir.join(format!("convergence_{}.svg", crate::node::sanitize(p))),
                 plots::convergence(c, k, &ctx.node.id),
