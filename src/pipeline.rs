@@ -574,7 +574,9 @@ fn apply_override(doc: &mut toml::Table, arg: &str) -> Result<String, ConfigErro
 }
 
 /// Finds sweep tables (`{ sweep = [...] }` or `{ from, to, count }`) anywhere in a stage's
-/// parameters, records them as axes and leaves the first value in their place.
+/// parameters, records them as axes and leaves the first value in their place. A table with
+/// a `preset` is a target (`{ preset = "ramp", from, to }`), never a sweep itself, though
+/// its values may be.
 fn find_sweeps(
     p: &Pipeline,
     stage: &str,
@@ -586,7 +588,10 @@ fn find_sweeps(
     let key = |path: &[PathSeg]| format!("stages.{stage}.{}", path_string(path));
     match v {
         Value::Table(t)
-            if t.contains_key("sweep") || t.contains_key("from") || t.contains_key("count") =>
+            if !t.contains_key("preset")
+                && (t.contains_key("sweep")
+                    || t.contains_key("from")
+                    || t.contains_key("count")) =>
         {
             let k = key(path);
             let mut role = default_role;
@@ -1023,6 +1028,29 @@ column = { height = { from = 0.2, to = 0.4, count = 3 } }
             ]
         );
         assert_eq!(p.stages[1].axes[0].role, Role::Variant);
+    }
+
+    #[test]
+    fn a_ramp_target_is_a_target_and_its_values_may_sweep() {
+        // `from` and `to` are the ramp's heights here, not a range sweep.
+        let ramp = "stages.select.target={ preset = \"ramp\", from = 0.12, to = 0.24 }";
+        let p = parse(SRC, &[ramp]).unwrap();
+        assert_eq!(p.stages[1].axes.len(), 1, "only alpha sweeps");
+        let t = &p.stages[1].params["target"];
+        assert_eq!(t["from"], Value::Float(0.12));
+        assert_eq!(t["to"], Value::Float(0.24));
+        let swept =
+            "stages.select.target={ preset = \"ramp\", from = 0.1, to = { sweep = [0.2, 0.3] } }";
+        let p = parse(SRC, &[swept]).unwrap();
+        let ax = p.stages[1]
+            .axes
+            .iter()
+            .find(|a| a.label == "target_to")
+            .unwrap();
+        assert_eq!(
+            ax.values,
+            [vec![Value::Float(0.2)], vec![Value::Float(0.3)]]
+        );
     }
 
     #[test]
