@@ -24,7 +24,9 @@ pub mod solver;
 
 use serde::{Deserialize, Serialize};
 
-pub use scene::{Block, Column, Preconditioner, Scene, Solver, Source, StillWater, Tank, Wall};
+pub use scene::{
+    Block, Column, Perturb, Preconditioner, Scene, Solver, Source, StillWater, Tank, Wall,
+};
 pub use setup::{KIND_DUMMY, KIND_WALL};
 pub use solver::Timings;
 

@@ -241,3 +241,64 @@ fn edit_quality_is_tabulated_against_members_and_slices() {
     assert!(!out.join("orders.csv").exists());
     assert!(out.join("pareto_band_gap_m.svg").exists());
 }
+
+/// `metric = "noise"` over an ensemble: each seed perturbs the initial particles (other
+/// simulations than the unperturbed scene's, and than each other's), and the table sets the
+/// members' difference against the ensemble's spread for members 1 and 2 apart.
+#[test]
+fn the_noise_floor_of_an_ensemble_is_tabulated_per_member_distance() {
+    let env = Env::new(include_str!("data/tiny-noise.toml"));
+    let rows = env.run_ok(&[]);
+    let sims: Vec<_> = rows.iter().filter(|n| n.stage == "simulate").collect();
+    assert_eq!(sims.len(), 6);
+    let digests: std::collections::BTreeSet<_> = sims.iter().map(|n| n.digest.clone()).collect();
+    assert_eq!(digests.len(), 6, "every seed gives other particles");
+    // Without `perturb` the scene is the unperturbed one: another key and output.
+    let plain = Env::new(&include_str!("data/tiny-noise.toml").replace(
+        "perturb = { amplitude = 0.01, seed = { sweep = [1, 2], role = \"variant\" } }\n",
+        "",
+    ));
+    let plain_rows = plain.run_ok(&["--target", "simulate"]);
+    for p in plain_rows.iter().filter(|n| n.stage == "simulate") {
+        assert!(!digests.contains(&p.digest), "{}", p.id);
+    }
+    let out = env.dir.path().join("out/tiny-noise/noise");
+    let (h, rows) = csv(&std::fs::read_to_string(out.join("compare.csv")).unwrap());
+    assert_eq!(
+        h,
+        [
+            "node",
+            "column_height_spacing",
+            "size",
+            "seconds",
+            "neighbour_m",
+            "spread_m",
+            "signal_ratio",
+            "h_neighbour_m",
+            "h_spread_m",
+            "h_signal_ratio"
+        ]
+    );
+    let spacing = column(&h, &rows, "column_height_spacing");
+    assert_eq!(rows.len(), 2);
+    assert!((spacing[0] - 0.02).abs() < 1e-12 && (spacing[1] - 0.04).abs() < 1e-12);
+    let (n, s, r) = (
+        column(&h, &rows, "neighbour_m"),
+        column(&h, &rows, "spread_m"),
+        column(&h, &rows, "signal_ratio"),
+    );
+    for k in 0..2 {
+        assert!(n[k] > 0.0 && s[k] > 0.0, "{n:?} {s:?}");
+        assert!((r[k] - n[k] / s[k]).abs() < 1e-9 * r[k]);
+    }
+    assert!(out.join("signal_ratio.svg").exists());
+    // A perturbation of 0 is refused where it is written.
+    let bad = Env::new(
+        &include_str!("data/tiny-noise.toml").replace("amplitude = 0.01", "amplitude = 0.0"),
+    );
+    let msg = bad.wavedb_refused(&["plan", "p.toml"]);
+    assert!(
+        msg.contains("p.toml:15") && msg.contains("perturb.amplitude"),
+        "{msg}"
+    );
+}

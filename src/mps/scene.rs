@@ -51,6 +51,23 @@ pub struct Scene {
     pub walls: Vec<Wall>,
     /// Solver constants.
     pub solver: Solver,
+    /// A seeded perturbation of the initial fluid positions (default none), for ensembles
+    /// that measure how far the chaotic breaking carries a tiny difference. Left out of the
+    /// parameters' canonical form when absent, so scenes without it keep their keys.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub perturb: Option<Perturb>,
+}
+
+/// Moves every fluid particle of the initial lattice by an offset drawn uniformly from
+/// `[-amplitude, amplitude] × l0` in x and in y, from a generator seeded by `seed` and the
+/// particle's index: the same scene and seed give the same particles on every machine.
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Perturb {
+    /// Largest offset, in l0 (required); range (0, 0.1].
+    pub amplitude: f64,
+    /// Seed of the offsets (required), any whole number from 0 to 2^63.
+    pub seed: u64,
 }
 
 impl Default for Scene {
@@ -68,6 +85,7 @@ impl Default for Scene {
             blocks: Vec::new(),
             walls: Vec::new(),
             solver: Solver::default(),
+            perturb: None,
         }
     }
 }
@@ -424,6 +442,18 @@ impl Scene {
             ));
         }
         check_range("solver.max_speed_factor", s.max_speed_factor, 1.5, 1000.0)?;
+        if let Some(p) = &self.perturb {
+            check_range("perturb.amplitude", p.amplitude, 0.0, 0.1)?;
+            if p.amplitude <= 0.0 {
+                return Err(Invalid::new(
+                    "perturb.amplitude",
+                    "must be > 0 (leave `perturb` out for the unperturbed lattice)",
+                ));
+            }
+            if p.seed > i64::MAX as u64 {
+                return Err(Invalid::new("perturb.seed", "must be at most 2^63 - 1"));
+            }
+        }
         // The fluid count needs the lattice (obstacles may cover fluid), so it is checked
         // where the particles are generated; a cheap necessary condition here.
         let any_fluid = (self.column.width > 0.0 && self.column.height > 0.0)

@@ -166,6 +166,9 @@ pub(crate) fn build(scene: &Scene) -> Initial {
             }
         }
     }
+    if let Some(p) = &scene.perturb {
+        perturb(&mut fluid, p, l0);
+    }
     let n_dummy = dummy.len();
     dummy.extend(wall);
     Initial {
@@ -177,10 +180,80 @@ pub(crate) fn build(scene: &Scene) -> Initial {
     }
 }
 
+/// SplitMix64 (Steele, Lea & Flood 2014): one well-mixed 64-bit value per input.
+fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// A uniform value in [-1, 1) from 53 bits of `bits`.
+fn unit(bits: u64) -> f64 {
+    (bits >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+}
+
+/// Moves each fluid particle by its own offset, drawn from the seed and its index only.
+fn perturb(fluid: &mut [[f64; 2]], p: &super::scene::Perturb, l0: f64) {
+    let a = p.amplitude * l0;
+    let base = splitmix64(p.seed);
+    for (k, c) in fluid.iter_mut().enumerate() {
+        let r = splitmix64(base ^ (2 * k as u64));
+        let s = splitmix64(base ^ (2 * k as u64 + 1));
+        c[0] += a * unit(r);
+        c[1] += a * unit(s);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::mps::scene::Wall;
+
+    #[test]
+    fn a_perturbation_moves_fluid_only_within_its_amplitude_and_repeats_with_its_seed() {
+        let plain = Scene::default();
+        let mut moved = plain.clone();
+        moved.perturb = Some(crate::mps::scene::Perturb {
+            amplitude: 0.01,
+            seed: 7,
+        });
+        let (a, b) = (build(&plain), build(&moved));
+        assert_eq!(a.boundary, b.boundary, "walls stay on the lattice");
+        assert_eq!(a.fluid.len(), b.fluid.len());
+        let bound = 0.01 * plain.l0;
+        let mut largest = 0.0f64;
+        for (p, q) in a.fluid.iter().zip(&b.fluid) {
+            for d in 0..2 {
+                let off = (q[d] - p[d]).abs();
+                assert!(off <= bound, "{off} > {bound}");
+                largest = largest.max(off);
+            }
+        }
+        // The offsets fill their range and differ between particles.
+        assert!(largest > 0.9 * bound, "{largest}");
+        assert_ne!(b.fluid[0][0] - a.fluid[0][0], b.fluid[1][0] - a.fluid[1][0]);
+        assert_eq!(
+            build(&moved).fluid,
+            b.fluid,
+            "the same seed, the same particles"
+        );
+        moved.perturb.as_mut().unwrap().seed = 8;
+        assert_ne!(
+            build(&moved).fluid,
+            b.fluid,
+            "another seed, other particles"
+        );
+        // The mean offset is near 0 (about 1,800 particles: within a few standard errors).
+        let mean: f64 = a
+            .fluid
+            .iter()
+            .zip(&b.fluid)
+            .map(|(p, q)| q[0] - p[0])
+            .sum::<f64>()
+            / a.fluid.len() as f64;
+        assert!(mean.abs() < 0.1 * bound, "{mean}");
+    }
 
     #[test]
     fn tank_walls_have_the_needed_layers() {

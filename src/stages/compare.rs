@@ -28,6 +28,9 @@ pub enum Metric {
     /// The quality of the edits of `select` stages: each against its own target, so no
     /// variant is a reference (a study of database sizes and slice counts).
     Edit,
+    /// The noise floor of an ensemble of `features` stages (one database per perturbation
+    /// of the same scenes): neighbouring members' difference against the ensemble's spread.
+    Noise,
 }
 
 impl Metric {
@@ -37,6 +40,7 @@ impl Metric {
             Metric::Heights => "features",
             Metric::Section => "sdf",
             Metric::Edit => "select",
+            Metric::Noise => "features",
         }
     }
     fn name(self) -> &'static str {
@@ -45,6 +49,7 @@ impl Metric {
             Metric::Heights => "heights",
             Metric::Section => "section",
             Metric::Edit => "edit",
+            Metric::Noise => "noise",
         }
     }
 }
@@ -54,7 +59,8 @@ impl Metric {
 #[serde(deny_unknown_fields)]
 pub struct CompareParams {
     /// What is compared (required): `"front"` (input: a `simulate` stage), `"heights"`
-    /// (a `features` stage), `"section"` (an `sdf` stage) or `"edit"` (a `select` stage).
+    /// (a `features` stage), `"section"` (an `sdf` stage), `"edit"` (a `select` stage) or
+    /// `"noise"` (a `features` stage swept over perturbations).
     pub metric: Metric,
     /// `front` only: height in metres a column's water must exceed to count as the front;
     /// 0 (default) is the dry-bed surge front, a level above the still water finds a bore.
@@ -71,7 +77,7 @@ pub struct CompareParams {
     /// `front` with an experiment: gravity the simulations ran with, m/s² (default 9.81).
     #[serde(default = "default_gravity")]
     pub gravity: f64,
-    /// `section` only (required there): the cross-section `x` in metres.
+    /// `section` and `noise` only (required there): the cross-section `x` in metres.
     #[serde(default)]
     pub section: Option<f64>,
 }
@@ -115,14 +121,17 @@ impl CompareParams {
             ));
         }
         match (self.metric, self.section) {
-            (Metric::Section, None) => Err(Invalid::new(
+            (Metric::Section | Metric::Noise, None) => Err(Invalid::new(
                 "section",
-                "metric = \"section\" needs the cross-section: set section = x in metres",
+                format!(
+                    "metric = \"{}\" needs the cross-section: set section = x in metres",
+                    self.metric.name()
+                ),
             )),
-            (Metric::Section, Some(s)) => check_range("section", s, -1e6, 1e6),
+            (Metric::Section | Metric::Noise, Some(s)) => check_range("section", s, -1e6, 1e6),
             (_, Some(_)) => Err(Invalid::new(
                 "section",
-                "applies to metric = \"section\" only: remove it",
+                "applies to metric = \"section\" or \"noise\" only: remove it",
             )),
             (_, None) => Ok(()),
         }
@@ -325,9 +334,12 @@ impl Kind for Compare {
         let Ok(p) = params.get::<CompareParams>() else {
             return Ok(Facts::default());
         };
-        resolution_sweep(&ctx.inputs[0], p.metric != Metric::Edit)?;
+        resolution_sweep(
+            &ctx.inputs[0],
+            !matches!(p.metric, Metric::Edit | Metric::Noise),
+        )?;
         let variants = &inputs[0];
-        if !matches!(p.metric, Metric::Heights | Metric::Edit) {
+        if !matches!(p.metric, Metric::Heights | Metric::Edit | Metric::Noise) {
             agreed(
                 variants,
                 |f| f.scene.as_ref(),
@@ -360,7 +372,7 @@ impl Kind for Compare {
                     }
                 }
             }
-            Metric::Heights => {
+            Metric::Heights | Metric::Noise => {
                 agreed(variants, |f| f.members.as_ref(), |a, b| a == b).map_err(|(i, j)| {
                     let count = |k: usize| variants[k].members.unwrap_or_default();
                     let (a, b) = (count(i), count(j));
@@ -418,7 +430,7 @@ impl Kind for Compare {
         // Edits are measured against their own targets: a variant stands as the table's
         // reference only by name, and no error is measured against it.
         let reference = match p.metric {
-            Metric::Edit => table::finest(&values).unwrap_or(0),
+            Metric::Edit | Metric::Noise => table::finest(&values).unwrap_or(0),
             _ => table::finest(&values)
                 .ok_or_else(|| err(CompareError::NoFinest(parameters.join(", "))))?,
         };
@@ -476,6 +488,7 @@ impl Kind for Compare {
                         .collect(),
                 )
             }
+            Metric::Noise => return noise_table(p, outs),
         };
         let rows: Vec<Row> = metas
             .iter()
@@ -524,6 +537,14 @@ impl Kind for Compare {
         if converges {
             out.push(Artifact::new(dir.join("orders.csv"), c.orders_csv()));
         }
+        if c.metric == "noise" {
+            // Rows are member distances, not variants: no cost to plot against.
+            out.push(Artifact::new(
+                dir.join("signal_ratio.svg"),
+                plots::signal_ratio(c, &ctx.node.id),
+            ));
+            return Ok(out);
+        }
         for (k, col) in c.columns.iter().enumerate() {
             out.push(Artifact::new(
                 dir.join(format!("pareto_{}.svg", col.name)),
@@ -553,6 +574,33 @@ fn comparison_csv(output: &Output) -> Result<Vec<Artifact>, StageError> {
         Artifact::new("compare.csv", c.table_csv(&vec![None; c.rows.len()])),
         Artifact::new("orders.csv", c.orders_csv()),
     ])
+}
+
+/// The `noise` comparison: one row per distance between members, not per variant.
+fn noise_table(p: &CompareParams, outs: &[Arc<Output>]) -> Result<Output, StageError> {
+    let dbs = outs
+        .iter()
+        .map(|o| o.database())
+        .collect::<Result<Vec<_>, _>>()?;
+    let section = p.section.unwrap_or_default();
+    let (label, columns, found) = compare::noise(&dbs, section).map_err(err)?;
+    let rows: Vec<Row> = found
+        .into_iter()
+        .map(|(k, spacing, pairs, errors)| Row {
+            node: format!("members {k} apart"),
+            values: vec![spacing],
+            size: pairs,
+            errors,
+        })
+        .collect();
+    Ok(Output::Comparison(Box::new(Comparison {
+        metric: p.metric.name().to_string(),
+        parameters: vec![format!("{label}_spacing")],
+        columns,
+        reference: String::new(),
+        rows,
+        orders: vec![],
+    })))
 }
 
 fn err(e: CompareError) -> StageError {

@@ -237,6 +237,163 @@ pub fn sections(
     Ok((columns, rows))
 }
 
+/// The swept member parameter of a database and its values: the coordinate that differs
+/// between members' ids (`grid[column_height=0.25,seed=1]`), or the members' positions when
+/// no single number does.
+fn member_axis(db: &Database) -> (String, Vec<f64>) {
+    let coords: Vec<Vec<(String, String)>> = db
+        .members
+        .iter()
+        .map(|m| {
+            let inner = m
+                .split_once('[')
+                .map_or("", |(_, r)| r.strip_suffix(']').unwrap_or(r));
+            inner
+                .split(',')
+                .filter_map(|kv| kv.split_once('='))
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .collect()
+        })
+        .collect();
+    match super::table::parameters(&coords) {
+        Ok((labels, values)) if labels.len() == 1 => (labels[0].clone(), values.concat()),
+        _ => (
+            "member".into(),
+            (0..db.members.len()).map(|n| n as f64).collect(),
+        ),
+    }
+}
+
+/// The noise floor of an ensemble (docs/study-noise.md): `dbs` are one database each per
+/// perturbation of the same scenes, members matched by position. For members `k` apart
+/// (k = 1, 2, 4, …), the mean difference of neighbours' `H_n(s)` (eq. 4) at the section
+/// against the mean spread (sample standard deviation over the ensemble) of one member's
+/// `H_n(s)`, and the same for the heights `h_n(s, t)` over time. Returns the swept
+/// parameter's label, then one row per distance: the parameter's difference, the pairs
+/// compared, and the errors.
+#[allow(clippy::type_complexity)]
+pub fn noise(
+    dbs: &[&Database],
+    section: f64,
+) -> Result<(String, Vec<ErrorColumn>, Vec<(usize, f64, u64, Vec<f64>)>), CompareError> {
+    if dbs.len() < 2 {
+        return Err(CompareError::Mismatch(format!(
+            "an ensemble needs at least two variants to have a spread, got {}: sweep the \
+             perturbation's seed with role = \"variant\"",
+            dbs.len()
+        )));
+    }
+    let (label, values) = member_axis(dbs[0]);
+    let n = values.len();
+    let mut sections = Vec::with_capacity(dbs.len());
+    for d in dbs {
+        let (l, v) = member_axis(d);
+        if d.members.len() != n || l != label || v != values {
+            return Err(CompareError::Mismatch(format!(
+                "the ensemble's databases hold other members ({} and {} members, swept in `{label}` and `{l}`): give every variant the same members",
+                n,
+                d.members.len()
+            )));
+        }
+        let g = &d.grid;
+        let sec = d.section(section).ok_or(CompareError::Section(
+            section,
+            g.origin[0],
+            g.origin[0] + g.cell * g.nx.saturating_sub(1) as f64,
+        ))?;
+        sections.push(sec);
+    }
+    let frames = sections[0].series.first().map_or(0, |s| s.len());
+    if sections
+        .iter()
+        .any(|s| s.series.iter().any(|h| h.len() != frames))
+    {
+        return Err(CompareError::Mismatch(
+            "the ensemble's members have different frame counts: give every member the same duration and frames".into(),
+        ));
+    }
+    let e = dbs.len() as f64;
+    // Sample standard deviation over the ensemble of one value per member.
+    let spread = |f: &dyn Fn(&crate::features::Section) -> f64| -> f64 {
+        let mean = sections.iter().map(f).sum::<f64>() / e;
+        (sections.iter().map(|s| (f(s) - mean).powi(2)).sum::<f64>() / (e - 1.0)).sqrt()
+    };
+    let h_spread = (0..n).map(|m| spread(&|s| s.max_heights[m])).sum::<f64>() / n as f64;
+    let t_spread = if frames == 0 {
+        f64::NAN
+    } else {
+        (0..n)
+            .flat_map(|m| (0..frames).map(move |t| (m, t)))
+            .map(|(m, t)| spread(&|s| s.series[m][t]))
+            .sum::<f64>()
+            / (n * frames) as f64
+    };
+    let columns = vec![
+        column(
+            "neighbour_m",
+            "mean difference of H_n(s) between members this far apart, over the ensemble (m)",
+            false,
+        ),
+        column(
+            "spread_m",
+            "mean over members of the ensemble's standard deviation of H_n(s) (m)",
+            false,
+        ),
+        column(
+            "signal_ratio",
+            "neighbour_m over spread_m: how many times the chaos the members' difference is",
+            false,
+        ),
+        column(
+            "h_neighbour_m",
+            "mean difference of h_n(s, t) between members this far apart, over frames and the ensemble (m)",
+            false,
+        ),
+        column(
+            "h_spread_m",
+            "mean over members and frames of the ensemble's standard deviation of h_n(s, t) (m)",
+            false,
+        ),
+        column("h_signal_ratio", "h_neighbour_m over h_spread_m", false),
+    ];
+    let step = if n > 1 {
+        (values[n - 1] - values[0]) / (n - 1) as f64
+    } else {
+        0.0
+    };
+    let mut rows = Vec::new();
+    let mut k = 1;
+    while k < n {
+        let pairs = n - k;
+        let mean_over = |f: &dyn Fn(&crate::features::Section, usize) -> f64| -> f64 {
+            sections
+                .iter()
+                .map(|s| (0..pairs).map(|m| f(s, m)).sum::<f64>())
+                .sum::<f64>()
+                / (e * pairs as f64)
+        };
+        let h = mean_over(&|s, m| (s.max_heights[m + k] - s.max_heights[m]).abs());
+        let ht = if frames == 0 {
+            f64::NAN
+        } else {
+            mean_over(&|s, m| {
+                (0..frames)
+                    .map(|t| (s.series[m + k][t] - s.series[m][t]).abs())
+                    .sum::<f64>()
+                    / frames as f64
+            })
+        };
+        rows.push((
+            k,
+            k as f64 * step,
+            pairs as u64,
+            vec![h, h_spread, h / h_spread, ht, t_spread, ht / t_spread],
+        ));
+        k *= 2;
+    }
+    Ok((label, columns, rows))
+}
+
 /// The edit quality of each selection: its own metrics (`selection::timing`) against its own
 /// target, with no reference variant, and how far its target lies outside what its database
 /// reaches at the section, the part of the error no choice of members can remove.
@@ -475,5 +632,72 @@ mod tests {
         assert_eq!(rows[0][..4], [0.01, 0.02, 0.003, 0.004]);
         assert_eq!(rows[1][4], 0.0);
         assert!(band_gap(&edited(&[], &[0.1])).is_nan());
+    }
+
+    /// An ensemble of databases whose member `n` stands `0.01 n` m above the first, each
+    /// perturbation `e` shifting every member by `e`: over two frames, the second higher.
+    fn ensemble(offsets: &[f64], members: usize) -> Vec<Database> {
+        offsets
+            .iter()
+            .enumerate()
+            .map(|(s, &e)| {
+                let (nx, frames) = (2, 2);
+                let mut heights = Vec::new();
+                for n in 0..members {
+                    for t in 0..frames {
+                        let h = 0.1 + 0.01 * n as f64 + e + 0.005 * t as f64;
+                        heights.extend([h as f32; 2]);
+                    }
+                }
+                Database {
+                    members: (0..members)
+                        .map(|n| {
+                            format!(
+                                "grid[column_height={},perturb_seed={s}]",
+                                0.2 + 0.01 * n as f64
+                            )
+                        })
+                        .collect(),
+                    grid: crate::field::Grid2 {
+                        origin: [0.0, 0.0],
+                        cell: 0.1,
+                        nx,
+                        ny: 4,
+                    },
+                    times: vec![0.0, 0.1],
+                    heights,
+                    max_heights: vec![],
+                    dissimilarity_raw: vec![],
+                    dissimilarity: vec![],
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_noise_floor_is_the_ensembles_spread_and_neighbours_differ_by_their_distance() {
+        // Offsets 0, +2 and -2 mm: a sample standard deviation of exactly 2 mm.
+        let dbs = ensemble(&[0.0, 0.002, -0.002], 5);
+        let refs: Vec<&Database> = dbs.iter().collect();
+        let (label, columns, rows) = noise(&refs, 0.05).unwrap();
+        assert_eq!(label, "column_height");
+        assert_eq!(columns.len(), 6);
+        let ks: Vec<usize> = rows.iter().map(|r| r.0).collect();
+        assert_eq!(ks, [1, 2, 4]);
+        for (k, spacing, pairs, e) in &rows {
+            let k = *k as f64;
+            assert!((spacing - 0.01 * k).abs() < 1e-12, "{spacing}");
+            assert_eq!(*pairs, 5 - k as u64);
+            let close = |a: f64, b: f64| (a - b).abs() < 1e-6 * b.abs().max(1.0);
+            assert!(close(e[0], 0.01 * k), "neighbours {e:?}");
+            assert!(close(e[1], 0.002), "spread {e:?}");
+            assert!((e[2] - 5.0 * k).abs() < 1e-3, "ratio {e:?}");
+            assert!(close(e[3], 0.01 * k) && close(e[4], 0.002), "{e:?}");
+        }
+        // One database has no spread; another set of members is not an ensemble.
+        assert!(noise(&refs[..1], 0.05).is_err());
+        let other = ensemble(&[0.0], 4);
+        assert!(noise(&[refs[0], &other[0]], 0.05).is_err());
+        assert!(noise(&refs, 5.0).is_err(), "a section off the grid");
     }
 }

@@ -126,6 +126,50 @@ pub fn convergence(c: &Comparison, k: usize, title: &str) -> Vec<u8> {
     )
 }
 
+/// A noise table's two signal ratios against the members' distance, with the line where a
+/// difference equals the chaos (ratio 1).
+pub fn signal_ratio(c: &Comparison, title: &str) -> Vec<u8> {
+    let col = |name: &str| c.columns.iter().position(|k| k.name == name);
+    let mut series = Vec::new();
+    for (i, (name, words)) in [
+        ("signal_ratio", "maximum height H_n(s)"),
+        ("h_signal_ratio", "height h_n(s, t)"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        if let Some(k) = col(name) {
+            series.push(Series {
+                name: words.into(),
+                color: PALETTE[i],
+                points: c.rows.iter().map(|r| (r.values[0], r.errors[k])).collect(),
+                style: Style::LineMarkers,
+            });
+        }
+    }
+    let xs: Vec<f64> = c.rows.iter().map(|r| r.values[0]).collect();
+    let (lo, hi) = xs
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+    if lo.is_finite() {
+        series.push(Series {
+            name: "difference = spread".into(),
+            color: [120, 120, 120],
+            points: vec![(lo, 1.0), (hi, 1.0)],
+            style: Style::Line,
+        });
+    }
+    let p = c.parameters.first().map_or("spacing", |s| s.as_str());
+    log_log_svg(
+        format!("{title}: members' difference over the ensemble's spread"),
+        p,
+        "difference / spread",
+        series,
+    )
+}
+
 /// A 720 × 480 chart with both axes logarithmic, as SVG bytes.
 fn log_log_svg(title: String, x_label: &str, y_label: &str, series: Vec<Series>) -> Vec<u8> {
     line_chart_svg(&Chart {
