@@ -15,6 +15,7 @@
 
 pub mod compare;
 pub mod front;
+pub mod interp;
 pub mod metrics;
 pub mod plots;
 pub mod reference;

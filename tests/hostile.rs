@@ -11,7 +11,7 @@ use proptest::prelude::*;
 use toml_edit::{DocumentMut, Item, Table, Value};
 use wavedb::app::{AppError, Common, plan};
 
-const SHIPPED: [&str; 9] = [
+const SHIPPED: [&str; 10] = [
     include_str!("../pipelines/quick.toml"),
     include_str!("../pipelines/paper.toml"),
     include_str!("../pipelines/dambreak.toml"),
@@ -21,6 +21,7 @@ const SHIPPED: [&str; 9] = [
     include_str!("../pipelines/two-parameters.toml"),
     include_str!("../pipelines/study-members.toml"),
     include_str!("../pipelines/study-noise.toml"),
+    include_str!("../pipelines/study-interpolation.toml"),
 ];
 
 /// Every pipeline in `pipelines/` is among those mutated, and each plans as shipped.

@@ -302,3 +302,29 @@ fn the_noise_floor_of_an_ensemble_is_tabulated_per_member_distance() {
         "{msg}"
     );
 }
+
+/// `metric = "interpolation"`: three members, one triple; the half-way blend of the outer
+/// two is compared with the middle one over the frames.
+#[test]
+fn the_half_way_blend_of_two_members_is_measured_against_the_one_between() {
+    let env = Env::new(include_str!("data/tiny-interpolation.toml"));
+    env.run_ok(&[]);
+    let out = env.dir.path().join("out/tiny-interpolation/interpolation");
+    let (h, rows) = csv(&std::fs::read_to_string(out.join("compare.csv")).unwrap());
+    assert_eq!(rows.len(), 1, "{rows:?}");
+    assert_eq!(rows[0][0], "sdf[column_height=0.12]");
+    assert_eq!(column(&h, &rows, "column_height"), [0.12]);
+    assert!((column(&h, &rows, "column_height_spacing")[0] - 0.02).abs() < 1e-12);
+    assert_eq!(column(&h, &rows, "size"), [7.0], "frames");
+    let blend = column(&h, &rows, "blend_mean_m")[0];
+    let p95 = column(&h, &rows, "blend_p95_m")[0];
+    let nearest = column(&h, &rows, "nearest_mean_m")[0];
+    assert!(
+        blend.is_finite() && blend >= 0.0 && p95 >= blend,
+        "{blend} {p95}"
+    );
+    // The nearer member is 2 cm of column height off: its surface lies farther away than
+    // the blend's.
+    assert!(nearest > blend, "{nearest} {blend}");
+    assert!(out.join("interpolation.svg").exists());
+}

@@ -132,7 +132,7 @@ pub fn contour_segments(grid: &Grid2, frame: &[f32], iso: f64) -> Vec<[[f64; 2];
 }
 
 /// Squared distance from point `p` to segment `s`.
-fn dist2_to_segment(p: [f64; 2], s: &Segment) -> f64 {
+pub fn dist2_to_segment(p: [f64; 2], s: &Segment) -> f64 {
     let [a, b] = *s;
     let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
     let (px, py) = (p[0] - a[0], p[1] - a[1]);

@@ -31,6 +31,9 @@ pub enum Metric {
     /// The noise floor of an ensemble of `features` stages (one database per perturbation
     /// of the same scenes): neighbouring members' difference against the ensemble's spread.
     Noise,
+    /// The members of an `sdf` stage in threes: the outer two blended half way against the
+    /// middle one, the ground truth of the interpolation between slices.
+    Interpolation,
 }
 
 impl Metric {
@@ -41,6 +44,7 @@ impl Metric {
             Metric::Section => "sdf",
             Metric::Edit => "select",
             Metric::Noise => "features",
+            Metric::Interpolation => "sdf",
         }
     }
     fn name(self) -> &'static str {
@@ -50,6 +54,7 @@ impl Metric {
             Metric::Section => "section",
             Metric::Edit => "edit",
             Metric::Noise => "noise",
+            Metric::Interpolation => "interpolation",
         }
     }
 }
@@ -60,7 +65,8 @@ impl Metric {
 pub struct CompareParams {
     /// What is compared (required): `"front"` (input: a `simulate` stage), `"heights"`
     /// (a `features` stage), `"section"` (an `sdf` stage), `"edit"` (a `select` stage) or
-    /// `"noise"` (a `features` stage swept over perturbations).
+    /// `"noise"` (a `features` stage swept over perturbations) or `"interpolation"` (the
+    /// members of an `sdf` stage).
     pub metric: Metric,
     /// `front` only: height in metres a column's water must exceed to count as the front;
     /// 0 (default) is the dry-bed surge front, a level above the still water finds a bore.
@@ -336,7 +342,10 @@ impl Kind for Compare {
         };
         resolution_sweep(
             &ctx.inputs[0],
-            !matches!(p.metric, Metric::Edit | Metric::Noise),
+            !matches!(
+                p.metric,
+                Metric::Edit | Metric::Noise | Metric::Interpolation
+            ),
         )?;
         let variants = &inputs[0];
         if !matches!(p.metric, Metric::Heights | Metric::Edit | Metric::Noise) {
@@ -410,7 +419,9 @@ impl Kind for Compare {
                 }
             }
             // Each edit is judged against its own target; its inputs were checked by `select`.
-            Metric::Edit => {}
+            // An interpolation's members share frames (checked above) and a grid (`mesh`'s
+            // rule, checked when the triples are formed).
+            Metric::Edit | Metric::Interpolation => {}
         }
         Ok(Facts::default())
     }
@@ -430,7 +441,9 @@ impl Kind for Compare {
         // Edits are measured against their own targets: a variant stands as the table's
         // reference only by name, and no error is measured against it.
         let reference = match p.metric {
-            Metric::Edit | Metric::Noise => table::finest(&values).unwrap_or(0),
+            Metric::Edit | Metric::Noise | Metric::Interpolation => {
+                table::finest(&values).unwrap_or(0)
+            }
             _ => table::finest(&values)
                 .ok_or_else(|| err(CompareError::NoFinest(parameters.join(", "))))?,
         };
@@ -489,6 +502,7 @@ impl Kind for Compare {
                 )
             }
             Metric::Noise => return noise_table(p, outs),
+            Metric::Interpolation => return interpolation_table(metas, &parameters, &values, outs),
         };
         let rows: Vec<Row> = metas
             .iter()
@@ -537,6 +551,13 @@ impl Kind for Compare {
         if converges {
             out.push(Artifact::new(dir.join("orders.csv"), c.orders_csv()));
         }
+        if c.metric == "interpolation" {
+            out.push(Artifact::new(
+                dir.join("interpolation.svg"),
+                plots::interpolation(c, &ctx.node.id),
+            ));
+            return Ok(out);
+        }
         if c.metric == "noise" {
             // Rows are member distances, not variants: no cost to plot against.
             out.push(Artifact::new(
@@ -574,6 +595,71 @@ fn comparison_csv(output: &Output) -> Result<Vec<Artifact>, StageError> {
         Artifact::new("compare.csv", c.table_csv(&vec![None; c.rows.len()])),
         Artifact::new("orders.csv", c.orders_csv()),
     ])
+}
+
+/// The `interpolation` comparison: one row per triple of members equally spaced in the
+/// one swept parameter, `k` steps apart for k = 1, 2, 4, …
+fn interpolation_table(
+    metas: &[&NodeMeta],
+    parameters: &[String],
+    values: &[Vec<f64>],
+    outs: &[Arc<Output>],
+) -> Result<Output, StageError> {
+    if parameters.len() != 1 {
+        return Err(StageError(format!(
+            "metric = \"interpolation\" needs members swept in one parameter, got {}: \
+             sweep one scene parameter in the simulations",
+            if parameters.is_empty() {
+                "none".to_string()
+            } else {
+                parameters.join(", ")
+            }
+        )));
+    }
+    let fields = outs
+        .iter()
+        .map(|o| o.sdf())
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut order: Vec<usize> = (0..fields.len()).collect();
+    order.sort_by(|&a, &b| values[a][0].total_cmp(&values[b][0]));
+    let v = |i: usize| values[order[i]][0];
+    let n = order.len();
+    let mut rows = Vec::new();
+    let mut k = 1;
+    while 2 * k < n {
+        for m in k..n - k {
+            let (lo, hi) = (v(m) - v(m - k), v(m + k) - v(m));
+            if (lo - hi).abs() > 1e-9 * lo.abs().max(hi.abs()) {
+                continue;
+            }
+            let f = |i: usize| fields[order[i]];
+            let errors = compare::interpolation_errors(f(m - k), f(m), f(m + k))
+                .map_err(err)?
+                .to_vec();
+            rows.push(Row {
+                node: metas[order[m]].id.clone(),
+                values: vec![v(m), lo],
+                size: f(m).frames() as u64,
+                errors,
+            });
+        }
+        k *= 2;
+    }
+    if rows.is_empty() {
+        return Err(StageError(
+            "metric = \"interpolation\" needs three members equally spaced in the swept \
+             parameter: sweep at least three values"
+                .into(),
+        ));
+    }
+    Ok(Output::Comparison(Box::new(Comparison {
+        metric: "interpolation".into(),
+        parameters: vec![parameters[0].clone(), format!("{}_spacing", parameters[0])],
+        columns: compare::interpolation_columns(),
+        reference: String::new(),
+        rows,
+        orders: vec![],
+    })))
 }
 
 /// The `noise` comparison: one row per distance between members, not per variant.

@@ -394,6 +394,56 @@ pub fn noise(
     Ok((label, columns, rows))
 }
 
+/// The error columns of [`interpolation_errors`].
+pub fn interpolation_columns() -> Vec<ErrorColumn> {
+    vec![
+        column(
+            "blend_mean_m",
+            "mean distance between the surface of the outer members' half-way blend and the middle member's, both ways, over frames (m)",
+            false,
+        ),
+        column(
+            "blend_p95_m",
+            "its 95th percentile, averaged over frames (m)",
+            false,
+        ),
+        column(
+            "blend_area_rel",
+            "the blend's water area against the middle member's, |ratio - 1|, averaged over frames",
+            false,
+        ),
+        column(
+            "blend_pieces",
+            "the blend's connected water pieces against the middle member's, |difference|, averaged over frames",
+            false,
+        ),
+        column(
+            "nearest_mean_m",
+            "the same mean distance for the nearer outer member itself, without interpolating (m)",
+            false,
+        ),
+        column(
+            "nearest_area_rel",
+            "its water area against the middle member's, |ratio - 1|",
+            false,
+        ),
+    ]
+}
+
+/// The errors of the linear interpolation (`super::interp`) between `low` and `high`,
+/// against `mid`, which was simulated half way between them.
+pub fn interpolation_errors(
+    low: &Fields,
+    mid: &Fields,
+    high: &Fields,
+) -> Result<[f64; 6], CompareError> {
+    super::interp::triple(low, mid, high).ok_or_else(|| {
+        CompareError::Mismatch(
+            "the members' distance fields lie on different grids or hold no frame: grid every member alike".into(),
+        )
+    })
+}
+
 /// The edit quality of each selection: its own metrics (`selection::timing`) against its own
 /// target, with no reference variant, and how far its target lies outside what its database
 /// reaches at the section, the part of the error no choice of members can remove.

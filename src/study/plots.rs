@@ -170,6 +170,52 @@ pub fn signal_ratio(c: &Comparison, title: &str) -> Vec<u8> {
     )
 }
 
+/// An interpolation table's mean surface distance against the members' spacing (the mean
+/// over triples at each spacing), for the half-way blend and for the nearer member alone.
+pub fn interpolation(c: &Comparison, title: &str) -> Vec<u8> {
+    let col = |name: &str| c.columns.iter().position(|k| k.name == name);
+    let mut spacings: Vec<f64> = Vec::new();
+    for r in &c.rows {
+        if !spacings.contains(&r.values[1]) {
+            spacings.push(r.values[1]);
+        }
+    }
+    spacings.sort_by(f64::total_cmp);
+    let mean_at = |k: usize, s: f64| {
+        let v: Vec<f64> = c
+            .rows
+            .iter()
+            .filter(|r| r.values[1] == s && r.errors[k].is_finite())
+            .map(|r| r.errors[k])
+            .collect();
+        v.iter().sum::<f64>() / v.len().max(1) as f64
+    };
+    let mut series = Vec::new();
+    for (i, (name, words)) in [
+        ("blend_mean_m", "blend of the outer two, w = 1/2"),
+        ("nearest_mean_m", "the nearer outer member"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        if let Some(k) = col(name) {
+            series.push(Series {
+                name: words.into(),
+                color: PALETTE[i],
+                points: spacings.iter().map(|&s| (s, mean_at(k, s))).collect(),
+                style: Style::LineMarkers,
+            });
+        }
+    }
+    let p = c.parameters.get(1).map_or("spacing", |s| s.as_str());
+    log_log_svg(
+        format!("{title}: surface distance to the member in between"),
+        p,
+        "mean surface distance (m)",
+        series,
+    )
+}
+
 /// A 720 × 480 chart with both axes logarithmic, as SVG bytes.
 fn log_log_svg(title: String, x_label: &str, y_label: &str, series: Vec<Series>) -> Vec<u8> {
     line_chart_svg(&Chart {
