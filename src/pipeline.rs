@@ -707,6 +707,17 @@ fn find_sweeps(
             let values: Vec<Vec<Value>> = values.into_iter().map(|x| vec![x]).collect();
             if let Some(z) = zip {
                 if let Some(a) = axes.iter_mut().find(|a| a.label == z) {
+                    if a.thins.is_some() {
+                        // A database size makes no nodes of its own, so a value zipped to it
+                        // would reach no simulation.
+                        return Err(p.error(
+                            &format!("{k}.zip"),
+                            format!(
+                                "`{z}` is a database size (a swept `count`), which nothing can be \
+                                 zipped to: sweep this value on its own, or zip it with another sweep"
+                            ),
+                        ));
+                    }
                     if a.values.len() != values.len() {
                         return Err(p.error(
                             &k,
@@ -790,14 +801,25 @@ fn range_ends(p: &Pipeline, k: &str, t: &toml::Table) -> Result<(f64, f64, bool)
     Ok((num("from")?, num("to")?, ints))
 }
 
+/// Greatest common divisor (Euclid).
+fn gcd(mut a: u64, mut b: u64) -> u64 {
+    while b != 0 {
+        (a, b) = (b, a % b);
+    }
+    a
+}
+
 /// The point `i / n` of the way from `from` to `to` (`n` ≥ 1).
 fn range_point(from: f64, to: f64, ints: bool, i: u64, n: u64) -> Value {
-    // The fraction first: `i / n` is the double nearest the rational, the same for the same
-    // point of any count (the 3rd of 5 is the 5th of 9), so the members of nested counts are
-    // bit-identical and share their keys. Rounded to 12 significant digits, so that
-    // 0.2 + 0.325 reads 0.525 in node ids and keys rather than 0.5250000000000001.
-    let r = i as f64 / n as f64;
-    let x = from + (to - from) * r;
+    // The fraction in lowest terms, `p / q`: the same for the same point of any count (the
+    // 3rd of 5 is the 5th of 9), so the members of nested counts are bit-identical and share
+    // their keys. Computed as `(to - from) · p / q`, the order the plain formula always had,
+    // so a point whose fraction is already in lowest terms keeps its value (a range through
+    // 0 still has an exact 0). Rounded to 12 significant digits, so that 0.2 + 0.325 reads
+    // 0.525 in node ids and keys rather than 0.5250000000000001.
+    let g = gcd(i, n).max(1);
+    let (p, q) = (i / g, n / g);
+    let x = from + (to - from) * p as f64 / q as f64;
     let x = format!("{x:.11e}").parse::<f64>().unwrap_or(x);
     if ints && x.fract() == 0.0 {
         Value::Integer(x as i64)
@@ -963,13 +985,6 @@ fn nested_range_values(
         .map(|&(i, n)| range_point(from, to, ints, i, n))
         .collect();
     Ok((values, keep))
-}
-
-fn gcd(mut a: u64, mut b: u64) -> u64 {
-    while b != 0 {
-        (a, b) = (b, a % b);
-    }
-    a
 }
 
 /// Sets the value at `path` inside `table` (the path exists: it was found there).
@@ -1266,6 +1281,47 @@ column = { height = { from = 0.2, to = 0.4, count = 3 } }
                 "{name}"
             );
         }
+    }
+
+    /// A point whose fraction is in lowest terms is computed as before the nested counts,
+    /// bit for bit: a range through 0 keeps its exact 0 (not -1.1e-16 in its node id).
+    #[test]
+    fn a_range_through_zero_keeps_its_zero() {
+        let p = heights_range(-1.0, 0.9, 20);
+        assert_eq!(p[10], Value::Float(0.0));
+        let old = |i: u64| {
+            let x = -1.0 + 1.9 * i as f64 / 19.0;
+            Value::Float(format!("{x:.11e}").parse::<f64>().unwrap())
+        };
+        for i in 0..20u64 {
+            assert_eq!(p[i as usize], old(i), "point {i}");
+        }
+    }
+
+    fn heights_range(from: f64, to: f64, count: usize) -> Vec<Value> {
+        let src = SRC.replace(
+            "column = { height = { from = 0.2, to = 0.4, count = 3 } }",
+            &format!("column = {{ height = {{ from = {from:?}, to = {to:?}, count = {count} }} }}"),
+        );
+        let p = parse(&src, &[]).unwrap();
+        p.stage("simulate").unwrap().axes[0]
+            .values
+            .iter()
+            .map(|v| v[0].clone())
+            .collect()
+    }
+
+    #[test]
+    fn nothing_is_zipped_to_a_database_size() {
+        let src = SRC.replace(
+            "column = { height = { from = 0.2, to = 0.4, count = 3 } }",
+            "column = { height = { from = 0.2, to = 0.4, count = { sweep = [2, 3] } } }\n\
+             l0 = { sweep = [0.01, 0.02], zip = \"members\" }",
+        );
+        let e = parse(&src, &[]).unwrap_err();
+        assert!(e.to_string().contains("stages.simulate.l0.zip"), "{e}");
+        assert!(e.to_string().contains("database size"), "{e}");
+        assert!(e.location.starts_with("p.toml:"), "{}", e.location);
     }
 
     #[test]

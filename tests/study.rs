@@ -254,7 +254,9 @@ fn the_noise_floor_of_an_ensemble_is_tabulated_per_member_distance() {
     let digests: std::collections::BTreeSet<_> = sims.iter().map(|n| n.digest.clone()).collect();
     assert_eq!(digests.len(), 6, "every seed gives other particles");
     // Without `perturb` the scene is the unperturbed one: another key and output.
-    let plain = Env::new(&include_str!("data/tiny-noise.toml").replace(
+    let text = include_str!("data/tiny-noise.toml");
+    let without_noise = &text[..text.find("[stages.noise]").unwrap()];
+    let plain = Env::new(&without_noise.replace(
         "perturb = { amplitude = 0.01, seed = { sweep = [1, 2], role = \"variant\" } }\n",
         "",
     ));
@@ -292,6 +294,20 @@ fn the_noise_floor_of_an_ensemble_is_tabulated_per_member_distance() {
         assert!((r[k] - n[k] / s[k]).abs() < 1e-9 * r[k]);
     }
     assert!(out.join("signal_ratio.svg").exists());
+    // One seed is no ensemble, and variants that differ in more than the seed are not one
+    // scene: both refused at plan time, before any simulation.
+    let one = Env::new(&include_str!("data/tiny-noise.toml").replace("[1, 2]", "[1]"));
+    let msg = one.wavedb_refused(&["plan", "p.toml"]);
+    assert!(msg.contains("needs an ensemble"), "{msg}");
+    let mixed = Env::new(&include_str!("data/tiny-noise.toml").replace(
+        "column = { width = 0.12,",
+        "column = { width = { sweep = [0.1, 0.12], role = \"variant\" },",
+    ));
+    let msg = mixed.wavedb_refused(&["plan", "p.toml"]);
+    assert!(
+        msg.contains("differ in") && msg.contains("column_width"),
+        "{msg}"
+    );
     // A perturbation of 0 is refused where it is written.
     let bad = Env::new(
         &include_str!("data/tiny-noise.toml").replace("amplitude = 0.01", "amplitude = 0.0"),

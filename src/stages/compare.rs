@@ -264,6 +264,76 @@ fn resolution_sweep(variants: &[&NodeMeta], finest: bool) -> Result<(), Conflict
     Ok(())
 }
 
+/// The section lies on every variant's grid (`section` and `noise`).
+fn section_fits(p: &CompareParams, variants: &[&Facts]) -> Result<(), Conflict> {
+    let s = p.section.unwrap_or_default();
+    for f in variants {
+        let Some(g) = f.grid.as_ref() else { continue };
+        let (a, b) = g.x_span();
+        if s < a || s > b {
+            let mut upstream = vec![g.source()];
+            if let Some(sc) = &f.scene {
+                upstream.insert(0, sc.source("tank"));
+            }
+            return Err(Conflict::new(
+                "section",
+                format!(
+                    "section = {s} lies outside the grid of `{}`, which spans x in \
+                     [{a}, {b}] m: choose a cross-section inside every variant's tank",
+                    g.node
+                ),
+                upstream,
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// An ensemble is two or more variants that differ in one swept value only (the
+/// perturbation's seed): a second difference would be counted as chaos.
+fn ensemble_fits(variants: &[&NodeMeta]) -> Result<(), Conflict> {
+    let Some(first) = variants.first() else {
+        return Ok(());
+    };
+    let coords: Vec<Vec<(String, String)>> = variants.iter().map(|m| m.coords.clone()).collect();
+    let mut varying: Vec<String> = Vec::new();
+    for c in &coords {
+        for (l, v) in c {
+            let differs = coords
+                .iter()
+                .any(|o| o.iter().find(|(k, _)| k == l).map(|(_, x)| x) != Some(v));
+            if differs && !varying.contains(l) {
+                varying.push(l.clone());
+            }
+        }
+    }
+    let refuse = |msg: String, labels: &[String]| {
+        Conflict::new("inputs", msg, sweep_sources(variants, labels))
+    };
+    if variants.len() < 2 {
+        return Err(refuse(
+            format!(
+                "metric = \"noise\" needs an ensemble, but `{}` has one variant: sweep the \
+                 simulations' `perturb.seed` with role = \"variant\" (two seeds or more)",
+                first.stage
+            ),
+            &[],
+        ));
+    }
+    if varying.len() != 1 {
+        return Err(refuse(
+            format!(
+                "metric = \"noise\" compares an ensemble of one scene, but the variants of `{}` \
+                 differ in {}: sweep only the perturbation's seed as a variant",
+                first.stage,
+                varying.join(", ")
+            ),
+            &varying,
+        ));
+    }
+    Ok(())
+}
+
 /// The declared sweep keys of the axes labelled `labels`, as the variants carry them.
 fn sweep_sources(variants: &[&NodeMeta], labels: &[String]) -> Vec<Source> {
     let mut out = Vec::new();
@@ -298,7 +368,8 @@ impl Kind for Compare {
         //    quantities and units named (render::DRAWING_VERSION 4).
         // The plots are drawn from the output, so later drawing changes redraw them through
         // `files_version` instead.
-        7
+        // 8: the `edit`, `noise` and `interpolation` metrics.
+        8
     }
     fn ports(&self) -> &'static [Port] {
         &[Port {
@@ -348,7 +419,7 @@ impl Kind for Compare {
             ),
         )?;
         let variants = &inputs[0];
-        if !matches!(p.metric, Metric::Heights | Metric::Edit | Metric::Noise) {
+        if !matches!(p.metric, Metric::Heights | Metric::Edit) {
             agreed(
                 variants,
                 |f| f.scene.as_ref(),
@@ -396,32 +467,15 @@ impl Kind for Compare {
                     )
                 })?;
             }
-            Metric::Section => {
-                let s = p.section.unwrap_or_default();
-                for f in variants {
-                    let Some(g) = f.grid.as_ref() else { continue };
-                    let (a, b) = g.x_span();
-                    if s < a || s > b {
-                        let mut upstream = vec![g.source()];
-                        if let Some(sc) = &f.scene {
-                            upstream.insert(0, sc.source("tank"));
-                        }
-                        return Err(Conflict::new(
-                            "section",
-                            format!(
-                                "section = {s} lies outside the grid of `{}`, which spans x in \
-                                 [{a}, {b}] m: choose a cross-section inside every variant's tank",
-                                g.node
-                            ),
-                            upstream,
-                        ));
-                    }
-                }
-            }
+            Metric::Section => section_fits(p, variants)?,
             // Each edit is judged against its own target; its inputs were checked by `select`.
             // An interpolation's members share frames (checked above) and a grid (`mesh`'s
             // rule, checked when the triples are formed).
             Metric::Edit | Metric::Interpolation => {}
+        }
+        if p.metric == Metric::Noise {
+            ensemble_fits(&ctx.inputs[0])?;
+            section_fits(p, variants)?;
         }
         Ok(Facts::default())
     }

@@ -312,18 +312,26 @@ pub fn noise(
             "the ensemble's members have different frame counts: give every member the same duration and frames".into(),
         ));
     }
+    // Members in order of the swept value, however the sweep listed them.
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| values[a].total_cmp(&values[b]));
     let e = dbs.len() as f64;
     // Sample standard deviation over the ensemble of one value per member.
     let spread = |f: &dyn Fn(&crate::features::Section) -> f64| -> f64 {
         let mean = sections.iter().map(f).sum::<f64>() / e;
         (sections.iter().map(|s| (f(s) - mean).powi(2)).sum::<f64>() / (e - 1.0)).sqrt()
     };
-    let h_spread = (0..n).map(|m| spread(&|s| s.max_heights[m])).sum::<f64>() / n as f64;
+    let h_spread = order
+        .iter()
+        .map(|&m| spread(&|s| s.max_heights[m]))
+        .sum::<f64>()
+        / n as f64;
     let t_spread = if frames == 0 {
         f64::NAN
     } else {
-        (0..n)
-            .flat_map(|m| (0..frames).map(move |t| (m, t)))
+        order
+            .iter()
+            .flat_map(|&m| (0..frames).map(move |t| (m, t)))
             .map(|(m, t)| spread(&|s| s.series[m][t]))
             .sum::<f64>()
             / (n * frames) as f64
@@ -356,15 +364,15 @@ pub fn noise(
         ),
         column("h_signal_ratio", "h_neighbour_m over h_spread_m", false),
     ];
-    let step = if n > 1 {
-        (values[n - 1] - values[0]) / (n - 1) as f64
-    } else {
-        0.0
-    };
     let mut rows = Vec::new();
     let mut k = 1;
     while k < n {
         let pairs = n - k;
+        // The members' mean distance in the swept value (k steps of an even sweep).
+        let spacing = (0..pairs)
+            .map(|m| (values[order[m + k]] - values[order[m]]).abs())
+            .sum::<f64>()
+            / pairs as f64;
         let mean_over = |f: &dyn Fn(&crate::features::Section, usize) -> f64| -> f64 {
             sections
                 .iter()
@@ -372,20 +380,21 @@ pub fn noise(
                 .sum::<f64>()
                 / (e * pairs as f64)
         };
-        let h = mean_over(&|s, m| (s.max_heights[m + k] - s.max_heights[m]).abs());
+        let (o, p) = (&order, k);
+        let h = mean_over(&|s, m| (s.max_heights[o[m + p]] - s.max_heights[o[m]]).abs());
         let ht = if frames == 0 {
             f64::NAN
         } else {
             mean_over(&|s, m| {
                 (0..frames)
-                    .map(|t| (s.series[m + k][t] - s.series[m][t]).abs())
+                    .map(|t| (s.series[o[m + p]][t] - s.series[o[m]][t]).abs())
                     .sum::<f64>()
                     / frames as f64
             })
         };
         rows.push((
             k,
-            k as f64 * step,
+            spacing,
             pairs as u64,
             vec![h, h_spread, h / h_spread, ht, t_spread, ht / t_spread],
         ));
@@ -744,6 +753,20 @@ mod tests {
             assert!((e[2] - 5.0 * k).abs() < 1e-3, "ratio {e:?}");
             assert!(close(e[3], 0.01 * k) && close(e[4], 0.002), "{e:?}");
         }
+        // The same members listed in another order give the same table.
+        let mut shuffled = ensemble(&[0.0, 0.002, -0.002], 5);
+        for d in &mut shuffled {
+            let (nx, frames) = (2, 2);
+            let per = nx * frames;
+            let order = [3usize, 0, 4, 1, 2];
+            d.members = order.iter().map(|&m| d.members[m].clone()).collect();
+            d.heights = order
+                .iter()
+                .flat_map(|&m| d.heights[m * per..(m + 1) * per].to_vec())
+                .collect();
+        }
+        let srefs: Vec<&Database> = shuffled.iter().collect();
+        assert_eq!(noise(&srefs, 0.05).unwrap().2, rows);
         // One database has no spread; another set of members is not an ensemble.
         assert!(noise(&refs[..1], 0.05).is_err());
         let other = ensemble(&[0.0], 4);

@@ -126,27 +126,39 @@ pub fn convergence(c: &Comparison, k: usize, title: &str) -> Vec<u8> {
     )
 }
 
+/// One line-and-marker series per named error column that the table has, in palette order,
+/// with the legend's words and the points `points(column index)`.
+fn column_series(
+    c: &Comparison,
+    named: &[(&str, &str)],
+    points: impl Fn(usize) -> Vec<(f64, f64)>,
+) -> Vec<Series> {
+    named
+        .iter()
+        .enumerate()
+        .filter_map(|(i, (name, words))| {
+            let k = c.columns.iter().position(|col| col.name == *name)?;
+            Some(Series {
+                name: (*words).into(),
+                color: PALETTE[i % PALETTE.len()],
+                points: points(k),
+                style: Style::LineMarkers,
+            })
+        })
+        .collect()
+}
+
 /// A noise table's two signal ratios against the members' distance, with the line where a
 /// difference equals the chaos (ratio 1).
 pub fn signal_ratio(c: &Comparison, title: &str) -> Vec<u8> {
-    let col = |name: &str| c.columns.iter().position(|k| k.name == name);
-    let mut series = Vec::new();
-    for (i, (name, words)) in [
-        ("signal_ratio", "maximum height H_n(s)"),
-        ("h_signal_ratio", "height h_n(s, t)"),
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        if let Some(k) = col(name) {
-            series.push(Series {
-                name: words.into(),
-                color: PALETTE[i],
-                points: c.rows.iter().map(|r| (r.values[0], r.errors[k])).collect(),
-                style: Style::LineMarkers,
-            });
-        }
-    }
+    let mut series = column_series(
+        c,
+        &[
+            ("signal_ratio", "maximum height H_n(s)"),
+            ("h_signal_ratio", "height h_n(s, t)"),
+        ],
+        |k| c.rows.iter().map(|r| (r.values[0], r.errors[k])).collect(),
+    );
     let xs: Vec<f64> = c.rows.iter().map(|r| r.values[0]).collect();
     let (lo, hi) = xs
         .iter()
@@ -173,7 +185,6 @@ pub fn signal_ratio(c: &Comparison, title: &str) -> Vec<u8> {
 /// An interpolation table's mean surface distance against the members' spacing (the mean
 /// over triples at each spacing), for the half-way blend and for the nearer member alone.
 pub fn interpolation(c: &Comparison, title: &str) -> Vec<u8> {
-    let col = |name: &str| c.columns.iter().position(|k| k.name == name);
     let mut spacings: Vec<f64> = Vec::new();
     for r in &c.rows {
         if !spacings.contains(&r.values[1]) {
@@ -190,23 +201,14 @@ pub fn interpolation(c: &Comparison, title: &str) -> Vec<u8> {
             .collect();
         v.iter().sum::<f64>() / v.len().max(1) as f64
     };
-    let mut series = Vec::new();
-    for (i, (name, words)) in [
-        ("blend_mean_m", "blend of the outer two, w = 1/2"),
-        ("nearest_mean_m", "the nearer outer member"),
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        if let Some(k) = col(name) {
-            series.push(Series {
-                name: words.into(),
-                color: PALETTE[i],
-                points: spacings.iter().map(|&s| (s, mean_at(k, s))).collect(),
-                style: Style::LineMarkers,
-            });
-        }
-    }
+    let series = column_series(
+        c,
+        &[
+            ("blend_mean_m", "blend of the outer two, w = 1/2"),
+            ("nearest_mean_m", "the nearer outer member"),
+        ],
+        |k| spacings.iter().map(|&s| (s, mean_at(k, s))).collect(),
+    );
     let p = c.parameters.get(1).map_or("spacing", |s| s.as_str());
     log_log_svg(
         format!("{title}: surface distance to the member in between"),
