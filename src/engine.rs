@@ -98,6 +98,7 @@ impl Graph {
             derive_facts(&pipeline, &key, &mut nodes, &ids)?;
             by_stage.insert(stage.name.clone(), ids);
         }
+        ungathered_sizes(&pipeline, &axes, &nodes)?;
         Ok(Graph {
             pipeline,
             axes,
@@ -445,6 +446,30 @@ fn derive_facts(
             .map_err(|c| conflict_error(pipeline, key, &n.meta.id, c))?;
         nodes[i].memory = facts.memory.take();
         nodes[i].facts = facts;
+    }
+    Ok(())
+}
+
+/// A database size that no gather splits by would make no variant at all: its members would
+/// stand together, silently. Refused at the count sweep.
+fn ungathered_sizes(pipeline: &Pipeline, axes: &[Axis], nodes: &[Node]) -> Result<(), ConfigError> {
+    for (t, a) in axes.iter().enumerate() {
+        if a.thins.is_none() || nodes.iter().any(|n| n.coords.contains_key(&t)) {
+            continue;
+        }
+        let key = a.paths.first().map_or_else(
+            || format!("stages.{}", a.stage),
+            |p| format!("stages.{}.{}", a.stage, path_string(p)),
+        );
+        return Err(pipeline.error(
+            &key,
+            format!(
+                "the database size `{}` is swept, but no stage gathers the members of `{}` into \
+                 a database: sweep the count of a member range whose stage a gather (`features`, \
+                 `mesh`) collects, or give a plain count",
+                a.label, a.stage
+            ),
+        ));
     }
     Ok(())
 }

@@ -142,4 +142,12 @@ fn bad_swept_counts_are_refused_at_their_place() {
         err.contains("--set stages.select.alpha") && err.contains("needs a member sweep"),
         "{err}"
     );
+    // A member range whose members nothing gathers into a database has no sizes to split.
+    let set = "stages.select.alpha={ from = 0.2, to = 1, count = { sweep = [2, 3], name = \"an\" }, role = \"member\" }";
+    let err = env.wavedb_refused(&["plan", "p.toml", "--set", set]);
+    assert!(
+        err.contains("stages.select.alpha.count") && err.contains("no stage gathers"),
+        "{err}"
+    );
+    assert!(written(&env).is_empty(), "wrote {:?}", written(&env));
 }
