@@ -44,7 +44,7 @@ pub use plot::{heatmap, heatmap_svg, line_chart, line_chart_svg};
 pub use preview::{field, particles};
 pub use shade::{Camera, shade_mesh};
 
-use font::{draw_text, text_height, text_width};
+use font::{text_height, text_width};
 
 /// An 8-bit RGB picture.
 #[derive(Clone, Debug, PartialEq)]
@@ -193,114 +193,145 @@ pub fn compose_grid(
     column_labels: &[String],
     title: &str,
 ) -> Image {
-    let columns = columns.max(1).min(cells.len().max(1));
-    let rows = cells.len().div_ceil(columns);
-    let slot_w = cells.iter().map(|c| c.width).max().unwrap_or(0) as i32;
-    let slot_h = cells.iter().map(|c| c.height).max().unwrap_or(0) as i32;
-    // Labels grow with the cells so that they stay legible next to big renders.
-    let scale = if slot_w.min(slot_h) >= 300 { 2 } else { 1 };
-    let pad = SHEET_GAP * scale as i32;
-    let th = text_height(scale) as i32;
-
-    let row_w = row_labels
-        .iter()
-        .take(rows)
-        .map(|l| text_width(l, scale) as i32)
-        .max()
-        .unwrap_or(0);
-    let left = pad + if row_w > 0 { row_w + pad } else { 0 };
-    let has_col_labels = column_labels.iter().take(columns).any(|l| !l.is_empty());
-    let col_block = if has_col_labels { th + pad } else { 0 };
-    let grid_w = columns as i32 * slot_w + (columns as i32 - 1) * SHEET_GAP;
-    let grid_h = rows as i32 * slot_h + (rows as i32 - 1).max(0) * SHEET_GAP;
-
-    let title_scale = 2 * scale;
-    let mut width = left + grid_w + pad;
-    width = width
-        .max(text_width(title, title_scale) as i32 + 2 * pad)
-        .max(1);
-    let title_block = if title.is_empty() {
-        pad
-    } else {
-        pad + text_height(title_scale) as i32 + pad
+    let sheet = Sheet {
+        columns,
+        row_labels,
+        column_labels,
+        title,
     };
-    let height = (title_block + col_block + grid_h + pad).max(1);
-    let mut img = Image::new(width as u32, height as u32, SHEET_BACKGROUND);
-
-    if !title.is_empty() {
-        let tw = text_width(title, title_scale) as i32;
-        draw_text(
-            &mut img,
-            (width - tw) / 2,
-            pad,
-            title,
-            plot::INK,
-            title_scale,
-        );
-    }
-    let top = title_block + col_block;
-    for (c, label) in column_labels.iter().take(columns).enumerate() {
-        let lw = text_width(label, scale) as i32;
-        let x = left + c as i32 * (slot_w + SHEET_GAP) + (slot_w - lw) / 2;
-        draw_text(&mut img, x, title_block, label, plot::INK, scale);
-    }
-    for (r, label) in row_labels.iter().take(rows).enumerate() {
-        let lw = text_width(label, scale) as i32;
-        let y = top + r as i32 * (slot_h + SHEET_GAP) + slot_h / 2 - font::middle(scale);
-        draw_text(&mut img, left - pad - lw, y, label, plot::INK, scale);
-    }
-    for (i, cell) in cells.iter().enumerate() {
-        let (r, c) = ((i / columns) as i32, (i % columns) as i32);
-        let x = left + c * (slot_w + SHEET_GAP) + (slot_w - cell.width as i32) / 2;
-        let y = top + r * (slot_h + SHEET_GAP) + (slot_h - cell.height as i32) / 2;
-        img.blit(cell, x, y);
-    }
-    img
+    sheet.compose(
+        cells.iter().collect(),
+        |c| (c.width, c.height),
+        |img: &mut Image, x, y, c| img.blit(c, x, y),
+    )
 }
 
-/// [`compose_grid`] for SVG charts: `cells` left to right in rows of `columns`, each in a
-/// slot the size of the largest, under `title`.
+/// [`compose_grid`] for SVG charts, without labels: `cells` left to right in rows of
+/// `columns`, each in a slot the size of the largest, under `title`.
 pub fn compose_svg(cells: Vec<Svg>, columns: usize, title: &str) -> Svg {
-    let columns = columns.max(1).min(cells.len().max(1));
-    let rows = cells.len().div_ceil(columns);
-    let slot_w = cells.iter().map(|c| c.size().0).max().unwrap_or(0) as i32;
-    let slot_h = cells.iter().map(|c| c.size().1).max().unwrap_or(0) as i32;
-    let scale = if slot_w.min(slot_h) >= 300 { 2 } else { 1 };
-    let pad = SHEET_GAP * scale as i32;
-    let title_scale = 2 * scale;
-    let grid_w = columns as i32 * slot_w + (columns as i32 - 1) * SHEET_GAP;
-    let grid_h = rows as i32 * slot_h + (rows as i32 - 1).max(0) * SHEET_GAP;
-    let width = (pad + grid_w + pad)
-        .max(text_width(title, title_scale) as i32 + 2 * pad)
-        .max(1);
-    let top = if title.is_empty() {
-        pad
-    } else {
-        pad + text_height(title_scale) as i32 + pad
+    let sheet = Sheet {
+        columns,
+        row_labels: &[],
+        column_labels: &[],
+        title,
     };
-    let mut svg = Svg::new(
-        width as u32,
-        (top + grid_h + pad).max(1) as u32,
-        SHEET_BACKGROUND,
-    );
-    if !title.is_empty() {
-        svg.text(
+    sheet.compose(cells, Svg::size, |svg: &mut Svg, x, y, c| {
+        svg.embed(x, y, c)
+    })
+}
+
+/// The layout of a contact sheet, whatever its cells are drawn on.
+struct Sheet<'a> {
+    columns: usize,
+    row_labels: &'a [String],
+    column_labels: &'a [String],
+    title: &'a str,
+}
+
+impl Sheet<'_> {
+    /// Lays `cells` (of `size`) out and draws each with `place` at its slot's top-left.
+    fn compose<C: NewSheet, T>(
+        &self,
+        cells: Vec<T>,
+        size: impl Fn(&T) -> (u32, u32),
+        mut place: impl FnMut(&mut C, i32, i32, T),
+    ) -> C {
+        let (row_labels, column_labels, title) = (self.row_labels, self.column_labels, self.title);
+        let columns = self.columns.max(1).min(cells.len().max(1));
+        let rows = cells.len().div_ceil(columns);
+        let slot_w = cells.iter().map(|c| size(c).0).max().unwrap_or(0) as i32;
+        let slot_h = cells.iter().map(|c| size(c).1).max().unwrap_or(0) as i32;
+        // Labels grow with the cells so that they stay legible next to big renders.
+        let scale = if slot_w.min(slot_h) >= 300 { 2 } else { 1 };
+        let pad = SHEET_GAP * scale as i32;
+        let th = text_height(scale) as i32;
+
+        let row_w = row_labels
+            .iter()
+            .take(rows)
+            .map(|l| text_width(l, scale) as i32)
+            .max()
+            .unwrap_or(0);
+        let left = pad + if row_w > 0 { row_w + pad } else { 0 };
+        let has_col_labels = column_labels.iter().take(columns).any(|l| !l.is_empty());
+        let col_block = if has_col_labels { th + pad } else { 0 };
+        let grid_w = columns as i32 * slot_w + (columns as i32 - 1) * SHEET_GAP;
+        let grid_h = rows as i32 * slot_h + (rows as i32 - 1).max(0) * SHEET_GAP;
+
+        let title_scale = 2 * scale;
+        let width = (left + grid_w + pad)
+            .max(text_width(title, title_scale) as i32 + 2 * pad)
+            .max(1);
+        let title_block = if title.is_empty() {
+            pad
+        } else {
+            pad + text_height(title_scale) as i32 + pad
+        };
+        let height = (title_block + col_block + grid_h + pad).max(1);
+        let mut img = C::new_sheet(width as u32, height as u32);
+
+        if !title.is_empty() {
+            img.sheet_title(width, pad, title, title_scale);
+        }
+        let top = title_block + col_block;
+        for (c, label) in column_labels.iter().take(columns).enumerate() {
+            let lw = text_width(label, scale) as i32;
+            let x = left + c as i32 * (slot_w + SHEET_GAP) + (slot_w - lw) / 2;
+            img.text(
+                x,
+                title_block,
+                label,
+                plot::INK,
+                scale,
+                canvas::Anchor::Start,
+            );
+        }
+        for (r, label) in row_labels.iter().take(rows).enumerate() {
+            let y = top + r as i32 * (slot_h + SHEET_GAP) + slot_h / 2 - font::middle(scale);
+            img.text(left - pad, y, label, plot::INK, scale, canvas::Anchor::End);
+        }
+        for (i, cell) in cells.into_iter().enumerate() {
+            let (r, c) = ((i / columns) as i32, (i % columns) as i32);
+            let (w, h) = size(&cell);
+            let x = left + c * (slot_w + SHEET_GAP) + (slot_w - w as i32) / 2;
+            let y = top + r * (slot_h + SHEET_GAP) + (slot_h - h as i32) / 2;
+            place(&mut img, x, y, cell);
+        }
+        img
+    }
+}
+
+/// A surface a contact sheet is drawn on: its background, and its title centred at the top.
+trait NewSheet: Canvas {
+    fn new_sheet(w: u32, h: u32) -> Self;
+    fn sheet_title(&mut self, width: i32, top: i32, title: &str, scale: u32);
+}
+
+impl NewSheet for Image {
+    fn new_sheet(w: u32, h: u32) -> Self {
+        Image::new(w, h, SHEET_BACKGROUND)
+    }
+    fn sheet_title(&mut self, width: i32, top: i32, title: &str, scale: u32) {
+        let x = (width - text_width(title, scale) as i32) / 2;
+        self.text(x, top, title, plot::INK, scale, canvas::Anchor::Start);
+    }
+}
+
+impl NewSheet for Svg {
+    fn new_sheet(w: u32, h: u32) -> Self {
+        Svg::new(w, h, SHEET_BACKGROUND)
+    }
+    /// Centred by the browser, whose font may be a little wider or narrower than Inter.
+    fn sheet_title(&mut self, width: i32, top: i32, title: &str, scale: u32) {
+        self.text(
             width / 2,
-            pad,
+            top,
             title,
             plot::INK,
-            title_scale,
+            scale,
             canvas::Anchor::Middle,
         );
     }
-    for (i, cell) in cells.into_iter().enumerate() {
-        let (r, c) = ((i / columns) as i32, (i % columns) as i32);
-        let (w, h) = cell.size();
-        let x = pad + c * (slot_w + SHEET_GAP) + (slot_w - w as i32) / 2;
-        let y = top + r * (slot_h + SHEET_GAP) + (slot_h - h as i32) / 2;
-        svg.embed(x, y, cell);
-    }
-    svg
 }
 
 #[cfg(test)]

@@ -97,17 +97,10 @@ fn is_picture(path: &str) -> bool {
 
 /// A picture file's width and height, from its PNG header or its SVG root.
 fn picture_size(path: &Path) -> Option<(u32, u32)> {
-    let mut head = [0u8; 512];
-    let mut f = std::fs::File::open(path).ok()?;
-    let mut n = 0;
-    while n < head.len() {
-        match f.read(&mut head[n..]) {
-            Ok(0) => break,
-            Ok(k) => n += k,
-            Err(_) => return None,
-        }
-    }
-    let head = &head[..n];
+    let mut head = Vec::with_capacity(512);
+    let f = std::fs::File::open(path).ok()?;
+    f.take(512).read_to_end(&mut head).ok()?;
+    let head = head.as_slice();
     if path.extension().is_some_and(|e| e == "svg") {
         // The root element is short; a cut inside a character only loses text after it.
         let text = match std::str::from_utf8(head) {

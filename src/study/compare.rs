@@ -380,14 +380,14 @@ pub fn noise(
                 .sum::<f64>()
                 / (e * pairs as f64)
         };
-        let (o, p) = (&order, k);
-        let h = mean_over(&|s, m| (s.max_heights[o[m + p]] - s.max_heights[o[m]]).abs());
+        let o = &order;
+        let h = mean_over(&|s, m| (s.max_heights[o[m + k]] - s.max_heights[o[m]]).abs());
         let ht = if frames == 0 {
             f64::NAN
         } else {
             mean_over(&|s, m| {
                 (0..frames)
-                    .map(|t| (s.series[o[m + p]][t] - s.series[o[m]][t]).abs())
+                    .map(|t| (s.series[o[m + k]][t] - s.series[o[m]][t]).abs())
                     .sum::<f64>()
                     / frames as f64
             })
