@@ -108,15 +108,31 @@ pub struct FrameError {
 /// Compares the field `phi` with the truth `truth` on `grid`; `far` caps a distance to a
 /// surface the other field lacks (the narrow band's half width suits).
 pub fn compare_frame(grid: &Grid2, phi: &[f32], truth: &[f32], far: f64) -> FrameError {
-    let (a, b) = (
-        contour_segments(grid, phi, 0.0),
-        contour_segments(grid, truth, 0.0),
-    );
+    compare_with(grid, phi, &Truth::of(grid, truth), far)
+}
+
+/// The truth's surface and water, found once for every field compared with it.
+struct Truth {
+    segments: Vec<Segment>,
+    water: (usize, usize),
+}
+
+impl Truth {
+    fn of(grid: &Grid2, truth: &[f32]) -> Truth {
+        Truth {
+            segments: contour_segments(grid, truth, 0.0),
+            water: water(grid, truth),
+        }
+    }
+}
+
+fn compare_with(grid: &Grid2, phi: &[f32], truth: &Truth, far: f64) -> FrameError {
+    let (a, b) = (contour_segments(grid, phi, 0.0), &truth.segments);
     let mut d = Vec::with_capacity(a.len() + b.len());
-    one_way(&a, &b, far, &mut d);
-    one_way(&b, &a, far, &mut d);
+    one_way(&a, b, far, &mut d);
+    one_way(b, &a, far, &mut d);
     let (mean, p95) = mean_p95(d);
-    let ((wa, pa), (wb, pb)) = (water(grid, phi), water(grid, truth));
+    let ((wa, pa), (wb, pb)) = (water(grid, phi), truth.water);
     FrameError {
         mean,
         p95,
@@ -161,11 +177,11 @@ pub fn triple(low: &Fields, mid: &Fields, high: &Fields) -> Option<[f64; 6]> {
         }
     };
     for t in 0..frames {
-        let truth = mid.frame(t);
+        let truth = Truth::of(g, mid.frame(t));
         let b = blend(low.frame(t), high.frame(t), 0.5);
-        let e = compare_frame(g, &b, truth, far);
-        let lo = compare_frame(g, low.frame(t), truth, far);
-        let hi = compare_frame(g, high.frame(t), truth, far);
+        let e = compare_with(g, &b, &truth, far);
+        let lo = compare_with(g, low.frame(t), &truth, far);
+        let hi = compare_with(g, high.frame(t), &truth, far);
         let near = if hi.mean < lo.mean { hi } else { lo };
         add(0, e.mean);
         add(1, e.p95);
