@@ -15,10 +15,11 @@ pub mod stack;
 mod table;
 pub mod usd;
 pub mod vtp;
+pub mod warp;
 
 pub use frames::{FrameSelection, spread};
 pub use marching_cubes::marching_cubes;
-pub use stack::{SliceStack, StackError, extract, extract_dense};
+pub use stack::{SliceStack, StackError, extract, extract_dense, extract_warped};
 
 use crate::params::Invalid;
 use serde::{Deserialize, Serialize};
@@ -131,6 +132,50 @@ impl Mesh {
             }
         }
         Some((lo, hi))
+    }
+}
+
+/// How the field between two slices is made from theirs (docs/method.md §5).
+///
+/// TOML `"linear"` or `"warp"`. The canonical form (what node keys hash) names the warp's
+/// code version, `"warp-v1"` ([`warp::VERSION`]), so a change of the registration recomputes
+/// warped meshes and leaves linear ones cached; `"warp-v1"` is read back as well.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Interpolation {
+    /// The linear blend of the two distance fields in z (the default and the paper's).
+    #[default]
+    Linear,
+    /// The two fields registered ([`warp::register`]) and each moved part of the way before
+    /// blending ([`warp::blend`]).
+    Warp,
+}
+
+impl Interpolation {
+    fn is_linear(&self) -> bool {
+        *self == Interpolation::Linear
+    }
+}
+
+impl Serialize for Interpolation {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Interpolation::Linear => s.serialize_str("linear"),
+            Interpolation::Warp => s.serialize_str(&format!("warp-v{}", warp::VERSION)),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Interpolation {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        match s.as_str() {
+            "linear" => Ok(Interpolation::Linear),
+            "warp" => Ok(Interpolation::Warp),
+            v if v == format!("warp-v{}", warp::VERSION) => Ok(Interpolation::Warp),
+            v => Err(serde::de::Error::custom(format!(
+                "unknown interpolation `{v}`: use \"linear\" or \"warp\""
+            ))),
+        }
     }
 }
 
@@ -253,6 +298,11 @@ pub struct MeshParams {
     /// z between slices, so more cells only make the surface smoother where neighbouring slices
     /// differ.
     pub z_cells: usize,
+    /// How the field between slices is made: `"linear"` (default, the paper's blend) or
+    /// `"warp"` (registered, each slice moved part of the way; [`warp`]). Left out of the
+    /// canonical form at its default.
+    #[serde(skip_serializing_if = "Interpolation::is_linear")]
+    pub interpolation: Interpolation,
     /// Default true: everything outside the domain (beyond the grid and beyond the outer slices)
     /// counts as air, so every piece of water is closed and watertight; the cap lies within one
     /// cell outside the domain. False leaves the surface open where it meets the domain boundary.
@@ -300,6 +350,7 @@ impl Default for MeshParams {
     fn default() -> Self {
         MeshParams {
             z_cells: 4,
+            interpolation: Interpolation::Linear,
             close: true,
             format: MeshFormat::Ply,
             frames: FrameSelection::All,

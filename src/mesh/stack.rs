@@ -409,6 +409,48 @@ pub fn extract(stack: &SliceStack, close: bool) -> Mesh {
     triangulate(&StackField::new(stack), close, Some(&per_layer))
 }
 
+/// Meshes φ = 0 of the stack with the field between slices warped ([`super::warp`]): each
+/// pair of adjacent slices is registered, and every sample plane between them is their
+/// [`super::warp::blend`] at its fraction t. The planes are made in full (one frame's
+/// worth: nz × grid samples) and meshed as a stack of one cell per interval at the same z
+/// positions, so at the slices the field is the slices' own. Identical adjacent slices give
+/// the linear (constant) field.
+pub fn extract_warped(stack: &SliceStack, close: bool, params: &super::warp::WarpParams) -> Mesh {
+    let nz = stack.nz();
+    let l = stack.slices.len();
+    if l < 2 || stack.grid.is_empty() {
+        return extract(stack, close);
+    }
+    let flows: Vec<super::warp::Flow> = (0..l - 1)
+        .map(|s| super::warp::register(&stack.grid, stack.slices[s], stack.slices[s + 1], params))
+        .collect();
+    let planes: Vec<Vec<f32>> = (0..nz)
+        .map(|k| match stack.locate(k) {
+            Loc::Slice(s) => stack.slices[s].to_vec(),
+            Loc::Between(s, t) => {
+                let mut out = vec![0.0; stack.grid.len()];
+                super::warp::blend(
+                    &stack.grid,
+                    stack.slices[s],
+                    stack.slices[s + 1],
+                    &flows[s],
+                    t,
+                    &mut out,
+                );
+                out
+            }
+        })
+        .collect();
+    let z: Vec<f64> = (0..nz).map(|k| stack.z_at(k)).collect();
+    let dense = SliceStack {
+        grid: stack.grid,
+        z: &z,
+        slices: planes.iter().map(|p| p.as_slice()).collect(),
+        z_cells: 1,
+    };
+    extract(&dense, close)
+}
+
 /// Meshes φ = 0 of the stack visiting every cube (the reference for [`extract`] and its
 /// benchmark baseline).
 pub fn extract_dense(stack: &SliceStack, close: bool) -> Mesh {
@@ -568,6 +610,25 @@ mod tests {
             assert!(generic.triangle_count() > 1000);
             assert_eq!(extract(&st, close), generic);
         }
+    }
+
+    #[test]
+    fn warped_stack_is_closed_the_same_on_one_thread_and_two_and_linear_for_equal_slices() {
+        let g = grid(81, 31, 0.02);
+        let fields = wave_slices(&g, 4);
+        let z = [0.0, 0.1, 0.2, 0.3];
+        let p = crate::mesh::warp::WarpParams::default();
+        let st = SliceStack::new(g, &z, fields.iter().map(|f| f.as_slice()).collect(), 4).unwrap();
+        let run =
+            |threads: usize| crate::testing::on_threads(threads, || extract_warped(&st, true, &p));
+        let m = run(1);
+        assert_eq!(m, run(2));
+        assert!(m.is_watertight() && m.signed_volume() > 0.0);
+        assert_ne!(m, extract(&st, true));
+        // Equal slices: no displacement, and the field between them is theirs.
+        let same = vec![fields[1].as_slice(); 4];
+        let st = SliceStack::new(g, &z, same, 4).unwrap();
+        assert_eq!(extract_warped(&st, true, &p), extract(&st, true));
     }
 
     #[test]

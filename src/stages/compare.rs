@@ -369,7 +369,8 @@ impl Kind for Compare {
         // The plots are drawn from the output, so later drawing changes redraw them through
         // `files_version` instead.
         // 8: the `edit`, `noise` and `interpolation` metrics.
-        8
+        // 9: `interpolation` also measures the warped blend.
+        9
     }
     fn ports(&self) -> &'static [Port] {
         &[Port {

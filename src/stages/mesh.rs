@@ -330,7 +330,12 @@ fn frame_of(p: &MeshParams, sel: &Selection, sdfs: &[&Fields], z: &[f64], f: usi
         slices,
         z_cells: p.z_cells,
     };
-    mesh::extract(&stack, p.close)
+    match p.interpolation {
+        mesh::Interpolation::Linear => mesh::extract(&stack, p.close),
+        mesh::Interpolation::Warp => {
+            mesh::extract_warped(&stack, p.close, &mesh::warp::WarpParams::default())
+        }
+    }
 }
 
 /// One frame of what the `mesh` stage makes for this selection and these distance fields

@@ -427,6 +427,26 @@ pub fn interpolation_columns() -> Vec<ErrorColumn> {
             false,
         ),
         column(
+            "warp_mean_m",
+            "the same mean distance for the warped blend (the outer members registered, each moved half way) (m)",
+            false,
+        ),
+        column(
+            "warp_p95_m",
+            "its 95th percentile, averaged over frames (m)",
+            false,
+        ),
+        column(
+            "warp_area_rel",
+            "the warped blend's water area against the middle member's, |ratio - 1|",
+            false,
+        ),
+        column(
+            "warp_pieces",
+            "the warped blend's connected water pieces against the middle member's, |difference|",
+            false,
+        ),
+        column(
             "nearest_mean_m",
             "the same mean distance for the nearer outer member itself, without interpolating (m)",
             false,
@@ -434,6 +454,11 @@ pub fn interpolation_columns() -> Vec<ErrorColumn> {
         column(
             "nearest_area_rel",
             "its water area against the middle member's, |ratio - 1|",
+            false,
+        ),
+        column(
+            "warp_worst_excess_m",
+            "the largest excess, in any frame, of the warped blend's mean distance over the linear blend's (m)",
             false,
         ),
     ]
@@ -445,7 +470,7 @@ pub fn interpolation_errors(
     low: &Fields,
     mid: &Fields,
     high: &Fields,
-) -> Result<[f64; 6], CompareError> {
+) -> Result<[f64; super::interp::TRIPLE_VALUES], CompareError> {
     super::interp::triple(low, mid, high).ok_or_else(|| {
         CompareError::Mismatch(
             "the members' distance fields lie on different grids or hold no frame: grid every member alike".into(),

@@ -12,6 +12,8 @@
 
 use crate::field::sdf::{contour_segments, dist2_to_segment};
 use crate::field::{Fields, Grid2};
+use crate::mesh::warp;
+use rayon::prelude::*;
 
 type Segment = [[f64; 2]; 2];
 
@@ -154,11 +156,17 @@ pub fn blend(a: &[f32], b: &[f32], w: f64) -> Vec<f32> {
         .collect()
 }
 
-/// The errors of a triple, over every frame the three share: the blend of the outer two at
-/// w = 1/2 against the middle, and the nearer outer member itself against the middle (what
-/// choosing a neighbour without interpolating gives). Each value is the mean over frames
-/// (for pieces, of the absolute difference).
-pub fn triple(low: &Fields, mid: &Fields, high: &Fields) -> Option<[f64; 6]> {
+/// Number of values [`triple`] gives.
+pub const TRIPLE_VALUES: usize = 11;
+
+/// The errors of a triple, over every frame the three share, against the middle member: the
+/// linear blend of the outer two at w = 1/2 (mean and 95th percentile distance, |area ratio
+/// − 1|, |pieces difference|), the same four for the warped blend
+/// ([`crate::mesh::warp`]), the nearer outer member itself (mean distance, |area ratio − 1|:
+/// what choosing a neighbour without interpolating gives), and the largest excess of the
+/// warped mean distance over the linear one in any frame. Each value but the last is the mean
+/// over frames.
+pub fn triple(low: &Fields, mid: &Fields, high: &Fields) -> Option<[f64; TRIPLE_VALUES]> {
     let g = &mid.grid;
     if low.grid != *g || high.grid != *g {
         return None;
@@ -168,35 +176,69 @@ pub fn triple(low: &Fields, mid: &Fields, high: &Fields) -> Option<[f64; 6]> {
         return None;
     }
     let far = mid.data.iter().fold(0f32, |m, v| m.max(v.abs())) as f64;
-    let mut sums = [0.0f64; 6];
-    let mut counted = [0usize; 6];
-    let mut add = |k: usize, v: f64| {
-        if v.is_finite() {
-            sums[k] += v;
-            counted[k] += 1;
+    let per_frame: Vec<[f64; 10]> = (0..frames)
+        .into_par_iter()
+        .map(|t| {
+            let e = frame_errors(g, low.frame(t), mid.frame(t), high.frame(t), far);
+            [
+                e.linear.mean,
+                e.linear.p95,
+                e.linear.area_rel.abs(),
+                e.linear.pieces.unsigned_abs() as f64,
+                e.warp.mean,
+                e.warp.p95,
+                e.warp.area_rel.abs(),
+                e.warp.pieces.unsigned_abs() as f64,
+                e.nearest.mean,
+                e.nearest.area_rel.abs(),
+            ]
+        })
+        .collect();
+    let mut out = [f64::NAN; TRIPLE_VALUES];
+    for k in 0..10 {
+        let v: Vec<f64> = per_frame
+            .iter()
+            .map(|f| f[k])
+            .filter(|v| v.is_finite())
+            .collect();
+        if !v.is_empty() {
+            out[k] = v.iter().sum::<f64>() / v.len() as f64;
         }
-    };
-    for t in 0..frames {
-        let truth = Truth::of(g, mid.frame(t));
-        let b = blend(low.frame(t), high.frame(t), 0.5);
-        let e = compare_with(g, &b, &truth, far);
-        let lo = compare_with(g, low.frame(t), &truth, far);
-        let hi = compare_with(g, high.frame(t), &truth, far);
-        let near = if hi.mean < lo.mean { hi } else { lo };
-        add(0, e.mean);
-        add(1, e.p95);
-        add(2, e.area_rel.abs());
-        add(3, e.pieces.unsigned_abs() as f64);
-        add(4, near.mean);
-        add(5, near.area_rel.abs());
     }
-    let mut out = [f64::NAN; 6];
-    for k in 0..6 {
-        if counted[k] > 0 {
-            out[k] = sums[k] / counted[k] as f64;
-        }
-    }
+    out[10] = per_frame
+        .iter()
+        .map(|f| f[4] - f[0])
+        .filter(|v| v.is_finite())
+        .fold(f64::NAN, f64::max);
     Some(out)
+}
+
+/// One frame of a triple, each way of filling the middle against the middle member.
+#[derive(Clone, Copy, Debug)]
+pub struct TripleFrame {
+    /// The linear blend at w = 1/2.
+    pub linear: FrameError,
+    /// The warped blend at w = 1/2.
+    pub warp: FrameError,
+    /// The nearer outer member itself.
+    pub nearest: FrameError,
+}
+
+/// [`TripleFrame`] of one frame: `low`, `mid` and `high` are the three members' fields at it.
+pub fn frame_errors(grid: &Grid2, low: &[f32], mid: &[f32], high: &[f32], far: f64) -> TripleFrame {
+    let truth = Truth::of(grid, mid);
+    let lin = compare_with(grid, &blend(low, high, 0.5), &truth, far);
+    let flow = warp::register(grid, low, high, &warp::WarpParams::default());
+    let mut warped = vec![0.0; grid.len()];
+    warp::blend(grid, low, high, &flow, 0.5, &mut warped);
+    let wp = compare_with(grid, &warped, &truth, far);
+    let lo = compare_with(grid, low, &truth, far);
+    let hi = compare_with(grid, high, &truth, far);
+    TripleFrame {
+        linear: lin,
+        warp: wp,
+        nearest: if hi.mean < lo.mean { hi } else { lo },
+    }
 }
 
 #[cfg(test)]

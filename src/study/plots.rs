@@ -204,7 +204,8 @@ pub fn interpolation(c: &Comparison, title: &str) -> Vec<u8> {
     let series = column_series(
         c,
         &[
-            ("blend_mean_m", "blend of the outer two, w = 1/2"),
+            ("blend_mean_m", "linear blend of the outer two, w = 1/2"),
+            ("warp_mean_m", "warped blend of the outer two, w = 1/2"),
             ("nearest_mean_m", "the nearer outer member"),
         ],
         |k| spacings.iter().map(|&s| (s, mean_at(k, s))).collect(),

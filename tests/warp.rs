@@ -1,0 +1,82 @@
+//! The warped interpolation between slices (`stages.mesh.interpolation = "warp"`) through the
+//! binary: closed, outward meshes for every frame, the same bytes on one thread and two, a
+//! warped mesh that differs from the linear one where the slices differ, and a located
+//! refusal of an unknown interpolation.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use common::{Env, TINY};
+
+/// Every `.ply` under `dir`, by file name.
+fn plys(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.path().extension().is_some_and(|x| x == "ply"))
+        .map(|e| {
+            (
+                e.file_name().to_string_lossy().into_owned(),
+                std::fs::read(e.path()).unwrap(),
+            )
+        })
+        .collect()
+}
+
+fn run_mesh(env: &Env, interpolation: &str, jobs: &str) -> BTreeMap<String, Vec<u8>> {
+    let set = format!("stages.mesh.interpolation=\"{interpolation}\"");
+    env.run_ok(&[
+        "--target",
+        "mesh",
+        "--set",
+        "stages.select.alpha=1.0",
+        "--set",
+        &set,
+        "--jobs",
+        jobs,
+    ]);
+    plys(&env.dir.path().join("out/tiny/default/meshes"))
+}
+
+/// Checks each mesh is closed and encloses water (positive volume: triangles wind outward).
+fn assert_closed_and_outward(meshes: &BTreeMap<String, Vec<u8>>) {
+    assert_eq!(meshes.len(), 7, "{:?}", meshes.keys());
+    for (name, bytes) in meshes {
+        let m = wavedb::mesh::ply::read(bytes).unwrap();
+        assert!(m.triangle_count() > 0, "{name}");
+        assert!(m.is_watertight(), "{name} is not watertight");
+        assert!(m.signed_volume() > 0.0, "{name} winds inward");
+        assert!(m.positions.iter().all(|v| v.is_finite()), "{name}");
+    }
+}
+
+#[test]
+fn warped_meshes_are_closed_outward_and_the_same_on_one_thread_and_two() {
+    let one = Env::new(TINY);
+    let warped = run_mesh(&one, "warp", "1");
+    assert_closed_and_outward(&warped);
+    let two = Env::new(TINY);
+    assert_eq!(run_mesh(&two, "warp", "2"), warped);
+    // At α = 1 the tiny pipeline's slices hold both members (0, 1, 1, 1): the warp changes
+    // the field between them, so at least one frame's mesh differs from the linear one.
+    let linear = run_mesh(&two, "linear", "2");
+    assert_closed_and_outward(&linear);
+    assert!(linear.iter().any(|(name, bytes)| warped[name] != *bytes));
+}
+
+#[test]
+fn an_unknown_interpolation_is_refused_at_its_key() {
+    let env = Env::new(TINY);
+    let err = env.wavedb_refused(&[
+        "run",
+        "p.toml",
+        "--set",
+        "stages.mesh.interpolation=\"cubic\"",
+    ]);
+    assert!(
+        err.contains("stages.mesh.interpolation") && err.contains("\"warp\""),
+        "{err}"
+    );
+}
