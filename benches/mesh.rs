@@ -163,5 +163,53 @@ fn reedit(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench, reedit);
+/// The warped interpolation on the paper's grid (1.6 × 0.6 m at 10 mm: 161 × 61 samples,
+/// distance fields clamped to ± 4 cells as `sdf` stores them): one registration of two
+/// adjacent slices, and one frame of 10 slices meshed linearly and warped (z_cells 4; the
+/// warped frame registers its 9 pairs afresh, without [`wavedb::mesh::warp::register_memo`]).
+fn warp(c: &mut Criterion) {
+    use wavedb::mesh::warp::{WarpParams, register};
+    let grid = Grid2 {
+        origin: [0.0, 0.0],
+        cell: 0.01,
+        nx: 161,
+        ny: 61,
+    };
+    let band = 4.0 * grid.cell as f32;
+    let slices: Vec<Vec<f32>> = (0..10)
+        .map(|s| {
+            let u = s as f64 / 9.0;
+            wave_slice(&grid, 0.1, 0.12 + 0.1 * (3.0 * u).sin(), 0.7 + 0.25 * u)
+                .into_iter()
+                .map(|v| v.clamp(-band, band))
+                .collect()
+        })
+        .collect();
+    let z: Vec<f64> = (0..10).map(|s| s as f64 * 0.1).collect();
+    let p = WarpParams::default();
+    let mut group = c.benchmark_group("warp");
+    group.sample_size(20);
+    group.bench_function("register_161x61", |b| {
+        b.iter(|| register(&grid, black_box(&slices[3]), black_box(&slices[4]), &p))
+    });
+    let stack = SliceStack::new(grid, &z, slices.iter().map(|s| s.as_slice()).collect(), 4)
+        .expect("a consistent stack");
+    group.bench_function("frame_linear", |b| {
+        b.iter(|| extract(black_box(&stack), true))
+    });
+    group.bench_function("frame_warped", |b| {
+        b.iter(|| {
+            // Distinct slices each time would defeat nothing: `extract_warped` uses the memo,
+            // so the bench calls the parts it is made of.
+            let flows: Vec<_> = (0..9)
+                .map(|s| register(&grid, &slices[s], &slices[s + 1], &p))
+                .collect();
+            black_box(flows);
+            wavedb::mesh::extract_warped(black_box(&stack), true, &p)
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench, reedit, warp);
 criterion_main!(benches);

@@ -421,8 +421,10 @@ pub fn extract_warped(stack: &SliceStack, close: bool, params: &super::warp::War
     if l < 2 || stack.grid.is_empty() {
         return extract(stack, close);
     }
-    let flows: Vec<super::warp::Flow> = (0..l - 1)
-        .map(|s| super::warp::register(&stack.grid, stack.slices[s], stack.slices[s + 1], params))
+    let flows: Vec<std::sync::Arc<super::warp::Flow>> = (0..l - 1)
+        .map(|s| {
+            super::warp::register_memo(&stack.grid, stack.slices[s], stack.slices[s + 1], params)
+        })
         .collect();
     let planes: Vec<Vec<f32>> = (0..nz)
         .map(|k| match stack.locate(k) {

@@ -271,6 +271,81 @@ pub fn register(grid: &Grid2, a: &[f32], b: &[f32], params: &WarpParams) -> Flow
     flow.expect("at least one level")
 }
 
+/// Bytes of flows [`register_memo`] keeps.
+const MEMO_BYTES: usize = 96 << 20;
+
+/// Registrations made in this process, by a digest of their inputs, least recently used
+/// dropped first.
+struct Memo {
+    flows: std::collections::HashMap<[u8; 32], (std::sync::Arc<Flow>, u64)>,
+    bytes: usize,
+    tick: u64,
+}
+
+static MEMO: std::sync::Mutex<Option<Memo>> = std::sync::Mutex::new(None);
+
+/// [`register`], remembered: every variant, frame and edit of this process that puts the
+/// same two fields side by side (the same two members at the same two frames) reuses the
+/// flow. A pure function's memo, so results do not depend on what it holds.
+pub fn register_memo(
+    grid: &Grid2,
+    a: &[f32],
+    b: &[f32],
+    params: &WarpParams,
+) -> std::sync::Arc<Flow> {
+    let key = {
+        let mut h = blake3::Hasher::new();
+        h.update(&VERSION.to_le_bytes());
+        for v in [grid.nx as u64, grid.ny as u64, grid.cell.to_bits()] {
+            h.update(&v.to_le_bytes());
+        }
+        h.update(&params.smoothness.to_bits().to_le_bytes());
+        let mut bytes = Vec::with_capacity(4 * (a.len() + b.len()) + 16);
+        for f in [a, b] {
+            bytes.extend_from_slice(&(f.len() as u64).to_le_bytes());
+            bytes.extend(f.iter().flat_map(|v| v.to_bits().to_le_bytes()));
+        }
+        h.update(&bytes);
+        *h.finalize().as_bytes()
+    };
+    {
+        let mut m = MEMO.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(memo) = m.as_mut() {
+            memo.tick += 1;
+            let tick = memo.tick;
+            if let Some((f, used)) = memo.flows.get_mut(&key) {
+                *used = tick;
+                return f.clone();
+            }
+        }
+    }
+    let flow = std::sync::Arc::new(register(grid, a, b, params));
+    let size = 8 * flow.u.len() + 64;
+    let mut m = MEMO.lock().unwrap_or_else(|e| e.into_inner());
+    let memo = m.get_or_insert_with(|| Memo {
+        flows: Default::default(),
+        bytes: 0,
+        tick: 0,
+    });
+    while memo.bytes + size > MEMO_BYTES && !memo.flows.is_empty() {
+        let oldest = *memo
+            .flows
+            .iter()
+            .min_by_key(|(_, (_, used))| *used)
+            .map(|(k, _)| k)
+            .expect("not empty");
+        if let Some((f, _)) = memo.flows.remove(&oldest) {
+            memo.bytes -= 8 * f.u.len() + 64;
+        }
+    }
+    memo.tick += 1;
+    let tick = memo.tick;
+    if memo.flows.insert(key, (flow.clone(), tick)).is_none() {
+        memo.bytes += size;
+    }
+    flow
+}
+
 /// The coarser level's flow on a grid of `nx` × `ny`: fine sample i sits at coarse
 /// coordinate (i − 1/2) / 2 ([`Image::down`]'s blocks), displacements doubled.
 fn up(c: &Flow, nx: usize, ny: usize) -> Flow {
