@@ -19,7 +19,7 @@ pub mod warp;
 
 pub use frames::{FrameSelection, spread};
 pub use marching_cubes::marching_cubes;
-pub use stack::{SliceStack, StackError, extract, extract_dense, extract_warped};
+pub use stack::{SliceStack, StackError, extract, extract_cubic, extract_dense, extract_warped};
 
 use crate::params::Invalid;
 use serde::{Deserialize, Serialize};
@@ -179,6 +179,23 @@ impl<'de> Deserialize<'de> for Interpolation {
     }
 }
 
+/// The blend along z between slices ([`MeshParams::z_blend`]).
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum ZBlend {
+    /// Linear in z between two slices (TOML `"linear"`, the default).
+    #[default]
+    Linear,
+    /// Monotone cubic Hermite through the neighbouring slices (TOML `"cubic"`).
+    Cubic,
+}
+
+impl ZBlend {
+    fn is_linear(&self) -> bool {
+        *self == ZBlend::Linear
+    }
+}
+
 /// File format of the meshes the `mesh` stage writes.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
@@ -303,6 +320,12 @@ pub struct MeshParams {
     /// canonical form at its default.
     #[serde(skip_serializing_if = "Interpolation::is_linear")]
     pub interpolation: Interpolation,
+    /// The blend along z between slices: `"linear"` (default; the field's slope in z jumps
+    /// at every slice, a crease) or `"cubic"` (monotone cubic Hermite through the
+    /// neighbouring slices, C1 across them: [`stack::cubic_planes`]). `"cubic"` takes
+    /// `interpolation = "linear"`. Left out of the canonical form at its default.
+    #[serde(skip_serializing_if = "ZBlend::is_linear")]
+    pub z_blend: ZBlend,
     /// Default true: everything outside the domain (beyond the grid and beyond the outer slices)
     /// counts as air, so every piece of water is closed and watertight; the cap lies within one
     /// cell outside the domain. False leaves the surface open where it meets the domain boundary.
@@ -351,6 +374,7 @@ impl Default for MeshParams {
         MeshParams {
             z_cells: 4,
             interpolation: Interpolation::Linear,
+            z_blend: ZBlend::Linear,
             close: true,
             format: MeshFormat::Ply,
             frames: FrameSelection::All,
@@ -369,6 +393,14 @@ impl MeshParams {
     /// Checks ranges (frame indices against the frame count are checked by
     /// [`FrameSelection::indices`]).
     pub fn validate(&self) -> Result<(), Invalid> {
+        if self.z_blend == ZBlend::Cubic && self.interpolation == Interpolation::Warp {
+            return Err(Invalid::new(
+                "z_blend",
+                "\"cubic\" blends the slices' own fields and cannot follow a warp: set \
+                 interpolation = \"linear\", or z_blend = \"linear\""
+                    .to_string(),
+            ));
+        }
         if !(1..=MAX_Z_CELLS).contains(&self.z_cells) {
             return Err(Invalid::new(
                 "z_cells",

@@ -1,7 +1,7 @@
 //! The warped interpolation between slices (`stages.mesh.interpolation = "warp"`) through the
 //! binary: closed, outward meshes for every frame, the same bytes on one thread and two, a
 //! warped mesh that differs from the linear one where the slices differ, and a located
-//! refusal of an unknown interpolation.
+//! refusal of an unknown interpolation; and the C1 blend in z (`z_blend = "cubic"`).
 
 mod common;
 
@@ -77,6 +77,33 @@ fn an_unknown_interpolation_is_refused_at_its_key() {
     ]);
     assert!(
         err.contains("stages.mesh.interpolation") && err.contains("\"warp\""),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_cubic_blend_in_z_makes_closed_meshes_and_refuses_a_warp() {
+    let env = Env::new(TINY);
+    let rows = env.run_ok(&[
+        "--target",
+        "mesh",
+        "--set",
+        "stages.select.alpha=1.0",
+        "--set",
+        "stages.mesh.z_blend=\"cubic\"",
+    ]);
+    assert!(rows.iter().any(|r| r.stage == "mesh" && r.status == "ran"));
+    assert_closed_and_outward(&plys(&env.dir.path().join("out/tiny/default/meshes")));
+    let err = env.wavedb_refused(&[
+        "plan",
+        "p.toml",
+        "--set",
+        "stages.mesh.z_blend=\"cubic\"",
+        "--set",
+        "stages.mesh.interpolation=\"warp\"",
+    ]);
+    assert!(
+        err.contains("stages.mesh.z_blend") && err.contains("interpolation"),
         "{err}"
     );
 }

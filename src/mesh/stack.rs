@@ -409,6 +409,142 @@ pub fn extract(stack: &SliceStack, close: bool) -> Mesh {
     triangulate(&StackField::new(stack), close, Some(&per_layer))
 }
 
+/// The planes of the stack's field with a C1 blend in z: at every (i, j) the monotone
+/// cubic Hermite interpolant through the slices' values (Steffen 1990, "A simple method for
+/// monotonic interpolation in one dimension", A&A 239: interior slopes
+/// (sign s₋ + sign s₊) · min(|s₋|, |s₊|, |p| / 2), p the slope of the parabola through the
+/// three slices; the outer slices take their interval's secant slope). Its slope in z is
+/// continuous across interior slices, where the linear blend's jumps (a crease in the
+/// surface), and each interval stays between its two slice values, so no surface appears
+/// that neither slice has. With two slices it is the linear blend. One plane per z sample,
+/// at [`SliceStack::z_at`].
+pub fn cubic_planes(stack: &SliceStack) -> Vec<Vec<f32>> {
+    let l = stack.slices.len();
+    let n = stack.grid.len();
+    let z = stack.z;
+    let slopes: Vec<Vec<f32>> = (0..l)
+        .map(|s| {
+            (0..n)
+                .map(|k| {
+                    let secant = |a: usize| {
+                        (stack.slices[a + 1][k] as f64 - stack.slices[a][k] as f64)
+                            / (z[a + 1] - z[a])
+                    };
+                    if l < 2 {
+                        0.0
+                    } else if s == 0 {
+                        secant(0) as f32
+                    } else if s == l - 1 {
+                        secant(l - 2) as f32
+                    } else {
+                        let (sm, sp) = (secant(s - 1), secant(s));
+                        let (hm, hp) = (z[s] - z[s - 1], z[s + 1] - z[s]);
+                        let p = (sm * hp + sp * hm) / (hm + hp);
+                        let m =
+                            (sm.signum() + sp.signum()) * sm.abs().min(sp.abs()).min(0.5 * p.abs());
+                        if sm == 0.0 || sp == 0.0 {
+                            0.0
+                        } else {
+                            m as f32
+                        }
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    (0..stack.nz())
+        .map(|k| match stack.locate(k) {
+            Loc::Slice(s) => stack.slices[s].to_vec(),
+            Loc::Between(s, t) => {
+                let h = z[s + 1] - z[s];
+                let (t2, t3) = (t * t, t * t * t);
+                let (h00, h10) = (2.0 * t3 - 3.0 * t2 + 1.0, t3 - 2.0 * t2 + t);
+                let (h01, h11) = (-2.0 * t3 + 3.0 * t2, t3 - t2);
+                let (a, b) = (stack.slices[s], stack.slices[s + 1]);
+                let (ma, mb) = (&slopes[s], &slopes[s + 1]);
+                (0..n)
+                    .map(|i| {
+                        let (ya, yb) = (a[i] as f64, b[i] as f64);
+                        let v =
+                            h00 * ya + h10 * h * ma[i] as f64 + h01 * yb + h11 * h * mb[i] as f64;
+                        // Monotone in exact arithmetic; the clamp absorbs rounding.
+                        (v as f32).clamp(a[i].min(b[i]), a[i].max(b[i]))
+                    })
+                    .collect()
+            }
+        })
+        .collect()
+}
+
+/// Meshes φ = 0 of the stack with the C1 blend in z of [`cubic_planes`].
+pub fn extract_cubic(stack: &SliceStack, close: bool) -> Mesh {
+    if stack.slices.len() < 3 || stack.grid.is_empty() {
+        return extract(stack, close);
+    }
+    let planes = cubic_planes(stack);
+    extract_planes(stack, &planes, close)
+}
+
+/// Meshes `planes`, one per z sample of `stack`, as a stack of one cell per interval at the
+/// same z positions.
+fn extract_planes(stack: &SliceStack, planes: &[Vec<f32>], close: bool) -> Mesh {
+    let z: Vec<f64> = (0..planes.len()).map(|k| stack.z_at(k)).collect();
+    let dense = SliceStack {
+        grid: stack.grid,
+        z: &z,
+        slices: planes.iter().map(|p| p.as_slice()).collect(),
+        z_cells: 1,
+    };
+    extract(&dense, close)
+}
+
+/// How sharply the surface bends across the interior slices of a field sampled in
+/// `planes` (one per z sample of `stack`): at each interior slice plane, over the samples
+/// within a cell of the surface there, the mean of |∂φ/∂z above − ∂φ/∂z below|, each a
+/// one-sided difference over one z sample. For a distance field (|∇φ| = 1) that is the jump
+/// of the surface normal's z component, the crease a slice plane leaves. `None` without
+/// interior slices or surface on them.
+pub fn crease(stack: &SliceStack, planes: &[Vec<f32>]) -> Option<f64> {
+    let l = stack.slices.len();
+    let zc = stack.zc();
+    if l < 3 || planes.len() != stack.nz() {
+        return None;
+    }
+    let (mut sum, mut count) = (0.0, 0usize);
+    for s in 1..l - 1 {
+        let k = s * zc;
+        let (dm, dp) = (
+            stack.z_at(k) - stack.z_at(k - 1),
+            stack.z_at(k + 1) - stack.z_at(k),
+        );
+        for i in 0..stack.grid.len() {
+            let v = planes[k][i] as f64;
+            if v.abs() >= stack.grid.cell {
+                continue;
+            }
+            let below = (v - planes[k - 1][i] as f64) / dm;
+            let above = (planes[k + 1][i] as f64 - v) / dp;
+            sum += (above - below).abs();
+            count += 1;
+        }
+    }
+    (count > 0).then(|| sum / count as f64)
+}
+
+/// The planes of the stack's linear field (as [`extract`] samples it), for [`crease`].
+pub fn linear_planes(stack: &SliceStack) -> Vec<Vec<f32>> {
+    (0..stack.nz())
+        .map(|k| match stack.locate(k) {
+            Loc::Slice(s) => stack.slices[s].to_vec(),
+            Loc::Between(s, t) => stack.slices[s]
+                .iter()
+                .zip(stack.slices[s + 1])
+                .map(|(&a, &b)| lerp(a, b, t))
+                .collect(),
+        })
+        .collect()
+}
+
 /// Meshes φ = 0 of the stack with the field between slices warped ([`super::warp`]): each
 /// pair of adjacent slices is registered, and every sample plane between them is their
 /// [`super::warp::blend`] at its fraction t. The planes are made in full (one frame's
@@ -416,17 +552,25 @@ pub fn extract(stack: &SliceStack, close: bool) -> Mesh {
 /// positions, so at the slices the field is the slices' own. Identical adjacent slices give
 /// the linear (constant) field.
 pub fn extract_warped(stack: &SliceStack, close: bool, params: &super::warp::WarpParams) -> Mesh {
+    if stack.slices.len() < 2 || stack.grid.is_empty() {
+        return extract(stack, close);
+    }
+    extract_planes(stack, &warped_planes(stack, params), close)
+}
+
+/// The planes of the warped field of [`extract_warped`], one per z sample.
+pub fn warped_planes(stack: &SliceStack, params: &super::warp::WarpParams) -> Vec<Vec<f32>> {
     let nz = stack.nz();
     let l = stack.slices.len();
-    if l < 2 || stack.grid.is_empty() {
-        return extract(stack, close);
+    if l < 2 {
+        return linear_planes(stack);
     }
     let flows: Vec<std::sync::Arc<super::warp::Flow>> = (0..l - 1)
         .map(|s| {
             super::warp::register_memo(&stack.grid, stack.slices[s], stack.slices[s + 1], params)
         })
         .collect();
-    let planes: Vec<Vec<f32>> = (0..nz)
+    (0..nz)
         .map(|k| match stack.locate(k) {
             Loc::Slice(s) => stack.slices[s].to_vec(),
             Loc::Between(s, t) => {
@@ -442,15 +586,7 @@ pub fn extract_warped(stack: &SliceStack, close: bool, params: &super::warp::War
                 out
             }
         })
-        .collect();
-    let z: Vec<f64> = (0..nz).map(|k| stack.z_at(k)).collect();
-    let dense = SliceStack {
-        grid: stack.grid,
-        z: &z,
-        slices: planes.iter().map(|p| p.as_slice()).collect(),
-        z_cells: 1,
-    };
-    extract(&dense, close)
+        .collect()
 }
 
 /// Meshes φ = 0 of the stack visiting every cube (the reference for [`extract`] and its
@@ -631,6 +767,74 @@ mod tests {
         let same = vec![fields[1].as_slice(); 4];
         let st = SliceStack::new(g, &z, same, 4).unwrap();
         assert_eq!(extract_warped(&st, true, &p), extract(&st, true));
+    }
+
+    /// Water below y = h(z) = 0.1 + a z² on each slice: the linear blend's slope in z jumps
+    /// by exactly 2 a Δz at every interior slice (the secants of a parabola), the crease the
+    /// cubic blend removes.
+    #[test]
+    fn the_cubic_blend_removes_the_crease_at_the_slices() {
+        let g = grid(21, 41, 0.01);
+        let (a, dz) = (0.5, 0.1);
+        let z: Vec<f64> = (0..5).map(|s| s as f64 * dz).collect();
+        let fields: Vec<Vec<f32>> = z
+            .iter()
+            .map(|&zs| {
+                (0..g.len())
+                    .map(|k| (0.1 + a * zs * zs - g.y(k / g.nx)) as f32)
+                    .collect()
+            })
+            .collect();
+        let st = SliceStack::new(g, &z, fields.iter().map(|f| f.as_slice()).collect(), 8).unwrap();
+        let linear = crease(&st, &linear_planes(&st)).unwrap();
+        assert!(
+            (linear - 2.0 * a * dz).abs() < 1e-4,
+            "linear crease {linear}"
+        );
+        let cubic_planes = cubic_planes(&st);
+        let cubic = crease(&st, &cubic_planes).unwrap();
+        // What is left is the curvature over one z sample (2 a · Δz / 8), not a kink: it
+        // shrinks with z_cells, the linear crease does not.
+        assert!(
+            cubic < 1.5 * 2.0 * a * dz / 8.0,
+            "cubic {cubic}, linear {linear}"
+        );
+        // Each interval stays between its slice values, and the slices are the slices'.
+        for k in 0..st.nz() {
+            match st.locate(k) {
+                Loc::Slice(s) => assert_eq!(cubic_planes[k], fields[s]),
+                Loc::Between(s, _) => {
+                    for i in 0..g.len() {
+                        let (lo, hi) = (
+                            fields[s][i].min(fields[s + 1][i]),
+                            fields[s][i].max(fields[s + 1][i]),
+                        );
+                        assert!(cubic_planes[k][i] >= lo && cubic_planes[k][i] <= hi);
+                    }
+                }
+            }
+        }
+        // Two slices: the linear blend.
+        let two = SliceStack::new(g, &z[..2], vec![&fields[0], &fields[1]], 8).unwrap();
+        assert_eq!(extract_cubic(&two, true), extract(&two, true));
+    }
+
+    #[test]
+    fn cubic_stack_is_closed_and_the_same_on_one_thread_and_two() {
+        let g = grid(81, 31, 0.02);
+        let fields = wave_slices(&g, 5);
+        let z = [0.0, 0.1, 0.25, 0.3, 0.5];
+        let st = SliceStack::new(g, &z, fields.iter().map(|f| f.as_slice()).collect(), 4).unwrap();
+        let run = |threads: usize| crate::testing::on_threads(threads, || extract_cubic(&st, true));
+        let m = run(1);
+        assert_eq!(m, run(2));
+        assert!(m.is_watertight() && m.signed_volume() > 0.0);
+        assert_ne!(m, extract(&st, true));
+        let (lin, cub) = (
+            crease(&st, &linear_planes(&st)).unwrap(),
+            crease(&st, &cubic_planes(&st)).unwrap(),
+        );
+        assert!(cub < lin, "cubic {cub}, linear {lin}");
     }
 
     #[test]

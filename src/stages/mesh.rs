@@ -331,6 +331,9 @@ fn frame_of(p: &MeshParams, sel: &Selection, sdfs: &[&Fields], z: &[f64], f: usi
         z_cells: p.z_cells,
     };
     match p.interpolation {
+        mesh::Interpolation::Linear if p.z_blend == mesh::ZBlend::Cubic => {
+            mesh::extract_cubic(&stack, p.close)
+        }
         mesh::Interpolation::Linear => mesh::extract(&stack, p.close),
         mesh::Interpolation::Warp => {
             mesh::extract_warped(&stack, p.close, &mesh::warp::WarpParams::default())
