@@ -107,3 +107,36 @@ fn a_cubic_blend_in_z_makes_closed_meshes_and_refuses_a_warp() {
         "{err}"
     );
 }
+
+/// Every frame of `pipelines/quick.toml`, warped, for every α: closed and outward. Heavy (the
+/// quick pipeline's simulations, about a minute on 2 cores); run with
+/// `cargo test --release --test warp -- --ignored`.
+#[test]
+#[ignore]
+fn every_warped_frame_of_the_quick_pipeline_is_closed_and_outward() {
+    let quick =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/pipelines/quick.toml"))
+            .unwrap();
+    let env = Env::new(&quick);
+    env.run_ok(&[
+        "--target",
+        "mesh",
+        "--set",
+        "stages.mesh.interpolation=\"warp\"",
+    ]);
+    let out = env.dir.path().join("out/quick");
+    let mut variants = 0;
+    for e in std::fs::read_dir(&out).unwrap().flatten() {
+        let meshes = e.path().join("meshes");
+        if meshes.is_dir() {
+            let m = plys(&meshes);
+            assert_eq!(m.len(), 49, "{:?}", e.path());
+            for (name, bytes) in &m {
+                let mesh = wavedb::mesh::ply::read(bytes).unwrap();
+                assert!(mesh.is_watertight() && mesh.signed_volume() > 0.0, "{name}");
+            }
+            variants += 1;
+        }
+    }
+    assert_eq!(variants, 3);
+}
