@@ -10,7 +10,10 @@
 //! ```text
 //! cargo bench --bench editor                # uses ./cache; computes the database once if missing
 //! WAVEDB_BENCH_CACHE=/tmp/c cargo bench --bench editor
+//! WAVEDB_BENCH_SET='stages.mesh.interpolation="warp"' cargo bench --bench editor
 //! ```
+//!
+//! `WAVEDB_BENCH_SET` passes one `--set` to the editor.
 //!
 //! Each new edit adds one small selection (about 2 KB) to the cache.
 
@@ -83,6 +86,9 @@ fn main() {
     ])
     .current_dir(root)
     .env_remove("WAVEDB_LOG");
+    if let Ok(set) = std::env::var("WAVEDB_BENCH_SET") {
+        cmd.args(["--set", &set]);
+    }
     eprintln!(
         "starting the editor on pipelines/paper.toml (computes the database once if {cache} lacks it)"
     );
