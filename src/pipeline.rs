@@ -817,6 +817,15 @@ fn range_point(from: f64, to: f64, ints: bool, i: u64, n: u64) -> Value {
     // so a point whose fraction is already in lowest terms keeps its value (a range through
     // 0 still has an exact 0). Rounded to 12 significant digits, so that 0.2 + 0.325 reads
     // 0.525 in node ids and keys rather than 0.5250000000000001.
+    // The first point is `from` as written, as a plain `count = 1` has it, so a database
+    // size of 1 is the same member however it is asked for.
+    if i == 0 {
+        return if ints && from.fract() == 0.0 {
+            Value::Integer(from as i64)
+        } else {
+            Value::Float(from)
+        };
+    }
     let g = gcd(i, n).max(1);
     let (p, q) = (i / g, n / g);
     let x = from + (to - from) * p as f64 / q as f64;
@@ -848,14 +857,10 @@ fn range_values(p: &Pipeline, k: &str, t: &toml::Table) -> Result<Vec<Value>, Co
             ));
         }
     };
+    let n = (count as u64 - 1).max(1);
     if count == 1 {
-        return Ok(vec![if ints && from.fract() == 0.0 {
-            Value::Integer(from as i64)
-        } else {
-            Value::Float(from)
-        }]);
+        return Ok(vec![range_point(from, to, ints, 0, n)]);
     }
-    let n = count as u64 - 1;
     Ok((0..=n).map(|i| range_point(from, to, ints, i, n)).collect())
 }
 
@@ -944,8 +949,8 @@ fn nested_range_values(
 ) -> Result<(Vec<Value>, Vec<Vec<usize>>), ConfigError> {
     let (from, to, ints) = range_ends(p, k, t)?;
     // A point is the fraction i/(count - 1) in lowest terms, so the points two counts share
-    // are found exactly. A count of 1 has the one point 0/1, rounded like every other point
-    // (a plain `count = 1` keeps `from` as written), so that it is the start of the others.
+    // are found exactly. A count of 1 has the one point 0/1, `from` as written, as every
+    // other count starts.
     let mut points: std::collections::HashMap<(u64, u64), usize> = Default::default();
     let mut per_count: Vec<Vec<(u64, u64)>> = Vec::with_capacity(counts.len());
     for &c in counts {
@@ -1296,6 +1301,24 @@ column = { height = { from = 0.2, to = 0.4, count = 3 } }
         for i in 0..20u64 {
             assert_eq!(p[i as usize], old(i), "point {i}");
         }
+    }
+
+    /// A database of one member is the same member whether `count = 1` or a swept count
+    /// asks for it: `from` as written, even past the 12 digits the other points keep.
+    #[test]
+    fn one_member_is_from_as_written_however_it_is_asked_for() {
+        let from = 0.123456789012345_f64;
+        assert_eq!(heights_range(from, 0.4, 1), vec![Value::Float(from)]);
+        let src = SRC.replace(
+            "column = { height = { from = 0.2, to = 0.4, count = 3 } }",
+            &format!(
+                "column = {{ height = {{ from = {from:?}, to = 0.4, count = {{ sweep = [1, 3] }} }} }}"
+            ),
+        );
+        let p = parse(&src, &[]).unwrap();
+        let values = &p.stage("simulate").unwrap().axes[0].values;
+        assert_eq!(values[0], vec![Value::Float(from)]);
+        assert_eq!(values.len(), 3);
     }
 
     fn heights_range(from: f64, to: f64, count: usize) -> Vec<Value> {
