@@ -75,7 +75,7 @@ fn main() {
         let c = [
             crease(&st, &linear_planes(&st)),
             crease(&st, &cubic_planes(&st)),
-            crease(&st, &warped_planes(&st, &p)),
+            crease(&st, &warped_planes(&st, &p, &wavedb::node::NoAux)),
         ];
         if let [Some(l), Some(c), Some(w)] = c {
             sums[0] += l;

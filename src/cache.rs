@@ -7,6 +7,10 @@
 //!   (node id, parameters, input digests, seconds, sizes, creation time). The file's
 //!   modification time is the entry's last use.
 //! - `locks/<key>.lock`: held while a process computes that key.
+//! - `aux/ab/<key>`: what a kind keeps for reuse across nodes and runs ([`crate::node::AuxStore`], today
+//!   the warp registrations of `mesh`): the blake3 of the raw bytes, then the bytes
+//!   zstd-compressed. Verified on every read; `cache gc` removes those unused for
+//!   [`AUX_UNUSED`].
 //! - `quarantine/<time>-<host>-<pid>/`: damaged files moved aside by the process named, under
 //!   their paths in the store, with `why.txt` saying what was wrong with each; nothing reads
 //!   them, and `cache gc` removes them.
@@ -142,6 +146,8 @@ pub struct GcReport {
     pub blobs: usize,
     /// Temporaries left by crashed writers.
     pub temporaries: usize,
+    /// Auxiliary files unused for [`AUX_UNUSED`].
+    pub aux: usize,
     /// Bytes of those blobs and temporaries.
     pub bytes: u64,
     /// Bytes of the quarantine, emptied.
@@ -155,6 +161,8 @@ pub struct VerifyReport {
     pub blobs_checked: usize,
     /// Entries read and checked.
     pub entries_checked: usize,
+    /// Auxiliary files read and checked.
+    pub aux_checked: usize,
     /// What is damaged, one line each.
     pub problems: Vec<String>,
     /// Where the damaged files were moved (empty when nothing was, or the store is read-only).
@@ -250,6 +258,48 @@ impl Store {
 
     fn blob_path(&self, digest: &str) -> PathBuf {
         self.root.join("blobs").join(&digest[..2]).join(digest)
+    }
+
+    fn aux_path(&self, key: &str) -> PathBuf {
+        self.root.join("aux").join(&key[..2]).join(key)
+    }
+
+    /// The bytes stored under the auxiliary `key` (hex), verified, and marked as used now. A
+    /// damaged file is moved to the quarantine and reported as absent.
+    pub fn aux_get(&self, key: &str) -> Option<Vec<u8>> {
+        let path = self.aux_path(key);
+        let bytes = fs::read(&path).ok()?;
+        let raw = (bytes.len() >= 32)
+            .then(|| zstd::decode_all(&bytes[32..]).ok())
+            .flatten()
+            .filter(|raw| blake3::hash(raw).as_bytes()[..] == bytes[..32]);
+        match raw {
+            Some(raw) => {
+                if !self.read_only {
+                    let _ = mark_now(&path);
+                }
+                Some(raw)
+            }
+            None => {
+                self.quarantine(&path, "auxiliary file whose digest does not match");
+                None
+            }
+        }
+    }
+
+    /// Stores `raw` under the auxiliary `key` (hex), atomically.
+    pub fn aux_put(&self, key: &str, raw: &[u8]) -> Result<(), CacheError> {
+        if self.read_only {
+            return Err(CacheError::ReadOnly {
+                path: self.root.clone(),
+            });
+        }
+        let path = self.aux_path(key);
+        let mut bytes = blake3::hash(raw).as_bytes().to_vec();
+        bytes.extend(zstd::encode_all(raw, ZSTD_LEVEL).map_err(io_err(&path))?);
+        // Whole or absent like every file here, but not synced: a file a crash loses is
+        // computed again, and one it damages fails its digest.
+        crate::durable::write(&path, &bytes, crate::durable::DirSync::Never).map_err(io_err(&path))
     }
 
     fn action_path(&self, key: &str) -> PathBuf {
@@ -522,6 +572,27 @@ impl Store {
                 note(&mut r, &path, p, "damaged entry, or one whose blob is");
             }
         }
+        for path in files_under(&self.root.join("aux")) {
+            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            if name.starts_with('.') {
+                continue;
+            }
+            r.aux_checked += 1;
+            let sound = fs::read(&path).is_ok_and(|b| {
+                b.len() >= 32
+                    && zstd::decode_all(&b[32..])
+                        .is_ok_and(|raw| blake3::hash(&raw).as_bytes()[..] == b[..32])
+            });
+            if !sound {
+                let p = format!("auxiliary file {} is damaged", path.display());
+                note(
+                    &mut r,
+                    &path,
+                    p,
+                    "auxiliary file whose digest does not match",
+                );
+            }
+        }
         r
     }
 
@@ -590,6 +661,22 @@ impl Store {
                 }
             }
         }
+        for path in files_under(&self.root.join("aux")) {
+            let Ok(meta) = fs::metadata(&path) else {
+                continue;
+            };
+            let unused = meta
+                .modified()
+                .ok()
+                .and_then(|t| SystemTime::now().duration_since(t).ok())
+                .is_some_and(|age| age > AUX_UNUSED);
+            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            let stale = unused || (crate::durable::is_temporary(name) && old(&meta));
+            if stale && fs::remove_file(&path).is_ok() {
+                r.aux += 1;
+                r.bytes += meta.len();
+            }
+        }
         let q = self.root.join(QUARANTINE);
         for path in files_under(&q) {
             r.quarantined_bytes += fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
@@ -632,6 +719,9 @@ impl Store {
 
 /// How old a blob no entry names, or a temporary, must be before `gc` removes it.
 pub const GC_GRACE: Duration = Duration::from_secs(600);
+
+/// `cache gc` removes auxiliary files ([`Store::aux_get`]) not read for this long.
+pub const AUX_UNUSED: Duration = Duration::from_secs(7 * 24 * 3600);
 
 /// A lock whose holder has not refreshed it for this long is considered abandoned.
 pub const STALE_AFTER: Duration = Duration::from_secs(30);
@@ -802,10 +892,67 @@ pub fn now_secs() -> u64 {
         .unwrap_or(0)
 }
 
+impl crate::node::AuxStore for Store {
+    fn get(&self, key: &[u8; 32]) -> Option<Vec<u8>> {
+        self.aux_get(blake3::Hash::from(*key).to_hex().as_str())
+    }
+    fn put(&self, key: &[u8; 32], raw: &[u8]) {
+        if let Err(e) = self.aux_put(blake3::Hash::from(*key).to_hex().as_str(), raw) {
+            tracing::debug!("auxiliary output not kept: {e}");
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use std::sync::atomic::{AtomicU64, Ordering};
+
+    #[test]
+    fn auxiliary_files_are_verified_quarantined_when_damaged_and_dropped_unused() {
+        use crate::node::AuxStore;
+        let tmp = tempfile::tempdir().unwrap();
+        let store = Store::open(tmp.path()).unwrap();
+        let (k1, k2) = ([1u8; 32], [2u8; 32]);
+        assert_eq!(AuxStore::get(&store, &k1), None);
+        AuxStore::put(&store, &k1, b"a flow");
+        AuxStore::put(&store, &k2, b"another");
+        assert_eq!(AuxStore::get(&store, &k1).as_deref(), Some(&b"a flow"[..]));
+        let r = store.verify();
+        assert_eq!((r.aux_checked, r.problems.len()), (2, 0));
+        // One byte of the compressed part changed: not returned, moved aside.
+        let path = store.aux_path(blake3::Hash::from(k2).to_hex().as_str());
+        let mut bytes = fs::read(&path).unwrap();
+        let last = bytes.len() - 1;
+        bytes[last] ^= 0x40;
+        fs::write(&path, &bytes).unwrap();
+        assert_eq!(AuxStore::get(&store, &k2), None);
+        assert!(!path.exists());
+        // A damaged one found by verify is reported and moved aside too.
+        AuxStore::put(&store, &k2, b"another");
+        fs::write(&path, b"short").unwrap();
+        let r = store.verify();
+        assert_eq!(r.problems.len(), 1, "{:?}", r.problems);
+        assert!(!path.exists());
+        // gc keeps what was used lately and drops what was not used for AUX_UNUSED.
+        let old = SystemTime::now() - AUX_UNUSED - Duration::from_secs(60);
+        let p1 = store.aux_path(blake3::Hash::from(k1).to_hex().as_str());
+        AuxStore::put(&store, &k2, b"another");
+        fs::File::options()
+            .append(true)
+            .open(&p1)
+            .unwrap()
+            .set_modified(old)
+            .unwrap();
+        let r = store.gc(None, None);
+        assert_eq!(r.aux, 1);
+        assert!(!p1.exists() && path.exists());
+        // A read-only store serves what it holds and keeps nothing new.
+        let ro = Store::read_only(tmp.path());
+        assert_eq!(AuxStore::get(&ro, &k2).as_deref(), Some(&b"another"[..]));
+        AuxStore::put(&ro, &k1, b"x");
+        assert_eq!(AuxStore::get(&ro, &k1), None);
+    }
 
     #[test]
     fn create_dirs_reports_what_it_made_and_undoes_only_that() {

@@ -19,6 +19,9 @@ pub enum DirSync {
     Now,
     /// Left to the caller, which syncs each directory once after writing many files into it.
     Later,
+    /// Neither the file nor its directory is synced: for files that may be lost and that a
+    /// reader verifies (a crash leaves the old file, none, or one that fails its check).
+    Never,
 }
 
 static COUNTER: AtomicU64 = AtomicU64::new(0);
@@ -53,7 +56,9 @@ fn write_named(
     })()?;
     let result = (|| {
         f.write_all(bytes)?;
-        f.sync_all()?;
+        if sync != DirSync::Never {
+            f.sync_all()?;
+        }
         drop(f);
         fs::rename(&tmp, path)?;
         if sync == DirSync::Now {

@@ -208,7 +208,8 @@ enum CacheCmd {
     },
     /// Remove entries: those the given pipelines do not reach, then least recently used ones
     /// until the store fits --max-size. Always empties the quarantine and removes blobs no entry
-    /// names and temporaries of crashed writers, once ten minutes old.
+    /// names and temporaries of crashed writers, once ten minutes old, and auxiliary files
+    /// (warp registrations) not read for 7 days.
     Gc {
         #[command(flatten)]
         cache: CacheArg,
@@ -563,8 +564,13 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
             CacheCmd::Verify { cache } => {
                 let r = wavedb::cache::Store::open_existing(&cache.cache_dir)?.verify();
                 println!(
-                    "checked {} blobs, {} entries",
-                    r.blobs_checked, r.entries_checked
+                    "checked {} blobs, {} entries{}",
+                    r.blobs_checked,
+                    r.entries_checked,
+                    match r.aux_checked {
+                        0 => String::new(),
+                        n => format!(", {n} auxiliary files"),
+                    }
                 );
                 for p in &r.problems {
                     println!("damaged: {p}");
@@ -594,6 +600,12 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
                     "removed {} entries, {} blobs and {} temporaries ({} bytes), and {} bytes of quarantine",
                     r.entries, r.blobs, r.temporaries, r.bytes, r.quarantined_bytes
                 );
+                if r.aux > 0 {
+                    println!(
+                        "removed {} auxiliary files (warp registrations) unused for 7 days",
+                        r.aux
+                    );
+                }
                 Ok(0)
             }
         },

@@ -29,6 +29,27 @@ pub struct SweepSite {
     pub keys: Vec<String>,
 }
 
+/// Where a kind keeps what it computes inside a node and may reuse in other nodes and runs,
+/// by a key it derives from that work's own inputs (today the warp registrations of
+/// `mesh`): the cache, for the engine's nodes. What it returns is what was put under the key,
+/// verified, or nothing; it never changes a node's output, only how long it takes.
+pub trait AuxStore: Sync {
+    /// The bytes stored under `key`, if any and intact.
+    fn get(&self, key: &[u8; 32]) -> Option<Vec<u8>>;
+    /// Stores `raw` under `key` (best effort: a store that cannot write keeps nothing).
+    fn put(&self, key: &[u8; 32], raw: &[u8]);
+}
+
+/// An [`AuxStore`] that keeps nothing.
+pub struct NoAux;
+
+impl AuxStore for NoAux {
+    fn get(&self, _key: &[u8; 32]) -> Option<Vec<u8>> {
+        None
+    }
+    fn put(&self, _key: &[u8; 32], _raw: &[u8]) {}
+}
+
 /// Keeps letters, digits, `.`, `=`, `-` and `_`; anything else becomes `_`. Never yields `..`
 /// or an empty name.
 pub fn sanitize(s: &str) -> String {

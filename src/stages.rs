@@ -148,6 +148,9 @@ pub struct Ctx<'a> {
     /// [`Kind::artifacts`] only (always `None` in [`Kind::run`]): outputs must not depend on
     /// timings, files may report them.
     pub upstream_seconds: &'a (dyn Fn(&str) -> Option<f64> + Sync),
+    /// Where the kind may keep work for reuse by other nodes and runs, by a key of that
+    /// work's own inputs (the cache; [`crate::node::NoAux`] where there is none).
+    pub aux: &'a dyn crate::node::AuxStore,
 }
 
 /// Where a kind that streams its files ([`Kind::streams_files`]) sends them: the engine writes

@@ -140,3 +140,76 @@ fn every_warped_frame_of_the_quick_pipeline_is_closed_and_outward() {
     }
     assert_eq!(variants, 3);
 }
+
+/// Files under `dir`, recursively (none when it does not exist).
+fn files_under(dir: &Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            if e.path().is_dir() {
+                stack.push(e.path());
+            } else {
+                out.push(e.path());
+            }
+        }
+    }
+    out
+}
+
+fn mesh_digest(env: &Env, extra: &[&str]) -> String {
+    let mut args = vec![
+        "--target",
+        "mesh",
+        "--set",
+        "stages.select.alpha=1.0",
+        "--set",
+        "stages.mesh.interpolation=\"warp\"",
+    ];
+    args.extend_from_slice(extra);
+    let rows = env.run_ok(&args);
+    let m = rows.iter().find(|r| r.stage == "mesh").unwrap();
+    assert_eq!(m.status, "ran");
+    m.digest.clone().unwrap()
+}
+
+/// Registrations are kept in the cache (`aux/`), and a later run that meets the same pairs
+/// uses them instead of registering again: replaced by zero flows, they change the meshes;
+/// removed, they are made again and give the first meshes back; a damaged one is set aside
+/// and made again.
+#[test]
+fn stored_registrations_are_reused_and_remade_when_missing_or_damaged() {
+    let env = Env::new(TINY);
+    let cold = mesh_digest(&env, &[]);
+    let aux = env.dir.path().join("cache/aux");
+    let stored = files_under(&aux);
+    assert!(!stored.is_empty(), "no registration was stored");
+    // Each file: blake3 of the raw flow, then the flow zstd-compressed. Write zero flows of
+    // the same size in their place.
+    for p in &stored {
+        let bytes = std::fs::read(p).unwrap();
+        let raw = zstd::decode_all(&bytes[32..]).unwrap();
+        let nx = u32::from_le_bytes(raw[0..4].try_into().unwrap()) as usize;
+        let ny = u32::from_le_bytes(raw[4..8].try_into().unwrap()) as usize;
+        let zero = wavedb::mesh::warp::encode(&wavedb::mesh::warp::Flow::zero(nx, ny));
+        let mut file = blake3::hash(&zero).as_bytes().to_vec();
+        file.extend(zstd::encode_all(&zero[..], 3).unwrap());
+        std::fs::write(p, file).unwrap();
+    }
+    // Another file format reruns `mesh`: it reads the zero flows, so the meshes change.
+    let zeroed = mesh_digest(&env, &["--set", "stages.mesh.format=\"obj\""]);
+    assert_ne!(zeroed, cold, "the stored registrations were not used");
+    // Removed, they are made again: the first meshes.
+    std::fs::remove_dir_all(&aux).unwrap();
+    let remade = mesh_digest(&env, &["--set", "stages.mesh.vtk=false"]);
+    assert_eq!(remade, cold);
+    // Damaged: set aside, made again, and `verify` passes after.
+    let stored = files_under(&aux);
+    std::fs::write(&stored[0], b"not a flow").unwrap();
+    let repaired = mesh_digest(&env, &["--set", "stages.mesh.usd=false"]);
+    assert_eq!(repaired, cold);
+    let out = env.wavedb_ok(&["cache", "verify"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("auxiliary files"), "{text}");
+    assert!(!text.contains("damaged"), "{text}");
+}

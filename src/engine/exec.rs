@@ -499,6 +499,7 @@ impl<'a> Runner<'a> {
             inputs: self.ctx_inputs(i),
             progress: &progress,
             upstream_seconds: &|_| None,
+            aux: self.store,
         };
         let t0 = Instant::now();
         let guarded = |f: &dyn Fn() -> Result<Output, StageError>| {
@@ -637,6 +638,7 @@ impl<'a> Runner<'a> {
             inputs: self.ctx_inputs(i),
             progress: &|_, _| {},
             upstream_seconds: &seconds,
+            aux: self.store,
         };
         self.write_files(i, key, |sink| {
             std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {

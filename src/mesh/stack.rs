@@ -551,15 +551,26 @@ pub fn linear_planes(stack: &SliceStack) -> Vec<Vec<f32>> {
 /// worth: nz × grid samples) and meshed as a stack of one cell per interval at the same z
 /// positions, so at the slices the field is the slices' own. Identical adjacent slices give
 /// the linear (constant) field.
-pub fn extract_warped(stack: &SliceStack, close: bool, params: &super::warp::WarpParams) -> Mesh {
+/// Registrations are looked up and kept through [`super::warp::register_memo`], with
+/// `aux` as the store beyond the process.
+pub fn extract_warped(
+    stack: &SliceStack,
+    close: bool,
+    params: &super::warp::WarpParams,
+    aux: &dyn crate::node::AuxStore,
+) -> Mesh {
     if stack.slices.len() < 2 || stack.grid.is_empty() {
         return extract(stack, close);
     }
-    extract_planes(stack, &warped_planes(stack, params), close)
+    extract_planes(stack, &warped_planes(stack, params, aux), close)
 }
 
 /// The planes of the warped field of [`extract_warped`], one per z sample.
-pub fn warped_planes(stack: &SliceStack, params: &super::warp::WarpParams) -> Vec<Vec<f32>> {
+pub fn warped_planes(
+    stack: &SliceStack,
+    params: &super::warp::WarpParams,
+    aux: &dyn crate::node::AuxStore,
+) -> Vec<Vec<f32>> {
     let nz = stack.nz();
     let l = stack.slices.len();
     if l < 2 {
@@ -567,7 +578,13 @@ pub fn warped_planes(stack: &SliceStack, params: &super::warp::WarpParams) -> Ve
     }
     let flows: Vec<std::sync::Arc<super::warp::Flow>> = (0..l - 1)
         .map(|s| {
-            super::warp::register_memo(&stack.grid, stack.slices[s], stack.slices[s + 1], params)
+            super::warp::register_memo(
+                &stack.grid,
+                stack.slices[s],
+                stack.slices[s + 1],
+                params,
+                aux,
+            )
         })
         .collect();
     (0..nz)
@@ -757,8 +774,11 @@ mod tests {
         let z = [0.0, 0.1, 0.2, 0.3];
         let p = crate::mesh::warp::WarpParams::default();
         let st = SliceStack::new(g, &z, fields.iter().map(|f| f.as_slice()).collect(), 4).unwrap();
-        let run =
-            |threads: usize| crate::testing::on_threads(threads, || extract_warped(&st, true, &p));
+        let run = |threads: usize| {
+            crate::testing::on_threads(threads, || {
+                extract_warped(&st, true, &p, &crate::node::NoAux)
+            })
+        };
         let m = run(1);
         assert_eq!(m, run(2));
         assert!(m.is_watertight() && m.signed_volume() > 0.0);
@@ -766,7 +786,10 @@ mod tests {
         // Equal slices: no displacement, and the field between them is theirs.
         let same = vec![fields[1].as_slice(); 4];
         let st = SliceStack::new(g, &z, same, 4).unwrap();
-        assert_eq!(extract_warped(&st, true, &p), extract(&st, true));
+        assert_eq!(
+            extract_warped(&st, true, &p, &crate::node::NoAux),
+            extract(&st, true)
+        );
     }
 
     /// Water below y = h(z) = 0.1 + a z² on each slice: the linear blend's slope in z jumps

@@ -39,7 +39,7 @@ use crate::field::Grid2;
 
 /// Version of the registration and blend: part of the canonical form of a `mesh` that warps
 /// ([`super::Interpolation`]), so changing either recomputes exactly the warped meshes.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 
 /// The coarsest level's smaller side is at least this many samples.
 const MIN_LEVEL_SIDE: usize = 6;
@@ -268,7 +268,62 @@ pub fn register(grid: &Grid2, a: &[f32], b: &[f32], params: &WarpParams) -> Flow
         refine(ia, ib, &mut f, lambda2);
         flow = Some(f);
     }
-    flow.expect("at least one level")
+    let mut f = flow.expect("at least one level");
+    // Rounded to 1/64 cell (far below what the fit resolves), so that a stored flow
+    // ([`encode`]) is the computed one bit for bit.
+    for x in f.u.iter_mut().chain(f.v.iter_mut()) {
+        *x = (x.clamp(-QUANT_LIMIT, QUANT_LIMIT) * 64.0).round() / 64.0;
+    }
+    f
+}
+
+/// Largest displacement a flow holds, in cells: what 16 bits hold at 1/64 cell.
+const QUANT_LIMIT: f32 = 511.0;
+
+/// A flow as bytes: its size, then each component's samples in 1/64 cells as 16-bit
+/// differences along the rows (smooth flows compress well so).
+pub fn encode(f: &Flow) -> Vec<u8> {
+    let mut out = Vec::with_capacity(8 + 4 * f.u.len());
+    out.extend_from_slice(&(f.nx as u32).to_le_bytes());
+    out.extend_from_slice(&(f.ny as u32).to_le_bytes());
+    for c in [&f.u, &f.v] {
+        let mut prev = 0i16;
+        for (k, &x) in c.iter().enumerate() {
+            if f.nx > 0 && k % f.nx == 0 {
+                prev = 0;
+            }
+            // |x| ≤ QUANT_LIMIT, so x · 64 fits 16 bits; differences wrap and unwrap exactly.
+            let q = (x * 64.0).round() as i16;
+            out.extend_from_slice(&q.wrapping_sub(prev).to_le_bytes());
+            prev = q;
+        }
+    }
+    out
+}
+
+/// The flow [`encode`] wrote, if `bytes` are one of `nx` × `ny`.
+pub fn decode(bytes: &[u8], nx: usize, ny: usize) -> Option<Flow> {
+    let n = nx * ny;
+    if bytes.len() != 8 + 4 * n
+        || u32::from_le_bytes(bytes[0..4].try_into().ok()?) as usize != nx
+        || u32::from_le_bytes(bytes[4..8].try_into().ok()?) as usize != ny
+    {
+        return None;
+    }
+    let mut comps = [Vec::with_capacity(n), Vec::with_capacity(n)];
+    for (c, comp) in comps.iter_mut().enumerate() {
+        let mut prev = 0i16;
+        for k in 0..n {
+            if k % nx == 0 {
+                prev = 0;
+            }
+            let at = 8 + 2 * (c * n + k);
+            prev = prev.wrapping_add(i16::from_le_bytes([bytes[at], bytes[at + 1]]));
+            comp.push(prev as f32 / 64.0);
+        }
+    }
+    let [u, v] = comps;
+    Some(Flow { nx, ny, u, v })
 }
 
 /// Bytes of flows [`register_memo`] keeps.
@@ -287,11 +342,16 @@ static MEMO: std::sync::Mutex<Option<Memo>> = std::sync::Mutex::new(None);
 /// [`register`], remembered: every variant, frame and edit of this process that puts the
 /// same two fields side by side (the same two members at the same two frames) reuses the
 /// flow. A pure function's memo, so results do not depend on what it holds.
+///
+/// Beyond the process, `aux` (the cache, for the engine's nodes) keeps them across runs:
+/// a flow found there is used as it is ([`decode`] of what [`encode`] wrote, the computed
+/// flow bit for bit), and one computed here is stored there.
 pub fn register_memo(
     grid: &Grid2,
     a: &[f32],
     b: &[f32],
     params: &WarpParams,
+    aux: &dyn crate::node::AuxStore,
 ) -> std::sync::Arc<Flow> {
     let key = {
         let mut h = blake3::Hasher::new();
@@ -319,7 +379,15 @@ pub fn register_memo(
             }
         }
     }
-    let flow = std::sync::Arc::new(register(grid, a, b, params));
+    let stored = aux.get(&key).and_then(|b| decode(&b, grid.nx, grid.ny));
+    let flow = std::sync::Arc::new(match stored {
+        Some(f) => f,
+        None => {
+            let f = register(grid, a, b, params);
+            aux.put(&key, &encode(&f));
+            f
+        }
+    });
     let size = 8 * flow.u.len() + 64;
     let mut m = MEMO.lock().unwrap_or_else(|e| e.into_inner());
     let memo = m.get_or_insert_with(|| Memo {
@@ -574,6 +642,39 @@ mod tests {
             }
         }
         [s[0] / n, s[1] / n]
+    }
+
+    #[test]
+    fn a_stored_flow_is_the_computed_one_bit_for_bit() {
+        let g = grid(60, 40);
+        let a = disc(&g, [0.25, 0.2], 0.1, 4.0);
+        let b = disc(&g, [0.33, 0.22], 0.09, 4.0);
+        let f = register(&g, &a, &b, &WarpParams::default());
+        assert_eq!(decode(&encode(&f), g.nx, g.ny), Some(f.clone()));
+        // The extremes a flow may hold, next to each other: the row differences wrap.
+        let mut big = Flow::zero(3, 2);
+        big.u = vec![QUANT_LIMIT, -QUANT_LIMIT, QUANT_LIMIT, 0.015625, -0.5, 1.0];
+        assert_eq!(decode(&encode(&big), 3, 2), Some(big.clone()));
+        // Bytes of another size or grid are not a flow.
+        assert_eq!(decode(&encode(&big), 2, 3), None);
+        assert_eq!(decode(&encode(&big)[1..], 3, 2), None);
+        // The memo reads a stored flow and stores a computed one.
+        struct One(std::sync::Mutex<Option<Vec<u8>>>);
+        impl crate::node::AuxStore for One {
+            fn get(&self, _: &[u8; 32]) -> Option<Vec<u8>> {
+                self.0.lock().unwrap().clone()
+            }
+            fn put(&self, _: &[u8; 32], raw: &[u8]) {
+                *self.0.lock().unwrap() = Some(raw.to_vec());
+            }
+        }
+        let store = One(std::sync::Mutex::new(None));
+        let c = disc(&g, [0.3, 0.19], 0.1, 4.0);
+        let computed = register_memo(&g, &a, &c, &WarpParams::default(), &store);
+        assert_eq!(
+            store.0.lock().unwrap().as_deref(),
+            Some(&encode(&computed)[..])
+        );
     }
 
     #[test]

@@ -151,7 +151,7 @@ impl Kind for MeshKind {
     ) -> Result<Output, StageError> {
         let p: &MeshParams = params.get()?;
         let (sel, sdfs) = unpack(inputs)?;
-        let index = mesh_frames(p, sel, &sdfs, ctx.progress, None)?;
+        let index = mesh_frames(p, sel, &sdfs, ctx.progress, None, ctx.aux)?;
         Ok(Output::Meshes(Box::new(index)))
     }
     fn streams_files(&self) -> bool {
@@ -179,7 +179,7 @@ impl Kind for MeshKind {
             dir: PathBuf::from(&ctx.node.variant).join("meshes"),
             node: &ctx.node.id,
         };
-        let index = mesh_frames(p, sel, &sdfs, ctx.progress, Some(&files))?;
+        let index = mesh_frames(p, sel, &sdfs, ctx.progress, Some(&files), ctx.aux)?;
         Ok(Output::Meshes(Box::new(index)))
     }
     /// Meshes every frame again from the inputs, writing its files, and checks the result is
@@ -200,7 +200,7 @@ impl Kind for MeshKind {
             dir: PathBuf::from(&ctx.node.variant).join("meshes"),
             node: &ctx.node.id,
         };
-        let again = mesh_frames(p, sel, &sdfs, ctx.progress, Some(&files))?;
+        let again = mesh_frames(p, sel, &sdfs, ctx.progress, Some(&files), ctx.aux)?;
         if again != *stored {
             return Err(StageError(
                 "the meshes made again from the inputs differ from the stored ones; \
@@ -240,6 +240,7 @@ fn mesh_frames(
     sdfs: &[&Fields],
     progress: &(dyn Fn(u64, u64) + Sync),
     files: Option<&Files>,
+    aux: &dyn crate::node::AuxStore,
 ) -> Result<MeshIndex, StageError> {
     check_inputs(sel, sdfs)?;
     let grid = sdfs[0].grid;
@@ -256,7 +257,7 @@ fn mesh_frames(
         .par_iter()
         .enumerate()
         .map(|(k, &f)| {
-            let m = frame_of(p, sel, sdfs, &z, f);
+            let m = frame_of(p, sel, sdfs, &z, f, aux);
             if let Some(out) = files {
                 write_frame(out, p, f, &m)?;
             }
@@ -316,7 +317,14 @@ fn mesh_frames(
 
 /// Frame `f`'s mesh: the slices' distance fields at the frame's time (each slice's member
 /// shifted by its `shift`), stacked along z and meshed. `sdfs` passed [`check_inputs`].
-fn frame_of(p: &MeshParams, sel: &Selection, sdfs: &[&Fields], z: &[f64], f: usize) -> Mesh {
+fn frame_of(
+    p: &MeshParams,
+    sel: &Selection,
+    sdfs: &[&Fields],
+    z: &[f64],
+    f: usize,
+    aux: &dyn crate::node::AuxStore,
+) -> Mesh {
     let times = &sdfs[0].times;
     let t = times[f];
     let slices: Vec<&[f32]> = sel
@@ -336,7 +344,7 @@ fn frame_of(p: &MeshParams, sel: &Selection, sdfs: &[&Fields], z: &[f64], f: usi
         }
         mesh::Interpolation::Linear => mesh::extract(&stack, p.close),
         mesh::Interpolation::Warp => {
-            mesh::extract_warped(&stack, p.close, &mesh::warp::WarpParams::default())
+            mesh::extract_warped(&stack, p.close, &mesh::warp::WarpParams::default(), aux)
         }
     }
 }
@@ -365,7 +373,7 @@ pub fn one_frame(
         )));
     }
     let z: Vec<f64> = sel.slices.iter().map(|s| s.z).collect();
-    Ok(frame_of(p, sel, &sdfs, &z, f))
+    Ok(frame_of(p, sel, &sdfs, &z, f, &crate::node::NoAux))
 }
 
 /// Refuses distance fields on different grids or frame counts, and a selection naming a

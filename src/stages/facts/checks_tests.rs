@@ -535,6 +535,7 @@ fn run_kind(
             .collect(),
         progress: &|_, _| {},
         upstream_seconds: &|_| None,
+        aux: &crate::node::NoAux,
     };
     kind.run(&ctx, &params, inputs)
 }
