@@ -370,7 +370,8 @@ impl Kind for Compare {
         // `files_version` instead.
         // 8: the `edit`, `noise` and `interpolation` metrics.
         // 9: `interpolation` also measures the warped blend.
-        9
+        // 10: the warp's flows rounded to 1/64 cell (`mesh::warp::VERSION` 2).
+        10
     }
     fn ports(&self) -> &'static [Port] {
         &[Port {
