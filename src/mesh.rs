@@ -138,8 +138,8 @@ impl Mesh {
 /// How the field between two slices is made from theirs (docs/method.md §5).
 ///
 /// TOML `"linear"` or `"warp"`. The canonical form (what node keys hash) names the warp's
-/// code version, `"warp-v1"` ([`warp::VERSION`]), so a change of the registration recomputes
-/// warped meshes and leaves linear ones cached; `"warp-v1"` is read back as well.
+/// code version, `"warp-v2"` today ([`warp::VERSION`]), so a change of the registration recomputes
+/// warped meshes and leaves linear ones cached; that form is read back as well.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Interpolation {
     /// The linear blend of the two distance fields in z (the default and the paper's).
