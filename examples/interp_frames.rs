@@ -110,21 +110,13 @@ fn contour(grid: &wavedb::field::Grid2, phi: &[f32], name: &str, color: [u8; 3])
 
 fn section(lo: &Fields, mid: &Fields, hi: &Fields, k: usize, names: &[String]) -> Vec<u8> {
     let g = &mid.grid;
-    let linear: Vec<f32> = lo
-        .frame(k)
-        .iter()
-        .zip(hi.frame(k))
-        .map(|(&a, &b)| (0.5 * a as f64 + 0.5 * b as f64) as f32)
-        .collect();
-    let p = wavedb::mesh::warp::WarpParams::default();
-    let flow = wavedb::mesh::warp::register(g, lo.frame(k), hi.frame(k), &p);
-    let mut warped = vec![0.0; g.len()];
-    wavedb::mesh::warp::blend(g, lo.frame(k), hi.frame(k), &flow, 0.5, &mut warped);
-    let chart = Chart {
-        title: format!("t = {:.3} s: surfaces across the tank", mid.times[k]),
-        x_label: "x along the tank (m)".into(),
-        y_label: "y up (m)".into(),
-        series: vec![
+    let linear = wavedb::study::interp::blend(lo.frame(k), hi.frame(k), 0.5);
+    let warped = wavedb::study::interp::warped(g, lo.frame(k), hi.frame(k), 0.5);
+    svg(
+        format!("t = {:.3} s: surfaces across the tank", mid.times[k]),
+        "x along the tank (m)",
+        "y up (m)",
+        vec![
             contour(g, lo.frame(k), &names[0], [170, 170, 170]),
             contour(g, hi.frame(k), &names[2], [120, 120, 120]),
             contour(
@@ -136,6 +128,16 @@ fn section(lo: &Fields, mid: &Fields, hi: &Fields, k: usize, names: &[String]) -
             contour(g, &linear, "linear blend, w = 1/2", [31, 119, 180]),
             contour(g, &warped, "warped blend, w = 1/2", [214, 39, 40]),
         ],
+    )
+}
+
+/// A 960 × 480 line chart as SVG bytes.
+fn svg(title: String, x_label: &str, y_label: &str, series: Vec<Series>) -> Vec<u8> {
+    let chart = Chart {
+        title,
+        x_label: x_label.into(),
+        y_label: y_label.into(),
+        series,
         width: 960,
         height: 480,
         ..Chart::default()
@@ -165,25 +167,19 @@ fn over_time(lo: &Fields, mid: &Fields, hi: &Fields, far: f64, names: &[String])
             points: e.iter().map(|(t, f)| (*t, 1e3 * pick(f))).collect(),
             style: Style::LineMarkers,
         };
-    let chart = Chart {
-        title: format!(
+    svg(
+        format!(
             "{} and {} blended half way, against {}",
             names[0], names[2], names[1]
         ),
-        x_label: "time (s)".into(),
-        y_label: "95th-percentile surface distance (mm)".into(),
-        series: vec![
+        "time (s)",
+        "95th-percentile surface distance (mm)",
+        vec![
             series("the nearer outer member", [150, 150, 150], &|f| {
                 f.nearest.p95
             }),
             series("linear blend", [31, 119, 180], &|f| f.linear.p95),
             series("warped blend", [214, 39, 40], &|f| f.warp.p95),
         ],
-        width: 960,
-        height: 480,
-        ..Chart::default()
-    };
-    wavedb::render::plot::line_chart_svg(&chart)
-        .finish()
-        .into_bytes()
+    )
 }

@@ -7,9 +7,9 @@
 //!   (node id, parameters, input digests, seconds, sizes, creation time). The file's
 //!   modification time is the entry's last use.
 //! - `locks/<key>.lock`: held while a process computes that key.
-//! - `aux/ab/<key>`: what a kind keeps for reuse across nodes and runs ([`crate::node::AuxStore`], today
-//!   the warp registrations of `mesh`): the blake3 of the raw bytes, then the bytes
-//!   zstd-compressed. Verified on every read; `cache gc` removes those unused for
+//! - `aux/ab/<key>`: what a kind keeps for reuse across nodes and runs
+//!   ([`crate::node::AuxStore`], today the warp registrations of `mesh`): the blake3 of the
+//!   raw bytes, then the bytes zstd-compressed. Verified on every read; `cache gc` removes those unused for
 //!   [`AUX_UNUSED`].
 //! - `quarantine/<time>-<host>-<pid>/`: damaged files moved aside by the process named, under
 //!   their paths in the store, with `why.txt` saying what was wrong with each; nothing reads
@@ -269,11 +269,7 @@ impl Store {
     pub fn aux_get(&self, key: &str) -> Option<Vec<u8>> {
         let path = self.aux_path(key);
         let bytes = fs::read(&path).ok()?;
-        let raw = (bytes.len() >= 32)
-            .then(|| zstd::decode_all(&bytes[32..]).ok())
-            .flatten()
-            .filter(|raw| blake3::hash(raw).as_bytes()[..] == bytes[..32]);
-        match raw {
+        match aux_raw(&bytes) {
             Some(raw) => {
                 if !self.read_only {
                     let _ = mark_now(&path);
@@ -578,12 +574,7 @@ impl Store {
                 continue;
             }
             r.aux_checked += 1;
-            let sound = fs::read(&path).is_ok_and(|b| {
-                b.len() >= 32
-                    && zstd::decode_all(&b[32..])
-                        .is_ok_and(|raw| blake3::hash(&raw).as_bytes()[..] == b[..32])
-            });
-            if !sound {
+            if fs::read(&path).ok().and_then(|b| aux_raw(&b)).is_none() {
                 let p = format!("auxiliary file {} is damaged", path.display());
                 note(
                     &mut r,
@@ -637,12 +628,13 @@ impl Store {
             });
         }
         let live: BTreeSet<String> = entries.iter().map(|(_, e)| e.digest.clone()).collect();
-        let old = |m: &fs::Metadata| {
+        let older = |m: &fs::Metadata, than: Duration| {
             m.modified()
                 .ok()
                 .and_then(|t| SystemTime::now().duration_since(t).ok())
-                .is_some_and(|age| age > GC_GRACE)
+                .is_some_and(|age| age > than)
         };
+        let old = |m: &fs::Metadata| older(m, GC_GRACE);
         for sub in ["blobs", "actions", "locks"] {
             for path in files_under(&self.root.join(sub)) {
                 let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
@@ -665,13 +657,9 @@ impl Store {
             let Ok(meta) = fs::metadata(&path) else {
                 continue;
             };
-            let unused = meta
-                .modified()
-                .ok()
-                .and_then(|t| SystemTime::now().duration_since(t).ok())
-                .is_some_and(|age| age > AUX_UNUSED);
             let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
-            let stale = unused || (crate::durable::is_temporary(name) && old(&meta));
+            let stale =
+                older(&meta, AUX_UNUSED) || (crate::durable::is_temporary(name) && old(&meta));
             if stale && fs::remove_file(&path).is_ok() {
                 r.aux += 1;
                 r.bytes += meta.len();
@@ -835,6 +823,15 @@ fn blob_size_if_sound(path: &Path, digest: &str) -> Option<u64> {
 }
 
 /// The uncompressed bytes of a blob when they decompress and their blake3 is `digest`.
+/// The raw bytes of an auxiliary file (the blake3 of the raw bytes, then the bytes
+/// zstd-compressed), when they match their digest.
+fn aux_raw(file: &[u8]) -> Option<Vec<u8>> {
+    let (digest, compressed) = file.split_at_checked(32)?;
+    zstd::decode_all(compressed)
+        .ok()
+        .filter(|raw| blake3::hash(raw).as_bytes()[..] == *digest)
+}
+
 fn decode_verified(compressed: &[u8], digest: &str) -> Option<Vec<u8>> {
     zstd::decode_all(compressed)
         .ok()

@@ -246,12 +246,7 @@ impl Sheet<'_> {
         let pad = SHEET_GAP * scale as i32;
         let th = text_height(scale) as i32;
 
-        let row_w = row_labels
-            .iter()
-            .take(rows)
-            .map(|l| text_width(l, scale) as i32)
-            .max()
-            .unwrap_or(0);
+        let row_w = font::widest(row_labels, rows, scale);
         let left = pad + if row_w > 0 { row_w + pad } else { 0 };
         let has_col_labels = column_labels.iter().take(columns).any(|l| !l.is_empty());
         let col_block = if has_col_labels { th + pad } else { 0 };

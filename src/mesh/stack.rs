@@ -452,25 +452,32 @@ pub fn cubic_planes(stack: &SliceStack) -> Vec<Vec<f32>> {
                 .collect()
         })
         .collect();
+    planes(stack, |s, t, out| {
+        let h = z[s + 1] - z[s];
+        let (t2, t3) = (t * t, t * t * t);
+        let (h00, h10) = (2.0 * t3 - 3.0 * t2 + 1.0, t3 - 2.0 * t2 + t);
+        let (h01, h11) = (-2.0 * t3 + 3.0 * t2, t3 - t2);
+        let (a, b) = (stack.slices[s], stack.slices[s + 1]);
+        let (ma, mb) = (&slopes[s], &slopes[s + 1]);
+        for (i, o) in out.iter_mut().enumerate() {
+            let (ya, yb) = (a[i] as f64, b[i] as f64);
+            let v = h00 * ya + h10 * h * ma[i] as f64 + h01 * yb + h11 * h * mb[i] as f64;
+            // Monotone in exact arithmetic; the clamp absorbs rounding.
+            *o = (v as f32).clamp(a[i].min(b[i]), a[i].max(b[i]));
+        }
+    })
+}
+
+/// One plane per z sample of `stack`: a slice's own field at its sample, and what
+/// `between(s, t, plane)` writes for a sample at fraction t between slices s and s + 1.
+fn planes(stack: &SliceStack, between: impl Fn(usize, f64, &mut [f32])) -> Vec<Vec<f32>> {
     (0..stack.nz())
         .map(|k| match stack.locate(k) {
             Loc::Slice(s) => stack.slices[s].to_vec(),
             Loc::Between(s, t) => {
-                let h = z[s + 1] - z[s];
-                let (t2, t3) = (t * t, t * t * t);
-                let (h00, h10) = (2.0 * t3 - 3.0 * t2 + 1.0, t3 - 2.0 * t2 + t);
-                let (h01, h11) = (-2.0 * t3 + 3.0 * t2, t3 - t2);
-                let (a, b) = (stack.slices[s], stack.slices[s + 1]);
-                let (ma, mb) = (&slopes[s], &slopes[s + 1]);
-                (0..n)
-                    .map(|i| {
-                        let (ya, yb) = (a[i] as f64, b[i] as f64);
-                        let v =
-                            h00 * ya + h10 * h * ma[i] as f64 + h01 * yb + h11 * h * mb[i] as f64;
-                        // Monotone in exact arithmetic; the clamp absorbs rounding.
-                        (v as f32).clamp(a[i].min(b[i]), a[i].max(b[i]))
-                    })
-                    .collect()
+                let mut out = vec![0.0; stack.grid.len()];
+                between(s, t, &mut out);
+                out
             }
         })
         .collect()
@@ -533,14 +540,12 @@ pub fn crease(stack: &SliceStack, planes: &[Vec<f32>]) -> Option<f64> {
 
 /// The planes of the stack's linear field (as [`extract`] samples it), for [`crease`].
 pub fn linear_planes(stack: &SliceStack) -> Vec<Vec<f32>> {
+    let field = StackField::new(stack);
     (0..stack.nz())
-        .map(|k| match stack.locate(k) {
-            Loc::Slice(s) => stack.slices[s].to_vec(),
-            Loc::Between(s, t) => stack.slices[s]
-                .iter()
-                .zip(stack.slices[s + 1])
-                .map(|(&a, &b)| lerp(a, b, t))
-                .collect(),
+        .map(|k| {
+            let mut out = vec![0.0; stack.grid.len()];
+            field.fill_plane(k, &mut out);
+            out
         })
         .collect()
 }
@@ -551,6 +556,7 @@ pub fn linear_planes(stack: &SliceStack) -> Vec<Vec<f32>> {
 /// worth: nz × grid samples) and meshed as a stack of one cell per interval at the same z
 /// positions, so at the slices the field is the slices' own. Identical adjacent slices give
 /// the linear (constant) field.
+///
 /// Registrations are looked up and kept through [`super::warp::register_memo`], with
 /// `aux` as the store beyond the process.
 pub fn extract_warped(
@@ -571,7 +577,6 @@ pub fn warped_planes(
     params: &super::warp::WarpParams,
     aux: &dyn crate::node::AuxStore,
 ) -> Vec<Vec<f32>> {
-    let nz = stack.nz();
     let l = stack.slices.len();
     if l < 2 {
         return linear_planes(stack);
@@ -587,23 +592,16 @@ pub fn warped_planes(
             )
         })
         .collect();
-    (0..nz)
-        .map(|k| match stack.locate(k) {
-            Loc::Slice(s) => stack.slices[s].to_vec(),
-            Loc::Between(s, t) => {
-                let mut out = vec![0.0; stack.grid.len()];
-                super::warp::blend(
-                    &stack.grid,
-                    stack.slices[s],
-                    stack.slices[s + 1],
-                    &flows[s],
-                    t,
-                    &mut out,
-                );
-                out
-            }
-        })
-        .collect()
+    planes(stack, |s, t, out| {
+        super::warp::blend(
+            &stack.grid,
+            stack.slices[s],
+            stack.slices[s + 1],
+            &flows[s],
+            t,
+            out,
+        )
+    })
 }
 
 /// Meshes φ = 0 of the stack visiting every cube (the reference for [`extract`] and its

@@ -339,6 +339,11 @@ struct Memo {
 
 static MEMO: std::sync::Mutex<Option<Memo>> = std::sync::Mutex::new(None);
 
+/// What a flow counts against [`MEMO_BYTES`]: its two components and a little for the entry.
+fn memo_bytes(f: &Flow) -> usize {
+    8 * f.u.len() + 64
+}
+
 /// [`register`], remembered: every variant, frame and edit of this process that puts the
 /// same two fields side by side (the same two members at the same two frames) reuses the
 /// flow. A pure function's memo, so results do not depend on what it holds.
@@ -388,7 +393,7 @@ pub fn register_memo(
             f
         }
     });
-    let size = 8 * flow.u.len() + 64;
+    let size = memo_bytes(&flow);
     let mut m = MEMO.lock().unwrap_or_else(|e| e.into_inner());
     let memo = m.get_or_insert_with(|| Memo {
         flows: Default::default(),
@@ -403,7 +408,7 @@ pub fn register_memo(
             .map(|(k, _)| k)
             .expect("not empty");
         if let Some((f, _)) = memo.flows.remove(&oldest) {
-            memo.bytes -= 8 * f.u.len() + 64;
+            memo.bytes -= memo_bytes(&f);
         }
     }
     memo.tick += 1;

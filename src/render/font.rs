@@ -75,6 +75,17 @@ pub fn text_width(text: &str, scale: u32) -> u32 {
     layout(text, scale).1.ceil().max(0.0) as u32
 }
 
+/// The widest of the first `n` labels at `scale` (0 for none), for the margin a column of
+/// labels needs.
+pub fn widest(labels: &[String], n: usize, scale: u32) -> i32 {
+    labels
+        .iter()
+        .take(n)
+        .map(|l| text_width(l, scale) as i32)
+        .max()
+        .unwrap_or(0)
+}
+
 /// Height in pixels of one line of text at `scale`, descenders included.
 pub fn text_height(scale: u32) -> u32 {
     (LINE_PX * scale.max(1) as f32).ceil() as u32

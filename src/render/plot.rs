@@ -794,18 +794,8 @@ fn draw_heatmap<C: Canvas>(m: &Matrix, title: &str, new: impl Fn(u32, u32) -> C)
     let grid_w = cell * cols as i32;
     let grid_h = cell * rows as i32;
 
-    let row_w = row_labels
-        .iter()
-        .take(rows)
-        .map(|l| text_width(l, scale) as i32)
-        .max()
-        .unwrap_or(0);
-    let col_w = col_labels
-        .iter()
-        .take(cols)
-        .map(|l| text_width(l, scale) as i32)
-        .max()
-        .unwrap_or(0);
+    let row_w = font::widest(row_labels, rows, scale);
+    let col_w = font::widest(col_labels, cols, scale);
     let col_upright = col_w <= cell - 2;
     let col_block = if col_labels.is_empty() {
         0

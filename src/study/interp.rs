@@ -156,6 +156,15 @@ pub fn blend(a: &[f32], b: &[f32], w: f64) -> Vec<f32> {
         .collect()
 }
 
+/// The warped blend ([`crate::mesh::warp`], the `mesh` stage's `interpolation = "warp"`) of
+/// two frames at w, registered afresh.
+pub fn warped(grid: &Grid2, a: &[f32], b: &[f32], w: f64) -> Vec<f32> {
+    let flow = warp::register(grid, a, b, &warp::WarpParams::default());
+    let mut out = vec![0.0; grid.len()];
+    warp::blend(grid, a, b, &flow, w, &mut out);
+    out
+}
+
 /// Number of values [`triple`] gives.
 pub const TRIPLE_VALUES: usize = 11;
 
@@ -176,7 +185,8 @@ pub fn triple(low: &Fields, mid: &Fields, high: &Fields) -> Option<[f64; TRIPLE_
         return None;
     }
     let far = mid.data.iter().fold(0f32, |m, v| m.max(v.abs())) as f64;
-    let per_frame: Vec<[f64; 10]> = (0..frames)
+    // Per frame, every value but the last (which is a largest excess, not a mean).
+    let per_frame: Vec<[f64; TRIPLE_VALUES - 1]> = (0..frames)
         .into_par_iter()
         .map(|t| {
             let e = frame_errors(g, low.frame(t), mid.frame(t), high.frame(t), far);
@@ -195,7 +205,7 @@ pub fn triple(low: &Fields, mid: &Fields, high: &Fields) -> Option<[f64; TRIPLE_
         })
         .collect();
     let mut out = [f64::NAN; TRIPLE_VALUES];
-    for k in 0..10 {
+    for k in 0..TRIPLE_VALUES - 1 {
         let v: Vec<f64> = per_frame
             .iter()
             .map(|f| f[k])
@@ -205,7 +215,7 @@ pub fn triple(low: &Fields, mid: &Fields, high: &Fields) -> Option<[f64; TRIPLE_
             out[k] = v.iter().sum::<f64>() / v.len() as f64;
         }
     }
-    out[10] = per_frame
+    out[TRIPLE_VALUES - 1] = per_frame
         .iter()
         .map(|f| f[4] - f[0])
         .filter(|v| v.is_finite())
@@ -228,10 +238,7 @@ pub struct TripleFrame {
 pub fn frame_errors(grid: &Grid2, low: &[f32], mid: &[f32], high: &[f32], far: f64) -> TripleFrame {
     let truth = Truth::of(grid, mid);
     let lin = compare_with(grid, &blend(low, high, 0.5), &truth, far);
-    let flow = warp::register(grid, low, high, &warp::WarpParams::default());
-    let mut warped = vec![0.0; grid.len()];
-    warp::blend(grid, low, high, &flow, 0.5, &mut warped);
-    let wp = compare_with(grid, &warped, &truth, far);
+    let wp = compare_with(grid, &warped(grid, low, high, 0.5), &truth, far);
     let lo = compare_with(grid, low, &truth, far);
     let hi = compare_with(grid, high, &truth, far);
     TripleFrame {
