@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::field::height::column_heights;
 use crate::field::{Fields, Grid2};
 
-pub use dissimilarity::{dissimilarity_raw, row_normalise};
+pub use dissimilarity::{Pairs, dissimilarity_raw, pair_sums, row_normalise};
 
 /// The features of all members of a database, on their shared grid.
 #[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
@@ -106,6 +106,14 @@ pub enum FeaturesError {
         /// Samples held.
         found: usize,
     },
+    /// A member's fields could not be had, or the caller refused them.
+    #[error("member `{member}`: {why}")]
+    Member {
+        /// The member.
+        member: String,
+        /// Why.
+        why: String,
+    },
     /// The iso level is not a finite number.
     #[error("iso level {iso} is not a finite number: use the grid's iso level, e.g. 0.5")]
     BadIso {
@@ -114,45 +122,45 @@ pub enum FeaturesError {
     },
 }
 
-/// Checks that all members share the first member's grid and frame count, and that every
-/// member's data has the right length.
-fn check_members(members: &[(String, &Fields)]) -> Result<(), FeaturesError> {
-    let Some((first, reference)) = members.first() else {
-        return Err(FeaturesError::NoMembers);
-    };
-    let mut seen = std::collections::HashSet::new();
-    for (id, f) in members {
-        if !seen.insert(id.as_str()) {
-            return Err(FeaturesError::DuplicateMember { member: id.clone() });
-        }
-        if f.grid != reference.grid {
-            return Err(FeaturesError::GridMismatch {
-                member: id.clone(),
-                first: first.clone(),
-                expected: Box::new(reference.grid),
-                found: Box::new(f.grid),
-            });
-        }
-        if f.frames() != reference.frames() {
-            return Err(FeaturesError::FrameMismatch {
-                member: id.clone(),
-                first: first.clone(),
-                expected: reference.frames(),
-                found: f.frames(),
-            });
-        }
-        let expected = f.frames().saturating_mul(f.grid.len());
-        if f.data.len() != expected {
-            return Err(FeaturesError::DataLength {
-                member: id.clone(),
-                frames: f.frames(),
-                expected,
-                found: f.data.len(),
-            });
-        }
+/// Checks that member `id` is on `grid` with `frames` frames, the first member's (whose id
+/// is `first`), and that its data has the right length.
+fn check_member(
+    id: &str,
+    f: &Fields,
+    first: &str,
+    (grid, frames): (Grid2, usize),
+) -> Result<(), FeaturesError> {
+    if f.grid != grid {
+        return Err(FeaturesError::GridMismatch {
+            member: id.to_string(),
+            first: first.to_string(),
+            expected: Box::new(grid),
+            found: Box::new(f.grid),
+        });
+    }
+    if f.frames() != frames {
+        return Err(FeaturesError::FrameMismatch {
+            member: id.to_string(),
+            first: first.to_string(),
+            expected: frames,
+            found: f.frames(),
+        });
+    }
+    let expected = f.frames().saturating_mul(f.grid.len());
+    if f.data.len() != expected {
+        return Err(FeaturesError::DataLength {
+            member: id.to_string(),
+            frames: f.frames(),
+            expected,
+            found: f.data.len(),
+        });
     }
     Ok(())
 }
+
+/// Bytes of members' fields in one block of [`build_database_streamed`]: it holds at most
+/// two blocks at once, so a database of any size is built in about twice this.
+pub const BLOCK_BYTES: usize = 384 << 20;
 
 /// Builds the database features of `members` (id and density fields, in gather order): the
 /// heights of every member, frame and column at iso level `iso`, their maxima (eq. 4), and the
@@ -161,41 +169,136 @@ fn check_members(members: &[(String, &Fields)]) -> Result<(), FeaturesError> {
 /// member that does not. Parallel over members × frames and over sample chunks; bit-identical
 /// for any thread count.
 pub fn build_database(members: &[(String, &Fields)], iso: f64) -> Result<Database, FeaturesError> {
+    let ids: Vec<String> = members.iter().map(|(id, _)| id.clone()).collect();
+    build_database_streamed(&ids, iso, usize::MAX, |k| Ok(members[k].1))
+}
+
+/// [`build_database`] for members handed over by `load` (member index to its fields) a block
+/// at a time: blocks of about `block_bytes` of fields, at most two held at once. Every pair
+/// of blocks is visited once, a block against itself and against each later block; a block
+/// is loaded once as the row and again as a column for each earlier block, except the block
+/// after the row, which stays to be the next row (`1 + b(b − 1)/2` block loads for `b`
+/// blocks). The result is bit-identical to [`build_database`] for any block size, since a
+/// pair's sum depends only on its two members (test `blocks_give_the_same_database`).
+pub fn build_database_streamed<M, L>(
+    ids: &[String],
+    iso: f64,
+    block_bytes: usize,
+    load: L,
+) -> Result<Database, FeaturesError>
+where
+    M: std::ops::Deref<Target = Fields> + Send + Sync,
+    L: Fn(usize) -> Result<M, String> + Sync,
+{
     if !iso.is_finite() {
         return Err(FeaturesError::BadIso { iso });
     }
-    check_members(members)?;
-    let reference = members[0].1;
-    let grid = reference.grid;
-    let (n, frames, nx) = (members.len(), reference.frames(), grid.nx);
+    let Some(first_id) = ids.first() else {
+        return Err(FeaturesError::NoMembers);
+    };
+    let mut seen = std::collections::HashSet::new();
+    for id in ids {
+        if !seen.insert(id.as_str()) {
+            return Err(FeaturesError::DuplicateMember { member: id.clone() });
+        }
+    }
+    let fetch = |k: usize| {
+        load(k).map_err(|why| FeaturesError::Member {
+            member: ids[k].clone(),
+            why,
+        })
+    };
+    let first = fetch(0)?;
+    let (grid, frames, times) = (first.grid, first.frames(), first.times.clone());
+    check_member(first_id, &first, first_id, (grid, frames))?;
+    let n = ids.len();
+    let nx = grid.nx;
+    let per_member = first.data.len().saturating_mul(4).max(1);
+    let block = (block_bytes / per_member).clamp(1, n);
+    let blocks: Vec<(usize, usize)> = (0..n.div_ceil(block))
+        .map(|b| (b * block, ((b + 1) * block).min(n)))
+        .collect();
+    // Loads members `lo..hi` in parallel, each checked against the first; the error is the
+    // first member's in gather order.
+    let load_block = |(lo, hi): (usize, usize), have: Option<M>| -> Result<Vec<M>, FeaturesError> {
+        let rest = lo + usize::from(have.is_some());
+        let loaded: Vec<Result<M, FeaturesError>> = (rest..hi)
+            .into_par_iter()
+            .map(|k| {
+                let m = fetch(k)?;
+                check_member(&ids[k], &m, first_id, (grid, frames))?;
+                Ok(m)
+            })
+            .collect();
+        have.into_iter().map(Ok).chain(loaded).collect()
+    };
 
     let mut heights = vec![0.0f32; n * frames * nx];
-    if nx > 0 {
-        heights.par_chunks_mut(nx).enumerate().for_each(|(k, out)| {
-            let (m, t) = (k / frames, k % frames);
-            out.copy_from_slice(&column_heights(&grid, members[m].1.frame(t), iso));
-        });
-    }
     let bottom = grid.origin[1] as f32;
     let mut max_heights = vec![bottom; n * nx];
-    for m in 0..n {
-        for t in 0..frames {
-            let row = &heights[(m * frames + t) * nx..(m * frames + t + 1) * nx];
-            let out = &mut max_heights[m * nx..(m + 1) * nx];
-            for (o, &h) in out.iter_mut().zip(row) {
-                // The first frame replaces the placeholder so that H = max over frames only.
-                *o = if t == 0 { h } else { o.max(h) };
+    let mut raw = vec![0.0f64; n * n];
+    let set = |raw: &mut [f64], i: usize, j: usize, v: f64| {
+        raw[i * n + j] = v;
+        raw[j * n + i] = v;
+    };
+    let mut row = load_block(blocks[0], Some(first))?;
+    for (a, &(lo, hi)) in blocks.iter().enumerate() {
+        if nx > 0 {
+            heights[lo * frames * nx..hi * frames * nx]
+                .par_chunks_mut(nx)
+                .enumerate()
+                .for_each(|(k, out)| {
+                    let (m, t) = (k / frames, k % frames);
+                    out.copy_from_slice(&column_heights(&grid, row[m].frame(t), iso));
+                });
+        }
+        for m in lo..hi {
+            for t in 0..frames {
+                let row = &heights[(m * frames + t) * nx..(m * frames + t + 1) * nx];
+                let out = &mut max_heights[m * nx..(m + 1) * nx];
+                for (o, &h) in out.iter_mut().zip(row) {
+                    // The first frame replaces the placeholder so that H = max over frames only.
+                    *o = if t == 0 { h } else { o.max(h) };
+                }
             }
+        }
+        let data: Vec<&[f32]> = row.iter().map(|f| f.data.as_slice()).collect();
+        let within = pair_sums(&data, Pairs::Within);
+        let mut k = 0;
+        for i in lo..hi {
+            for j in i + 1..hi {
+                set(&mut raw, i, j, within[k]);
+                k += 1;
+            }
+        }
+        drop(data);
+        let mut next = None;
+        // Later blocks last to first, so the one after the row is loaded last and stays.
+        for &(clo, chi) in blocks[a + 1..].iter().rev() {
+            let col = load_block((clo, chi), None)?;
+            let both: Vec<&[f32]> = row.iter().chain(&col).map(|f| f.data.as_slice()).collect();
+            let across = pair_sums(&both, Pairs::Across(hi - lo));
+            for i in lo..hi {
+                for j in clo..chi {
+                    set(&mut raw, i, j, across[(i - lo) * (chi - clo) + (j - clo)]);
+                }
+            }
+            drop(both);
+            if clo == hi {
+                next = Some(col);
+            }
+        }
+        match next {
+            Some(col) => row = col,
+            None => break,
         }
     }
 
-    let data: Vec<&[f32]> = members.iter().map(|(_, f)| f.data.as_slice()).collect();
-    let raw = dissimilarity_raw(&data);
     let normalised = row_normalise(&raw, n);
     Ok(Database {
-        members: members.iter().map(|(id, _)| id.clone()).collect(),
+        members: ids.to_vec(),
         grid,
-        times: reference.times.clone(),
+        times,
         heights,
         max_heights,
         dissimilarity_raw: raw,
@@ -520,5 +623,73 @@ mod tests {
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&one.dissimilarity_raw), bits(&two.dissimilarity_raw));
         assert_eq!(one, two);
+    }
+
+    /// Blocks of one, two, three and all members give the database built from all at once,
+    /// bit for bit, loading each member as often as the schedule says and no more than two
+    /// blocks at a time.
+    #[test]
+    fn blocks_give_the_same_database() {
+        let g = grid();
+        let ms: Vec<Fields> = (0..7)
+            .map(|k| member(&[8 + k, 12 - k, 5 + (k * 3) % 7], &g))
+            .collect();
+        let ids: Vec<String> = (0..7).map(|k| format!("m{k}")).collect();
+        let named: Vec<(String, &Fields)> = ids.iter().cloned().zip(&ms).collect();
+        let whole = build_database(&named, 0.5).unwrap();
+        assert!(whole.dissimilarity_raw.iter().filter(|&&v| v > 0.0).count() == 42);
+        let bytes = ms[0].data.len() * 4;
+        for per_block in [1, 2, 3, 7] {
+            let count = std::sync::atomic::AtomicUsize::new(0);
+            let db = build_database_streamed(&ids, 0.5, per_block * bytes, |k| {
+                count.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                Ok(&ms[k])
+            })
+            .unwrap();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&db.dissimilarity_raw), bits(&whole.dissimilarity_raw));
+            assert_eq!(db, whole, "blocks of {per_block}");
+            // The first block once, then every later block once for each earlier row (the
+            // row's successor stays loaded).
+            let sizes: Vec<usize> = (0..7)
+                .step_by(per_block)
+                .map(|lo| per_block.min(7 - lo))
+                .collect();
+            let expect = sizes[0]
+                + (0..sizes.len())
+                    .map(|a| sizes[a + 1..].iter().sum::<usize>())
+                    .sum::<usize>();
+            assert_eq!(count.into_inner(), expect, "blocks of {per_block}");
+        }
+    }
+
+    /// A member that cannot be read, or one on another grid, is named whatever block it is in;
+    /// an error stops the build.
+    #[test]
+    fn a_bad_member_in_a_later_block_is_named() {
+        let g = grid();
+        let a = member(&[10, 8, 6], &g);
+        let other = Fields {
+            grid: Grid2 { nx: g.nx - 1, ..g },
+            ..a.clone()
+        };
+        let ids: Vec<String> = (0..5).map(|k| format!("m{k}")).collect();
+        let bytes = a.data.len() * 4;
+        let e = build_database_streamed(&ids, 0.5, 2 * bytes, |k| {
+            if k == 3 {
+                Err("blob damaged".to_string())
+            } else {
+                Ok(&a)
+            }
+        })
+        .unwrap_err();
+        assert_eq!(e.to_string(), "member `m3`: blob damaged");
+        let e = build_database_streamed(&ids, 0.5, 2 * bytes, |k| {
+            Ok(if k == 4 { &other } else { &a })
+        })
+        .unwrap_err();
+        assert!(
+            matches!(&e, FeaturesError::GridMismatch { member, first, .. } if member == "m4" && first == "m0")
+        );
     }
 }

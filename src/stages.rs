@@ -3,7 +3,8 @@
 //! A kind declares its input ports, checks its parameters into a typed struct (kept with the
 //! canonical JSON the node key hashes, as [`Params`]), runs its kernel on decoded inputs, and lists the
 //! files ([`Artifact`]s) its output shows as. Kinds never touch the file system or the cache:
-//! the engine decodes inputs, stores outputs and writes artifacts.
+//! the engine decodes inputs (all before `run`, or one at a time through [`Ctx::upstream`]
+//! for a port the kind streams), stores outputs and writes artifacts.
 //!
 //! | kind | inputs | output | stored |
 //! |---|---|---|---|
@@ -151,6 +152,30 @@ pub struct Ctx<'a> {
     /// Where the kind may keep work for reuse by other nodes and runs, by a key of that
     /// work's own inputs (the cache; [`crate::node::NoAux`] where there is none).
     pub aux: &'a dyn crate::node::AuxStore,
+    /// The inputs of the ports the kind streams ([`Kind::streams_port`]), decoded one at a
+    /// time when asked; their entries in `run`'s `inputs` are empty.
+    pub upstream: &'a dyn Upstream,
+}
+
+/// A node's inputs handed over one at a time, for the ports its kind streams: each load
+/// decodes (or finds in memory) one upstream output, and nothing keeps it once the kind
+/// drops it, so a gather of many members holds only the ones in use.
+pub trait Upstream: Sync {
+    /// The output of input `k` of `port`.
+    fn load(&self, port: usize, k: usize) -> Result<Arc<Output>, StageError>;
+}
+
+/// Inputs already decoded, as an [`Upstream`] (tests, and callers that hold them).
+pub struct Decoded<'a>(pub &'a [Vec<Arc<Output>>]);
+
+impl Upstream for Decoded<'_> {
+    fn load(&self, port: usize, k: usize) -> Result<Arc<Output>, StageError> {
+        self.0
+            .get(port)
+            .and_then(|p| p.get(k))
+            .cloned()
+            .ok_or_else(|| StageError(format!("internal: no input {k} on port {port}")))
+    }
 }
 
 /// Where a kind that streams its files ([`Kind::streams_files`]) sends them: the engine writes
@@ -182,6 +207,11 @@ pub trait Kind: Sync {
     fn ports(&self) -> &'static [Port];
     /// True when outputs are not worth storing: the digest is recorded, the blob is not.
     fn ephemeral(&self) -> bool {
+        false
+    }
+    /// True when the kind reads port `port`'s inputs through [`Ctx::upstream`], one at a time,
+    /// instead of all decoded in `run`'s `inputs` (where that port's list is then empty).
+    fn streams_port(&self, _port: usize) -> bool {
         false
     }
     /// Parses and validates parameters; returns the canonical form the key hashes.

@@ -195,6 +195,8 @@ fn run_inner(
         deps_left[i].store(ins.len(), Ordering::Relaxed);
         for u in ins {
             dependents[u].push(i);
+        }
+        for u in eager_inputs(graph, i) {
             users_left[u] += 1;
         }
     }
@@ -240,7 +242,7 @@ fn run_inner(
             }
             // Keep the output in memory once loaded.
             runner.state.lock().expect("state").users_left[i] += 1;
-            runner.output(i)
+            runner.output(i, true)
         })
         .collect();
     let st = runner.state.into_inner().expect("no poisoned state");
@@ -397,16 +399,8 @@ impl<'a> Runner<'a> {
 
     /// Drops in-memory outputs nobody needs any more.
     fn release_inputs(&self, i: usize) {
-        let mut ins: Vec<usize> = self.graph.nodes[i]
-            .inputs
-            .iter()
-            .flatten()
-            .copied()
-            .collect();
-        ins.sort();
-        ins.dedup();
         let mut st = self.state.lock().expect("state");
-        for u in ins {
+        for u in eager_inputs(self.graph, i) {
             st.users_left[u] -= 1;
             if st.users_left[u] == 0 {
                 st.outputs.remove(&u);
@@ -456,12 +450,19 @@ impl<'a> Runner<'a> {
 
     /// The decoded outputs of node `i`'s inputs, per port; loaded in parallel (a gather may
     /// read many blobs).
+    /// A port the kind streams gets an empty list: its inputs come through [`NodeInputs`].
     fn load_inputs(&self, i: usize) -> Result<Vec<Vec<Arc<Output>>>, String> {
         use rayon::prelude::*;
-        self.graph.nodes[i]
-            .inputs
+        let node = &self.graph.nodes[i];
+        node.inputs
             .iter()
-            .map(|ups| ups.par_iter().map(|&u| self.output(u)).collect())
+            .enumerate()
+            .map(|(p, ups)| {
+                if node.kind.streams_port(p) {
+                    return Ok(Vec::new());
+                }
+                ups.par_iter().map(|&u| self.output(u, true)).collect()
+            })
             .collect()
     }
 
@@ -500,6 +501,7 @@ impl<'a> Runner<'a> {
             progress: &progress,
             upstream_seconds: &|_| None,
             aux: self.store,
+            upstream: &NodeInputs { runner: self, i },
         };
         let t0 = Instant::now();
         let guarded = |f: &dyn Fn() -> Result<Output, StageError>| {
@@ -548,8 +550,9 @@ impl<'a> Runner<'a> {
     }
 
     /// The output of a finished node: from memory, from the store, or recomputed (ephemeral
-    /// outputs, damaged blobs).
-    fn output(&self, u: usize) -> Result<Arc<Output>, String> {
+    /// outputs, damaged blobs). With `keep`, a decoded output stays in memory while a
+    /// dependent that takes it decoded is left; a streamed input is not kept.
+    fn output(&self, u: usize, keep: bool) -> Result<Arc<Output>, String> {
         let _one_loader = self.load_locks[u].lock().expect("load lock");
         let (digest, key) = {
             let st = self.state.lock().expect("state");
@@ -590,7 +593,7 @@ impl<'a> Runner<'a> {
             }
         };
         let mut st = self.state.lock().expect("state");
-        if st.users_left[u] > 0 {
+        if keep && st.users_left[u] > 0 {
             st.outputs.insert(u, out.clone());
         }
         Ok(out)
@@ -625,7 +628,7 @@ impl<'a> Runner<'a> {
             st.notices[i].extend(notices);
             return Ok(());
         }
-        let out = self.output(i)?;
+        let out = self.output(i, true)?;
         let seconds = |id: &str| self.upstream_seconds(id);
         // A streaming kind rebuilds its files from the node's inputs.
         let ins = if node.kind.streams_files() {
@@ -639,6 +642,7 @@ impl<'a> Runner<'a> {
             progress: &|_, _| {},
             upstream_seconds: &seconds,
             aux: self.store,
+            upstream: &NodeInputs { runner: self, i },
         };
         self.write_files(i, key, |sink| {
             std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
@@ -784,6 +788,45 @@ impl<W: std::io::Write> std::io::Write for LogWriter<'_, W> {
     }
     fn flush(&mut self) -> std::io::Result<()> {
         self.out.flush()
+    }
+}
+
+/// Node `i`'s inputs on the ports its kind takes decoded (not streamed), once each: the
+/// nodes whose outputs the engine holds for it.
+fn eager_inputs(graph: &Graph, i: usize) -> Vec<usize> {
+    let node = &graph.nodes[i];
+    let mut ins: Vec<usize> = node
+        .inputs
+        .iter()
+        .enumerate()
+        .filter(|(p, _)| !node.kind.streams_port(*p))
+        .flat_map(|(_, ups)| ups.iter().copied())
+        .collect();
+    ins.sort();
+    ins.dedup();
+    ins
+}
+
+/// Node `i`'s streamed inputs, decoded one at a time as its kind asks (see
+/// [`crate::stages::Upstream`]); an output loaded here is not kept for later.
+struct NodeInputs<'r, 'a> {
+    runner: &'r Runner<'a>,
+    i: usize,
+}
+
+impl crate::stages::Upstream for NodeInputs<'_, '_> {
+    fn load(&self, port: usize, k: usize) -> Result<Arc<Output>, crate::stages::StageError> {
+        let u = self.runner.graph.nodes[self.i]
+            .inputs
+            .get(port)
+            .and_then(|p| p.get(k))
+            .copied()
+            .ok_or_else(|| {
+                crate::stages::StageError(format!("internal: no input {k} on port {port}"))
+            })?;
+        self.runner
+            .output(u, false)
+            .map_err(crate::stages::StageError)
     }
 }
 

@@ -31,6 +31,8 @@ const MIN_CHUNK: usize = 64 * TILE;
 const MAX_CHUNKS: usize = 256;
 /// Chunks computed in parallel before their partials are added (bounds their memory).
 const BATCH: usize = 16;
+/// Row ranges a chunk is cut into, so that a pass has many more tasks than threads.
+const ROW_PARTS: usize = 4;
 /// f64 lanes of a tile sum.
 const LANES: usize = 4;
 /// Pairs per micro-kernel call: one tile of member `i` against `GROUP` members `j` at once, so
@@ -97,20 +99,70 @@ fn pair_index(n: usize, i: usize, j: usize) -> usize {
     i * n - i * (i + 1) / 2 + (j - i - 1)
 }
 
-/// Packed upper-triangle partial sums of one chunk `[lo, hi)` of samples.
-fn chunk_partial(members: &[&[f32]], lo: usize, hi: usize, zero: bool) -> Vec<f64> {
+/// Which pairs of a member list a pass sums: every pair `i < j` (a block with itself), or
+/// the pairs `i < split <= j` (two blocks side by side, the first `split` members against the
+/// rest). A pair's sum depends only on its two members and the sample count, never on the
+/// other members present, so any blocking gives the same bits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pairs {
+    /// All pairs `i < j`, packed as the upper triangle (row `i`, then `j`).
+    Within,
+    /// The pairs `i < split <= j`, row-major `split × (n - split)`.
+    Across(usize),
+}
+
+impl Pairs {
+    fn count(self, n: usize) -> usize {
+        match self {
+            Pairs::Within => n * n.saturating_sub(1) / 2,
+            Pairs::Across(s) => s * (n - s),
+        }
+    }
+    /// The first partner of row `i` and the pairs' index base of that row.
+    fn row(self, n: usize, i: usize) -> (usize, usize) {
+        match self {
+            Pairs::Within => (i + 1, pair_index(n, i, i + 1)),
+            Pairs::Across(s) => (s, i * (n - s)),
+        }
+    }
+    fn rows(self, n: usize) -> usize {
+        match self {
+            Pairs::Within => n,
+            Pairs::Across(s) => s,
+        }
+    }
+}
+
+/// Partial sums of one chunk `[lo, hi)` of samples, for the pairs of rows `rows` among those
+/// `pairs` selects, in their order (the rows' pairs are contiguous in it).
+fn chunk_partial(
+    members: &[&[f32]],
+    (lo, hi): (usize, usize),
+    zero: bool,
+    pairs: Pairs,
+    rows: std::ops::Range<usize>,
+) -> Vec<f64> {
     let n = members.len();
-    let mut out = vec![0.0f64; n * (n - 1) / 2];
+    let base0 = pairs.row(n, rows.start).1;
+    let end = if rows.end < pairs.rows(n) {
+        pairs.row(n, rows.end).1
+    } else {
+        pairs.count(n)
+    };
+    let mut out = vec![0.0f64; end - base0];
     let mut tile_sq = vec![0.0f64; n];
     let mut is_zero = vec![false; n];
-    // Every member's current tile converted to f64 once, reused by all its pairs.
+    // The members these rows touch: the rows and every partner of theirs.
+    let first_partner = pairs.row(n, rows.start).0;
+    let needed = |m: usize| rows.contains(&m) || m >= first_partner;
+    // Every needed member's current tile converted to f64 once, reused by all its pairs.
     let mut tiles = vec![0.0f64; n * TILE];
     let mut dense: Vec<usize> = Vec::with_capacity(n);
     let mut start = lo;
     while start < hi {
         let end = (start + TILE).min(hi);
         let w = end - start;
-        for (m, v) in members.iter().enumerate() {
+        for (m, v) in members.iter().enumerate().filter(|(m, _)| needed(*m)) {
             let src = &v[start..end];
             let t = &mut tiles[m * TILE..m * TILE + w];
             for (d, &a) in t.iter_mut().zip(src) {
@@ -120,17 +172,20 @@ fn chunk_partial(members: &[&[f32]], lo: usize, hi: usize, zero: bool) -> Vec<f6
             tile_sq[m] = if is_zero[m] { 0.0 } else { sum_sq(t) };
         }
         let tile = |m: usize| &tiles[m * TILE..m * TILE + w];
-        for i in 0..n {
+        for i in rows.clone() {
+            let (first, base) = pairs.row(n, i);
+            // Pair (i, j) lives at base + (j - first), less where these rows begin.
+            let at = |j: usize| base - base0 + (j - first);
             if is_zero[i] {
-                for j in i + 1..n {
-                    out[pair_index(n, i, j)] += tile_sq[j];
+                for j in first..n {
+                    out[at(j)] += tile_sq[j];
                 }
                 continue;
             }
             dense.clear();
-            for j in i + 1..n {
+            for j in first..n {
                 if is_zero[j] {
-                    out[pair_index(n, i, j)] += tile_sq[i];
+                    out[at(j)] += tile_sq[i];
                 } else {
                     dense.push(j);
                 }
@@ -140,14 +195,38 @@ fn chunk_partial(members: &[&[f32]], lo: usize, hi: usize, zero: bool) -> Vec<f6
             for g in groups.by_ref() {
                 let sums = sum_sq_diff_group(a, [tile(g[0]), tile(g[1]), tile(g[2]), tile(g[3])]);
                 for (&j, s) in g.iter().zip(sums) {
-                    out[pair_index(n, i, j)] += s;
+                    out[at(j)] += s;
                 }
             }
             for &j in groups.remainder() {
-                out[pair_index(n, i, j)] += sum_sq_diff(a, tile(j));
+                out[at(j)] += sum_sq_diff(a, tile(j));
             }
         }
         start = end;
+    }
+    out
+}
+
+/// Row ranges of `pairs` holding about equal numbers of pairs, `parts` of them at most (a
+/// row is never split). How a chunk's rows are shared out changes no sum.
+fn row_parts(n: usize, pairs: Pairs, parts: usize) -> Vec<std::ops::Range<usize>> {
+    let rows = pairs.rows(n);
+    let total = pairs.count(n).max(1);
+    let mut out = Vec::with_capacity(parts);
+    let mut start = 0;
+    for k in 1..=parts {
+        let goal = total * k / parts;
+        let mut end = start;
+        while end < rows && (end == start || pairs.row(n, end).1 < goal) {
+            end += 1;
+        }
+        if k == parts {
+            end = rows;
+        }
+        if end > start {
+            out.push(start..end);
+            start = end;
+        }
     }
     out
 }
@@ -163,29 +242,7 @@ pub fn dissimilarity_raw(members: &[&[f32]]) -> Vec<f64> {
 fn dissimilarity_raw_with(members: &[&[f32]], zero_shortcut: bool) -> Vec<f64> {
     let n = members.len();
     let mut d = vec![0.0f64; n * n];
-    if n < 2 {
-        return d;
-    }
-    let len = members.iter().map(|m| m.len()).min().unwrap_or(0);
-    // The chunk size depends on the data only, which fixes the reduction order.
-    let chunk = MIN_CHUNK.max(len.div_ceil(MAX_CHUNKS).div_ceil(TILE) * TILE);
-    let bounds: Vec<(usize, usize)> = (0..len.div_ceil(chunk))
-        .map(|c| (c * chunk, ((c + 1) * chunk).min(len)))
-        .collect();
-    // Chunks run in parallel batches; partials are added in chunk order whatever the batch
-    // size, and batching bounds the memory of the partials to BATCH packed triangles.
-    let mut packed = vec![0.0f64; n * (n - 1) / 2];
-    for batch in bounds.chunks(BATCH) {
-        let partials: Vec<Vec<f64>> = batch
-            .par_iter()
-            .map(|&(lo, hi)| chunk_partial(members, lo, hi, zero_shortcut))
-            .collect();
-        for p in &partials {
-            for (acc, v) in packed.iter_mut().zip(p) {
-                *acc += v;
-            }
-        }
-    }
+    let packed = pair_sums_with(members, Pairs::Within, zero_shortcut);
     for i in 0..n {
         for j in i + 1..n {
             let v = packed[pair_index(n, i, j)];
@@ -194,6 +251,49 @@ fn dissimilarity_raw_with(members: &[&[f32]], zero_shortcut: bool) -> Vec<f64> {
         }
     }
     d
+}
+
+/// `D'_ij` of eq. 5 for the pairs `pairs` selects among `members` (all of one length), in
+/// that selection's order (see [`Pairs`]). A pair's value is the one [`dissimilarity_raw`]
+/// gives it among any other members.
+pub fn pair_sums(members: &[&[f32]], pairs: Pairs) -> Vec<f64> {
+    pair_sums_with(members, pairs, true)
+}
+
+fn pair_sums_with(members: &[&[f32]], pairs: Pairs, zero_shortcut: bool) -> Vec<f64> {
+    let n = members.len();
+    let mut packed = vec![0.0f64; pairs.count(n)];
+    if packed.is_empty() {
+        return packed;
+    }
+    let len = members.iter().map(|m| m.len()).min().unwrap_or(0);
+    // The chunk size depends on the data only, which fixes the reduction order.
+    let chunk = MIN_CHUNK.max(len.div_ceil(MAX_CHUNKS).div_ceil(TILE) * TILE);
+    let bounds: Vec<(usize, usize)> = (0..len.div_ceil(chunk))
+        .map(|c| (c * chunk, ((c + 1) * chunk).min(len)))
+        .collect();
+    // Chunks run in parallel batches, each cut into row ranges so that the tasks outnumber
+    // the threads; a chunk's partial is its ranges' parts side by side, and partials are
+    // added in chunk order whatever the batch size or the ranges, so the bits depend on the
+    // data alone. Batching bounds the memory of the partials to BATCH packed sets.
+    let parts = row_parts(n, pairs, ROW_PARTS);
+    let tasks: Vec<((usize, usize), std::ops::Range<usize>)> = bounds
+        .iter()
+        .flat_map(|&b| parts.iter().map(move |r| (b, r.clone())))
+        .collect();
+    for batch in tasks.chunks(BATCH * parts.len()) {
+        let partials: Vec<Vec<f64>> = batch
+            .par_iter()
+            .map(|(b, rows)| chunk_partial(members, *b, zero_shortcut, pairs, rows.clone()))
+            .collect();
+        for chunk in partials.chunks(parts.len()) {
+            let mut acc = packed.iter_mut();
+            for (a, v) in acc.by_ref().zip(chunk.iter().flatten()) {
+                *a += v;
+            }
+        }
+    }
+    packed
 }
 
 /// `D_ij = D'_ij / max_j D'_ij` (eq. 5): each row of the `n × n` matrix `raw` divided by its
@@ -314,6 +414,38 @@ mod tests {
             b.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
         );
         check_invariants(&a, &row_normalise(&a, 4), 4);
+    }
+
+    /// A pair's sum is the same bits whichever members share its pass: blocks side by side
+    /// and blocks with themselves give exactly the full matrix's entries.
+    #[test]
+    fn pairs_in_blocks_are_the_full_matrix_bit_for_bit() {
+        let len = 3 * MIN_CHUNK + 1234;
+        let members: Vec<Vec<f32>> = (0..7).map(|m| field(m + 20, len)).collect();
+        let refs: Vec<&[f32]> = members.iter().map(|m| m.as_slice()).collect();
+        let full = dissimilarity_raw(&refs);
+        let n = refs.len();
+        let (a, b) = (&refs[1..4], &refs[4..7]);
+        let within = pair_sums(a, Pairs::Within);
+        let both: Vec<&[f32]> = a.iter().chain(b).copied().collect();
+        let across = pair_sums(&both, Pairs::Across(a.len()));
+        assert_eq!(within.len(), 3);
+        assert_eq!(across.len(), 9);
+        for (k, (i, j)) in [(1, 2), (1, 3), (2, 3)].into_iter().enumerate() {
+            assert_eq!(within[k].to_bits(), full[i * n + j].to_bits());
+        }
+        for i in 0..3 {
+            for j in 0..3 {
+                let v = across[i * 3 + j];
+                assert_eq!(
+                    v.to_bits(),
+                    full[(1 + i) * n + 4 + j].to_bits(),
+                    "pair {i} {j}"
+                );
+                assert!(v > 0.0);
+            }
+        }
+        assert!(pair_sums(&both, Pairs::Across(0)).is_empty());
     }
 
     /// Nearly equal members: the direct sum keeps the tiny difference that the Gram form

@@ -277,18 +277,28 @@ impl Kind for Features {
     ) -> Result<Facts, Conflict> {
         let members = &inputs[0];
         let grid = members_agree(members)?;
-        // The database is built from every member's density at once.
+        // The database holds two blocks of members' densities at once (all of a small one).
         let scene = members.first().and_then(|f| f.scene.as_ref());
         let memory = grid.zip(scene).map(|(g, scene)| {
-            let n = members.len();
-            fields_need(
-                (n, &format!("the densities of {n} members, each")),
+            let all = members.len();
+            let per_member = (g.grid.len() * scene.frames * 4).max(1);
+            let block = (features::BLOCK_BYTES / per_member).max(1);
+            let n = all.min(2 * block);
+            let mut need = fields_need(
+                (
+                    n,
+                    &format!("the densities of {n} members (two blocks of {block}), each"),
+                ),
                 &g.grid,
                 scene.frames,
                 "inputs",
                 "set a larger grid cell, store fewer frames, or sweep fewer members",
                 vec![g.source(), scene.source("frames")],
-            )
+            );
+            // D' and D (eq. 5), N × N f64 each.
+            need.bytes += 16.0 * (all as f64).powi(2);
+            need.what += &format!(", and the {all} × {all} dissimilarities");
+            need
         });
         Ok(Facts {
             memory,
@@ -298,27 +308,42 @@ impl Kind for Features {
             ..Facts::default()
         })
     }
+    /// The members are read a block at a time ([`features::build_database_streamed`]), so a
+    /// database of any size holds about two blocks of fields.
+    fn streams_port(&self, port: usize) -> bool {
+        port == 0
+    }
     fn run(
         &self,
         ctx: &Ctx,
         _params: &Params,
-        inputs: &[Vec<Arc<Output>>],
+        _inputs: &[Vec<Arc<Output>>],
     ) -> Result<Output, StageError> {
-        let mut members = Vec::new();
-        let mut iso = None;
-        for (meta, out) in ctx.inputs[0].iter().zip(&inputs[0]) {
-            let d = out.density()?;
-            if iso.is_some_and(|i| i != d.iso) {
-                return Err(StageError(
-                    "all members must be gridded with the same iso level".into(),
+        let ids: Vec<String> = ctx.inputs[0].iter().map(|m| m.id.clone()).collect();
+        let member = |k: usize| Member::new(ctx.upstream.load(0, k).map_err(|e| e.0)?);
+        // The first member's iso level is the database's (its own copy is dropped here, the
+        // kernel loads it again with its block).
+        let iso = match ids.is_empty() {
+            true => 0.5,
+            false => {
+                member(0)
+                    .map_err(|e| StageError(format!("member `{}`: {e}", ids[0])))?
+                    .iso
+            }
+        };
+        let db = features::build_database_streamed(&ids, iso, features::BLOCK_BYTES, |k| {
+            let m = member(k)?;
+            if m.iso != iso {
+                return Err(format!(
+                    "gridded at iso level {}, the first member at {iso}: grid all members with the same iso level",
+                    m.iso
                 ));
             }
-            iso = Some(d.iso);
-            members.push((meta.id.clone(), &d.fields));
-        }
-        let db = features::build_database(&members, iso.unwrap_or(0.5))
-            .map_err(|e| StageError(e.to_string()))?;
-        Ok(Output::Database(Box::new(db)))
+            Ok(m)
+        });
+        Ok(Output::Database(Box::new(
+            db.map_err(|e| StageError(e.to_string()))?,
+        )))
     }
     fn artifacts(
         &self,
@@ -448,4 +473,27 @@ fn features_csv(output: &Output) -> Result<Vec<Artifact>, StageError> {
 /// `wavedb export … --format vtk` of an `sdf` node.
 fn sdf_vtk(output: &Output) -> Result<Vec<Artifact>, StageError> {
     Ok(fields_vtk(output.sdf()?, "sdf"))
+}
+
+/// A `grid` output as the fields `features` reads, checked to be one when made.
+struct Member {
+    out: Arc<Output>,
+    iso: f64,
+}
+
+impl Member {
+    fn new(out: Arc<Output>) -> Result<Member, String> {
+        let iso = out.density().map_err(|e| e.0)?.iso;
+        Ok(Member { out, iso })
+    }
+}
+
+impl std::ops::Deref for Member {
+    type Target = field::Fields;
+    fn deref(&self) -> &field::Fields {
+        match &*self.out {
+            Output::Density(d) => &d.fields,
+            _ => unreachable!("Member::new takes only densities"),
+        }
+    }
 }

@@ -77,6 +77,50 @@ fn unpack(inputs: &[Vec<Arc<Output>>]) -> Result<(&Selection, Vec<&Fields>), Sta
     Ok((sel, sdfs))
 }
 
+/// The selection and the distance fields a `mesh` node uses, loaded through `ctx.upstream`:
+/// member 0's (whose frame times and grid the frames follow) and those of the members its
+/// slices name, in member order, with the selection's member indices renumbered into that
+/// list. A database of a thousand members decodes at most its slices' count plus one.
+fn load_used(
+    ctx: &Ctx,
+    inputs: &[Vec<Arc<Output>>],
+) -> Result<(Selection, Vec<Arc<Output>>), StageError> {
+    let sel = inputs
+        .first()
+        .and_then(|v| v.first())
+        .ok_or_else(|| StageError("internal: `mesh` got no selection".into()))?
+        .selection()?;
+    let n = ctx.inputs.get(1).map_or(0, Vec::len);
+    if n == 0 {
+        return Err(StageError("no distance fields reached `mesh`".into()));
+    }
+    if let Some(s) = sel.slices.iter().find(|s| s.member >= n) {
+        return Err(StageError(format!(
+            "the selection names member {} but only {n} exist",
+            s.member
+        )));
+    }
+    let mut used: Vec<usize> = std::iter::once(0)
+        .chain(sel.slices.iter().map(|s| s.member))
+        .collect();
+    used.sort_unstable();
+    used.dedup();
+    let loaded = used
+        .par_iter()
+        .map(|&m| ctx.upstream.load(1, m))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut sel = sel.clone();
+    for s in &mut sel.slices {
+        s.member = used.partition_point(|&m| m < s.member);
+    }
+    Ok((sel, loaded))
+}
+
+/// The distance fields of loaded `sdf` outputs.
+fn fields(outs: &[Arc<Output>]) -> Result<Vec<&Fields>, StageError> {
+    outs.iter().map(|o| o.sdf()).collect()
+}
+
 impl Kind for MeshKind {
     fn name(&self) -> &'static str {
         "mesh"
@@ -97,6 +141,10 @@ impl Kind for MeshKind {
                 mode: PortMode::Gather,
             },
         ]
+    }
+    /// Only the members the selection uses are decoded ([`load_used`]).
+    fn streams_port(&self, port: usize) -> bool {
+        port == 1
     }
     fn check(&self, params: &toml::Value) -> Result<Params, Invalid> {
         typed::<MeshParams>(params, |p| p.validate())
@@ -150,8 +198,8 @@ impl Kind for MeshKind {
         inputs: &[Vec<Arc<Output>>],
     ) -> Result<Output, StageError> {
         let p: &MeshParams = params.get()?;
-        let (sel, sdfs) = unpack(inputs)?;
-        let index = mesh_frames(p, sel, &sdfs, ctx.progress, None, ctx.aux)?;
+        let (sel, outs) = load_used(ctx, inputs)?;
+        let index = mesh_frames(p, &sel, &fields(&outs)?, ctx.progress, None, ctx.aux)?;
         Ok(Output::Meshes(Box::new(index)))
     }
     fn streams_files(&self) -> bool {
@@ -173,13 +221,20 @@ impl Kind for MeshKind {
         sink: &dyn ArtifactSink,
     ) -> Result<Output, StageError> {
         let p: &MeshParams = params.get()?;
-        let (sel, sdfs) = unpack(inputs)?;
+        let (sel, outs) = load_used(ctx, inputs)?;
         let files = Files {
             sink,
             dir: PathBuf::from(&ctx.node.variant).join("meshes"),
             node: &ctx.node.id,
         };
-        let index = mesh_frames(p, sel, &sdfs, ctx.progress, Some(&files), ctx.aux)?;
+        let index = mesh_frames(
+            p,
+            &sel,
+            &fields(&outs)?,
+            ctx.progress,
+            Some(&files),
+            ctx.aux,
+        )?;
         Ok(Output::Meshes(Box::new(index)))
     }
     /// Meshes every frame again from the inputs, writing its files, and checks the result is
@@ -194,13 +249,20 @@ impl Kind for MeshKind {
     ) -> Result<(), StageError> {
         let stored = output.meshes()?;
         let p: &MeshParams = params.get()?;
-        let (sel, sdfs) = unpack(inputs)?;
+        let (sel, outs) = load_used(ctx, inputs)?;
         let files = Files {
             sink,
             dir: PathBuf::from(&ctx.node.variant).join("meshes"),
             node: &ctx.node.id,
         };
-        let again = mesh_frames(p, sel, &sdfs, ctx.progress, Some(&files), ctx.aux)?;
+        let again = mesh_frames(
+            p,
+            &sel,
+            &fields(&outs)?,
+            ctx.progress,
+            Some(&files),
+            ctx.aux,
+        )?;
         if again != *stored {
             return Err(StageError(
                 "the meshes made again from the inputs differ from the stored ones; \

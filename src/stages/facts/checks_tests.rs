@@ -151,14 +151,26 @@ fn nodes_that_cannot_fit_in_memory_are_refused() {
     let c = fits(&facts("sdf", "", &[vec![grid(20_001)]]).unwrap()).unwrap_err();
     assert_eq!(c.path, "inputs");
     assert!(c.message.contains("28.9 GB"), "{}", c.message);
-    // The database holds every member's density: two fit in 16 GB, three do not.
-    let member = || db(frames(8001), 0.05);
-    assert!(fits(&facts("features", "", &[vec![member(), member()]]).unwrap()).is_ok());
+    // The database holds two blocks of members' densities: members of 5.8 GB are a block
+    // each, so any number of them fits 16 GB; members of 14.5 GB do not, two at once.
+    let member = |n: usize| db(frames(n), 0.05);
+    let many: Vec<Facts> = (0..40).map(|_| member(8001)).collect();
+    assert!(fits(&facts("features", "", &[many]).unwrap()).is_ok());
     let c =
-        fits(&facts("features", "", &[vec![member(), member(), member()]]).unwrap()).unwrap_err();
+        fits(&facts("features", "", &[vec![member(20_001), member(20_001)]]).unwrap()).unwrap_err();
     assert_eq!(c.path, "inputs");
     assert!(
-        c.message.contains("3 members") && c.message.contains("17.4 GB"),
+        c.message.contains("2 members (two blocks of 1)") && c.message.contains("28.9 GB"),
+        "{}",
+        c.message
+    );
+    assert!(fits(&facts("features", "", &[vec![member(20_001)]]).unwrap()).is_ok());
+    // The two N × N matrices of eq. 5 grow as N²: 40,000 one-frame members need 25.6 GB
+    // (26.4 GB with two blocks of fields).
+    let tiny: Vec<Facts> = (0..40_000).map(|_| member(1)).collect();
+    let c = fits(&facts("features", "", &[tiny]).unwrap()).unwrap_err();
+    assert!(
+        c.message.contains("40000 × 40000 dissimilarities") && c.message.contains("26.4 GB"),
         "{}",
         c.message
     );
@@ -536,6 +548,7 @@ fn run_kind(
         progress: &|_, _| {},
         upstream_seconds: &|_| None,
         aux: &crate::node::NoAux,
+        upstream: &crate::stages::Decoded(inputs),
     };
     kind.run(&ctx, &params, inputs)
 }
