@@ -135,6 +135,10 @@ pub struct Stats {
     pub stored_bytes: u64,
     /// Per stage kind: entries, raw bytes, stored bytes.
     pub per_kind: BTreeMap<String, (usize, u64, u64)>,
+    /// Auxiliary files (`aux/`: work kinds keep for reuse, such as warp registrations).
+    pub aux_files: usize,
+    /// Bytes of the auxiliary files on disk.
+    pub aux_bytes: u64,
 }
 
 /// What `wavedb cache gc` removed.
@@ -483,6 +487,10 @@ impl Store {
         for path in files_under(&self.root.join("blobs")) {
             s.blobs += 1;
             s.stored_bytes += fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+        }
+        for path in files_under(&self.root.join("aux")) {
+            s.aux_files += 1;
+            s.aux_bytes += fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
         }
         s
     }
@@ -917,6 +925,13 @@ mod tests {
         assert_eq!(AuxStore::get(&store, &k1).as_deref(), Some(&b"a flow"[..]));
         let r = store.verify();
         assert_eq!((r.aux_checked, r.problems.len()), (2, 0));
+        let on_disk: u64 = files_under(&tmp.path().join("aux"))
+            .iter()
+            .map(|p| fs::metadata(p).unwrap().len())
+            .sum();
+        let stats = store.stats();
+        assert_eq!((stats.aux_files, stats.aux_bytes), (2, on_disk));
+        assert!(on_disk > 2 * 32, "each file holds a digest and the bytes");
         // One byte of the compressed part changed: not returned, moved aside.
         let path = store.aux_path(blake3::Hash::from(k2).to_hex().as_str());
         let mut bytes = fs::read(&path).unwrap();

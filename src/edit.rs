@@ -572,7 +572,7 @@ impl Session {
             )));
         }
         let inputs = vec![vec![edit.output.clone()], m.sdfs.clone()];
-        stages::mesh_one_frame(&m.params, &inputs, f)
+        stages::mesh_one_frame(&m.params, &inputs, f, &self.store)
             .map_err(|e| EditError::new(500, e.to_string()))
     }
 

@@ -558,6 +558,12 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
                             "  {k:<10} {n:>6} entries  raw {raw:>12} B  stored {stored:>12} B"
                         );
                     }
+                    if s.aux_files > 0 {
+                        println!(
+                            "auxiliary files {}  stored {} B (warp registrations)",
+                            s.aux_files, s.aux_bytes
+                        );
+                    }
                 }
                 Ok(0)
             }

@@ -8,6 +8,7 @@ mod common;
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use common::http::Editor;
 use common::{Env, TINY};
 
 /// Every `.ply` under `dir`, by file name.
@@ -212,4 +213,66 @@ fn stored_registrations_are_reused_and_remade_when_missing_or_damaged() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("auxiliary files"), "{text}");
     assert!(!text.contains("damaged"), "{text}");
+}
+
+/// The editor meshes a warped frame with the registrations kept in the cache, as a run does
+/// (the variant α = 1, whose slices differ): its first frame stores them, a later editor reads them (zeroed flows change its frame),
+/// and with them made again its frame is the batch run's file byte for byte.
+#[test]
+fn the_editor_keeps_and_reads_registrations_in_the_cache() {
+    let env = Env::new(TINY);
+    let args = [
+        "--variant",
+        "alpha=1",
+        "--set",
+        "stages.mesh.interpolation=\"warp\"",
+    ];
+    let frame = |ed: &Editor| {
+        let m = ed.get("/api/mesh?frame=3&format=ply");
+        assert_eq!(m.status, 200, "{}", m.error());
+        m.body
+    };
+    let ed = Editor::start(&env, &args);
+    let first = frame(&ed);
+    assert_eq!(ed.terminate(), Some(0));
+    let aux = env.dir.path().join("cache/aux");
+    let stored = files_under(&aux);
+    assert!(!stored.is_empty(), "the editor stored no registration");
+    let stats = env.wavedb_ok(&["cache", "stats", "--json"]);
+    let stats: serde_json::Value = serde_json::from_slice(&stats.stdout).unwrap();
+    assert_eq!(stats["aux_files"], stored.len(), "{stats}");
+    for p in &stored {
+        let bytes = std::fs::read(p).unwrap();
+        let raw = zstd::decode_all(&bytes[32..]).unwrap();
+        let nx = u32::from_le_bytes(raw[0..4].try_into().unwrap()) as usize;
+        let ny = u32::from_le_bytes(raw[4..8].try_into().unwrap()) as usize;
+        let zero = wavedb::mesh::warp::encode(&wavedb::mesh::warp::Flow::zero(nx, ny));
+        let mut file = blake3::hash(&zero).as_bytes().to_vec();
+        file.extend(zstd::encode_all(&zero[..], 3).unwrap());
+        std::fs::write(p, file).unwrap();
+    }
+    let ed = Editor::start(&env, &args);
+    let zeroed = frame(&ed);
+    assert_eq!(ed.terminate(), Some(0));
+    assert!(
+        zeroed != first,
+        "the second editor did not read the stored registrations"
+    );
+    std::fs::remove_dir_all(&aux).unwrap();
+    env.wavedb_ok(&[
+        "run",
+        "p.toml",
+        "--set",
+        "stages.mesh.interpolation=\"warp\"",
+    ]);
+    let batch = std::fs::read(
+        env.dir
+            .path()
+            .join("out/tiny/alpha-1/meshes/frame_0003.ply"),
+    )
+    .unwrap();
+    assert!(
+        batch == first,
+        "the editor's warped frame differs from the run's file"
+    );
 }

@@ -414,11 +414,12 @@ fn frame_of(
 /// One frame of what the `mesh` stage makes for this selection and these distance fields
 /// (the stage's inputs, in port order): the mesh a run encodes into `frame_NNNN.<ext>`. `f`
 /// must be one of the frames `p.frames` selects. For the editor, which meshes frames on
-/// demand.
+/// demand; `aux` is where warp registrations are kept (the cache, as for a run).
 pub fn one_frame(
     p: &MeshParams,
     inputs: &[Vec<Arc<Output>>],
     f: usize,
+    aux: &dyn crate::node::AuxStore,
 ) -> Result<Mesh, StageError> {
     let (sel, sdfs) = unpack(inputs)?;
     check_inputs(sel, &sdfs)?;
@@ -435,7 +436,7 @@ pub fn one_frame(
         )));
     }
     let z: Vec<f64> = sel.slices.iter().map(|s| s.z).collect();
-    Ok(frame_of(p, sel, &sdfs, &z, f, &crate::node::NoAux))
+    Ok(frame_of(p, sel, &sdfs, &z, f, aux))
 }
 
 /// Refuses distance fields on different grids or frame counts, and a selection naming a
