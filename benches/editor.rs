@@ -11,9 +11,11 @@
 //! cargo bench --bench editor                # uses ./cache; computes the database once if missing
 //! WAVEDB_BENCH_CACHE=/tmp/c cargo bench --bench editor
 //! WAVEDB_BENCH_SET='stages.mesh.interpolation="warp"' cargo bench --bench editor
+//! WAVEDB_BENCH_PIPELINE=pipelines/scale.toml cargo bench --bench editor
 //! ```
 //!
-//! `WAVEDB_BENCH_SET` passes one `--set` to the editor.
+//! `WAVEDB_BENCH_SET` passes one `--set` to the editor; `WAVEDB_BENCH_PIPELINE` edits another
+//! pipeline (`pipelines/scale.toml`: 1000 members).
 //!
 //! Each new edit adds one small selection (about 2 KB) to the cache.
 
@@ -76,22 +78,16 @@ fn main() {
     }
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let cache = std::env::var("WAVEDB_BENCH_CACHE").unwrap_or_else(|_| "cache".into());
+    let pipeline =
+        std::env::var("WAVEDB_BENCH_PIPELINE").unwrap_or_else(|_| "pipelines/paper.toml".into());
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_wavedb"));
-    cmd.args([
-        "edit",
-        "pipelines/paper.toml",
-        "--no-open",
-        "--cache-dir",
-        &cache,
-    ])
-    .current_dir(root)
-    .env_remove("WAVEDB_LOG");
+    cmd.args(["edit", &pipeline, "--no-open", "--cache-dir", &cache])
+        .current_dir(root)
+        .env_remove("WAVEDB_LOG");
     if let Ok(set) = std::env::var("WAVEDB_BENCH_SET") {
         cmd.args(["--set", &set]);
     }
-    eprintln!(
-        "starting the editor on pipelines/paper.toml (computes the database once if {cache} lacks it)"
-    );
+    eprintln!("starting the editor on {pipeline} (computes the database once if {cache} lacks it)");
     let start = Instant::now();
     let ed = Editor::spawn(cmd);
     eprintln!("ready in {:.1} s", start.elapsed().as_secs_f64());

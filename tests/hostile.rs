@@ -11,7 +11,7 @@ use proptest::prelude::*;
 use toml_edit::{DocumentMut, Item, Table, Value};
 use wavedb::app::{AppError, Common, plan};
 
-const SHIPPED: [&str; 10] = [
+const SHIPPED: [&str; 11] = [
     include_str!("../pipelines/quick.toml"),
     include_str!("../pipelines/paper.toml"),
     include_str!("../pipelines/dambreak.toml"),
@@ -22,6 +22,7 @@ const SHIPPED: [&str; 10] = [
     include_str!("../pipelines/study-members.toml"),
     include_str!("../pipelines/study-noise.toml"),
     include_str!("../pipelines/study-interpolation.toml"),
+    include_str!("../pipelines/scale.toml"),
 ];
 
 /// Every pipeline in `pipelines/` is among those mutated, and each plans as shipped.

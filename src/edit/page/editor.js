@@ -303,7 +303,9 @@ const Editor = (() => {
       });
       labels.sort((a, b) => a.y - b.y);
       const gap = 11;
-      const step = Math.max(1, Math.ceil((labels.length * gap) / Math.max(gap, plot.bottom - plot.top + 20)));
+      // As many labels as fit the plot's height stacked, so that none runs past its top.
+      const room = Math.max(1, Math.floor((plot.bottom + 6 - plot.top) / gap));
+      const step = Math.max(1, Math.ceil(labels.length / room));
       const shown = labels.filter((_, i) => i % step === 0);
       let prev = -Infinity;
       for (const l of shown) {
