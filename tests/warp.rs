@@ -178,16 +178,10 @@ fn mesh_digest(env: &Env, extra: &[&str]) -> String {
 /// uses them instead of registering again: replaced by zero flows, they change the meshes;
 /// removed, they are made again and give the first meshes back; a damaged one is set aside
 /// and made again.
-#[test]
-fn stored_registrations_are_reused_and_remade_when_missing_or_damaged() {
-    let env = Env::new(TINY);
-    let cold = mesh_digest(&env, &[]);
-    let aux = env.dir.path().join("cache/aux");
-    let stored = files_under(&aux);
-    assert!(!stored.is_empty(), "no registration was stored");
-    // Each file: blake3 of the raw flow, then the flow zstd-compressed. Write zero flows of
-    // the same size in their place.
-    for p in &stored {
+/// Writes zero flows of the same size in place of the stored registrations `files` (each
+/// file: blake3 of the raw flow, then the flow zstd-compressed).
+fn zero_flows(files: &[std::path::PathBuf]) {
+    for p in files {
         let bytes = std::fs::read(p).unwrap();
         let raw = zstd::decode_all(&bytes[32..]).unwrap();
         let nx = u32::from_le_bytes(raw[0..4].try_into().unwrap()) as usize;
@@ -197,6 +191,16 @@ fn stored_registrations_are_reused_and_remade_when_missing_or_damaged() {
         file.extend(zstd::encode_all(&zero[..], 3).unwrap());
         std::fs::write(p, file).unwrap();
     }
+}
+
+#[test]
+fn stored_registrations_are_reused_and_remade_when_missing_or_damaged() {
+    let env = Env::new(TINY);
+    let cold = mesh_digest(&env, &[]);
+    let aux = env.dir.path().join("cache/aux");
+    let stored = files_under(&aux);
+    assert!(!stored.is_empty(), "no registration was stored");
+    zero_flows(&stored);
     // Another file format reruns `mesh`: it reads the zero flows, so the meshes change.
     let zeroed = mesh_digest(&env, &["--set", "stages.mesh.format=\"obj\""]);
     assert_ne!(zeroed, cold, "the stored registrations were not used");
@@ -241,16 +245,7 @@ fn the_editor_keeps_and_reads_registrations_in_the_cache() {
     let stats = env.wavedb_ok(&["cache", "stats", "--json"]);
     let stats: serde_json::Value = serde_json::from_slice(&stats.stdout).unwrap();
     assert_eq!(stats["aux_files"], stored.len(), "{stats}");
-    for p in &stored {
-        let bytes = std::fs::read(p).unwrap();
-        let raw = zstd::decode_all(&bytes[32..]).unwrap();
-        let nx = u32::from_le_bytes(raw[0..4].try_into().unwrap()) as usize;
-        let ny = u32::from_le_bytes(raw[4..8].try_into().unwrap()) as usize;
-        let zero = wavedb::mesh::warp::encode(&wavedb::mesh::warp::Flow::zero(nx, ny));
-        let mut file = blake3::hash(&zero).as_bytes().to_vec();
-        file.extend(zstd::encode_all(&zero[..], 3).unwrap());
-        std::fs::write(p, file).unwrap();
-    }
+    zero_flows(&stored);
     let ed = Editor::start(&env, &args);
     let zeroed = frame(&ed);
     assert_eq!(ed.terminate(), Some(0));

@@ -220,21 +220,7 @@ impl Kind for MeshKind {
         inputs: &[Vec<Arc<Output>>],
         sink: &dyn ArtifactSink,
     ) -> Result<Output, StageError> {
-        let p: &MeshParams = params.get()?;
-        let (sel, outs) = load_used(ctx, inputs)?;
-        let files = Files {
-            sink,
-            dir: PathBuf::from(&ctx.node.variant).join("meshes"),
-            node: &ctx.node.id,
-        };
-        let index = mesh_frames(
-            p,
-            &sel,
-            &fields(&outs)?,
-            ctx.progress,
-            Some(&files),
-            ctx.aux,
-        )?;
+        let index = mesh_with_files(ctx, params.get()?, inputs, sink)?;
         Ok(Output::Meshes(Box::new(index)))
     }
     /// Meshes every frame again from the inputs, writing its files, and checks the result is
@@ -248,21 +234,7 @@ impl Kind for MeshKind {
         sink: &dyn ArtifactSink,
     ) -> Result<(), StageError> {
         let stored = output.meshes()?;
-        let p: &MeshParams = params.get()?;
-        let (sel, outs) = load_used(ctx, inputs)?;
-        let files = Files {
-            sink,
-            dir: PathBuf::from(&ctx.node.variant).join("meshes"),
-            node: &ctx.node.id,
-        };
-        let again = mesh_frames(
-            p,
-            &sel,
-            &fields(&outs)?,
-            ctx.progress,
-            Some(&files),
-            ctx.aux,
-        )?;
+        let again = mesh_with_files(ctx, params.get()?, inputs, sink)?;
         if again != *stored {
             return Err(StageError(
                 "the meshes made again from the inputs differ from the stored ones; \
@@ -272,6 +244,29 @@ impl Kind for MeshKind {
         }
         Ok(())
     }
+}
+
+/// Meshes every frame of the node `ctx` runs for, writing its files to `sink`.
+fn mesh_with_files(
+    ctx: &Ctx,
+    p: &MeshParams,
+    inputs: &[Vec<Arc<Output>>],
+    sink: &dyn ArtifactSink,
+) -> Result<MeshIndex, StageError> {
+    let (sel, outs) = load_used(ctx, inputs)?;
+    let files = Files {
+        sink,
+        dir: PathBuf::from(&ctx.node.variant).join("meshes"),
+        node: &ctx.node.id,
+    };
+    mesh_frames(
+        p,
+        &sel,
+        &fields(&outs)?,
+        ctx.progress,
+        Some(&files),
+        ctx.aux,
+    )
 }
 
 /// Where [`mesh_frames`] writes: the engine's sink and the variant's `meshes` directory; the
