@@ -130,6 +130,7 @@ fn bench(c: &mut Criterion) {
         only: None,
         files: true,
         memo: None,
+        known: None,
     };
     let graph = || {
         wavedb::engine::Graph::build(wavedb::pipeline::Pipeline::load(&pipeline, &[]).unwrap())

@@ -214,6 +214,7 @@ pub fn run(
         only,
         files: true,
         memo: None,
+        known: None,
     };
     let started = Instant::now();
     let mut report = exec::run(&g, &store, &tg, &opts);
@@ -540,6 +541,7 @@ pub fn export(c: &Common, id: &str, format: &str, out: &Path) -> Result<Vec<Path
         only: None,
         files: false,
         memo: None,
+        known: None,
     };
     let (report, output) = exec::run_and_load(&g, &store, i, &opts);
     if let Some(f) = report.nodes.iter().find(|n| n.status == Status::Failed) {

@@ -118,6 +118,9 @@ pub struct Session {
     upstream: Vec<(String, String)>,
     variants: Vec<String>,
     memo: Arc<Memo>,
+    /// The keys this session has found or stored: later edits take them as hits without
+    /// reading the store, since every edit runs the database's thousands of nodes again.
+    known: Arc<exec::Known>,
     mesh: Result<MeshSetup, String>,
     tank: Option<[f64; 2]>,
     section_range: [f64; 2],
@@ -251,12 +254,14 @@ impl Session {
         let computed = app::to_compute(c, &g, &wanted);
         app::fits_here(&g, &computed)?;
         let store = Store::open(&c.cache_dir)?;
+        let known = Arc::new(exec::Known::default());
         let opts = Options {
             out_dir: g.pipeline.output.clone(),
             progress,
             only: None,
             files: false,
             memo: None,
+            known: Some(known.clone()),
         };
         let (report, outs) = exec::run_and_load_all(&g, &store, &wanted, &opts);
         if let Some(f) = report.nodes.iter().find(|n| n.status == Status::Failed) {
@@ -337,6 +342,7 @@ impl Session {
             upstream,
             variants: ids,
             memo,
+            known,
             mesh,
             tank: node.facts.scene.as_ref().map(|s| s.tank),
             section_range,
@@ -425,6 +431,7 @@ impl Session {
             only: None,
             files: false,
             memo: Some(self.memo.clone()),
+            known: Some(self.known.clone()),
         };
         let (report, out) = exec::run_and_load(&g, &self.store, i, &opts);
         let node = &g.nodes[i];

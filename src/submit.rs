@@ -740,6 +740,7 @@ mod tests {
             only: None,
             files: true,
             memo: None,
+            known: None,
         };
         let ran = crate::engine::exec::run(&g, &store, &sims, &opts_run);
         assert!(!ran.failed());

@@ -377,6 +377,34 @@ fn bad_values_get_the_command_lines_message_and_change_nothing() {
     assert_eq!(entries(&env), stored, "no refused edit stored anything");
 }
 
+/// Every edit runs the database's nodes again; the session takes the keys it has seen as
+/// hits without reading the store. With the database's entries gone from the cache (a `gc`
+/// by another process, say), edits go on, nothing is simulated again, and the selections
+/// are the ones the store had.
+#[test]
+fn later_edits_do_not_read_the_databases_entries_again() {
+    let env = Env::new(TINY);
+    let ed = Editor::start(&env, &[]);
+    let first = ed.post("/api/select", r#"{"seq": 1, "alpha": 0.5}"#);
+    assert_eq!(first.status, 200, "{}", first.error());
+    let actions = env.dir.path().join("cache/actions");
+    let before = entries(&env);
+    std::fs::remove_dir_all(&actions).unwrap();
+    let again = ed.post("/api/select", r#"{"seq": 2, "alpha": 0.5}"#);
+    assert_eq!(again.status, 200, "{}", again.error());
+    assert_eq!(again.header("X-Wavedb-Cache"), Some("hit"));
+    assert_eq!(
+        again.header("X-Wavedb-Digest"),
+        first.header("X-Wavedb-Digest")
+    );
+    let new = ed.post("/api/select", r#"{"seq": 3, "alpha": 0.45}"#);
+    assert_eq!(new.status, 200, "{}", new.error());
+    assert_eq!(new.header("X-Wavedb-Cache"), Some("ran"));
+    // Only the new selection was stored: no simulation, grid or feature ran again.
+    assert_eq!(entries(&env), 1, "of {before} entries before");
+    assert_eq!(ed.terminate(), Some(0));
+}
+
 #[test]
 fn a_stale_edit_never_replaces_a_newer_one() {
     let env = Env::new(TINY);

@@ -106,6 +106,36 @@ pub struct Options {
     /// Decoded outputs by digest, used instead of reading and decoding their blobs (the
     /// editor keeps its database in memory across many small runs).
     pub memo: Option<Arc<Memo>>,
+    /// Keys this process has already found or stored, with their digests: a node whose key is
+    /// here is a hit without reading the store (the editor runs the same thousands of upstream
+    /// nodes for every edit). Filled by every run given it.
+    pub known: Option<Arc<Known>>,
+}
+
+/// Node keys with the digest and raw size of their outputs (see [`Options::known`]). A key
+/// names its output for good, so a digest recorded once stays true; only the blob may go,
+/// and a missing blob is recomputed when an output is read.
+#[derive(Default, Debug)]
+pub struct Known(Mutex<HashMap<String, (String, u64)>>);
+
+impl Known {
+    fn get(&self, key: &str) -> Option<(String, u64)> {
+        self.0.lock().expect("known keys").get(key).cloned()
+    }
+    fn insert(&self, key: &str, digest: &str, bytes: u64) {
+        self.0
+            .lock()
+            .expect("known keys")
+            .insert(key.to_string(), (digest.to_string(), bytes));
+    }
+    /// How many keys are known.
+    pub fn len(&self) -> usize {
+        self.0.lock().expect("known keys").len()
+    }
+    /// True when no key is known.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
 }
 
 /// Decoded outputs by their digest (see [`Options::memo`]). A digest names its bytes, so an
@@ -348,11 +378,16 @@ impl<'a> Runner<'a> {
             node.params.canonical(),
             &inputs,
         );
-        let result = match self.store.lookup_usable(&key) {
-            Some(e) => {
-                self.store.touch(&key);
+        let known = self.opts.known.as_ref().and_then(|k| k.get(&key));
+        let found = known.or_else(|| {
+            let e = self.store.lookup_usable(&key)?;
+            self.store.touch(&key);
+            Some((e.digest, e.raw_bytes))
+        });
+        let result = match found {
+            Some((digest, bytes)) => {
                 tracing::info!(status = "hit", "cached");
-                Ok((e.digest, Status::Hit, 0.0, e.raw_bytes))
+                Ok((digest, Status::Hit, 0.0, bytes))
             }
             None if self.opts.only.is_some_and(|o| o != i) => Err(format!(
                 "{} is not in the cache; `--node` computes one node whose inputs are cached: run its inputs first",
@@ -362,6 +397,9 @@ impl<'a> Runner<'a> {
         };
         match result {
             Ok((digest, status, seconds, bytes)) => {
+                if let Some(k) = &self.opts.known {
+                    k.insert(&key, &digest, bytes);
+                }
                 self.record(
                     i,
                     Some(key.clone()),
