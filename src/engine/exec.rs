@@ -128,14 +128,6 @@ impl Known {
             .expect("known keys")
             .insert(key.to_string(), (digest.to_string(), bytes));
     }
-    /// How many keys are known.
-    pub fn len(&self) -> usize {
-        self.0.lock().expect("known keys").len()
-    }
-    /// True when no key is known.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
 }
 
 /// Decoded outputs by their digest (see [`Options::memo`]). A digest names its bytes, so an

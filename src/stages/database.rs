@@ -321,18 +321,18 @@ impl Kind for Features {
     ) -> Result<Output, StageError> {
         let ids: Vec<String> = ctx.inputs[0].iter().map(|m| m.id.clone()).collect();
         let member = |k: usize| Member::new(ctx.upstream.load(0, k).map_err(|e| e.0)?);
-        // The first member's iso level is the database's (its own copy is dropped here, the
-        // kernel loads it again with its block).
-        let iso = match ids.is_empty() {
-            true => 0.5,
-            false => {
-                member(0)
-                    .map_err(|e| StageError(format!("member `{}`: {e}", ids[0])))?
-                    .iso
-            }
+        // The first member's iso level is the database's; the kernel is handed the same
+        // member again rather than a second decoding of it.
+        let first = match ids.is_empty() {
+            true => None,
+            false => Some(member(0).map_err(|e| StageError(format!("member `{}`: {e}", ids[0])))?),
         };
+        let iso = first.as_ref().map_or(0.5, |m| m.iso);
         let db = features::build_database_streamed(&ids, iso, features::BLOCK_BYTES, |k| {
-            let m = member(k)?;
+            let m = match (k, &first) {
+                (0, Some(m)) => m.clone(),
+                _ => member(k)?,
+            };
             if m.iso != iso {
                 return Err(format!(
                     "gridded at iso level {}, the first member at {iso}: grid all members with the same iso level",
@@ -476,6 +476,7 @@ fn sdf_vtk(output: &Output) -> Result<Vec<Artifact>, StageError> {
 }
 
 /// A `grid` output as the fields `features` reads, checked to be one when made.
+#[derive(Clone)]
 struct Member {
     out: Arc<Output>,
     iso: f64,

@@ -90,16 +90,7 @@ fn load_used(
         .and_then(|v| v.first())
         .ok_or_else(|| StageError("internal: `mesh` got no selection".into()))?
         .selection()?;
-    let n = ctx.inputs.get(1).map_or(0, Vec::len);
-    if n == 0 {
-        return Err(StageError("no distance fields reached `mesh`".into()));
-    }
-    if let Some(s) = sel.slices.iter().find(|s| s.member >= n) {
-        return Err(StageError(format!(
-            "the selection names member {} but only {n} exist",
-            s.member
-        )));
-    }
+    members_named(sel, ctx.inputs.get(1).map_or(0, Vec::len))?;
     let mut used: Vec<usize> = std::iter::once(0)
         .chain(sel.slices.iter().map(|s| s.member))
         .collect();
@@ -437,24 +428,28 @@ pub fn one_frame(
 /// Refuses distance fields on different grids or frame counts, and a selection naming a
 /// member the fields do not have.
 fn check_inputs(sel: &Selection, sdfs: &[&Fields]) -> Result<(), StageError> {
-    let first = sdfs
-        .first()
-        .ok_or_else(|| StageError("no distance fields reached `mesh`".into()))?;
-    for (i, s) in sdfs.iter().enumerate() {
-        if s.grid != first.grid || s.times.len() != first.times.len() {
-            return Err(StageError(format!(
-                "distance field of member {i} is on another grid or frame count"
-            )));
+    if let Some(first) = sdfs.first() {
+        for (i, s) in sdfs.iter().enumerate() {
+            if s.grid != first.grid || s.times.len() != first.times.len() {
+                return Err(StageError(format!(
+                    "distance field of member {i} is on another grid or frame count"
+                )));
+            }
         }
     }
-    for s in &sel.slices {
-        if s.member >= sdfs.len() {
-            return Err(StageError(format!(
-                "the selection names member {} but only {} exist",
-                s.member,
-                sdfs.len()
-            )));
-        }
+    members_named(sel, sdfs.len())
+}
+
+/// Refuses a database of no member, and a selection naming a member past its `n`.
+fn members_named(sel: &Selection, n: usize) -> Result<(), StageError> {
+    if n == 0 {
+        return Err(StageError("no distance fields reached `mesh`".into()));
+    }
+    if let Some(s) = sel.slices.iter().find(|s| s.member >= n) {
+        return Err(StageError(format!(
+            "the selection names member {} but only {n} exist",
+            s.member
+        )));
     }
     Ok(())
 }
