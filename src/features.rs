@@ -6,6 +6,7 @@
 //! `x = s` for the editing step (eqs. 6–8).
 
 pub mod dissimilarity;
+pub mod tiles;
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -114,6 +115,14 @@ pub enum FeaturesError {
         /// Why.
         why: String,
     },
+    /// A tile of a database cut into blocks ([`tiles`]) is wrong or missing.
+    #[error("tile {tile}: {why}")]
+    Tile {
+        /// The tile's index.
+        tile: usize,
+        /// What is wrong.
+        why: String,
+    },
     /// The iso level is not a finite number.
     #[error("iso level {iso} is not a finite number: use the grid's iso level, e.g. 0.5")]
     BadIso {
@@ -158,10 +167,6 @@ fn check_member(
     Ok(())
 }
 
-/// Bytes of members' fields in one block of [`build_database_streamed`]: it holds at most
-/// two blocks at once, so a database of any size is built in about twice this.
-pub const BLOCK_BYTES: usize = 384 << 20;
-
 /// Builds the database features of `members` (id and density fields, in gather order): the
 /// heights of every member, frame and column at iso level `iso`, their maxima (eq. 4), and the
 /// raw and row-normalised dissimilarities (eq. 5, see [`dissimilarity`] for the exact blocked
@@ -172,6 +177,98 @@ pub fn build_database(members: &[(String, &Fields)], iso: f64) -> Result<Databas
     let ids: Vec<String> = members.iter().map(|(id, _)| id.clone()).collect();
     build_database_streamed(&ids, iso, usize::MAX, |k| Ok(members[k].1))
 }
+
+/// The members of one build, handed over by the caller's `load` (member index to fields):
+/// ids checked to be distinct, the first member loaded and checked, and every later one
+/// checked against it as it is loaded.
+struct Members<'a, L> {
+    ids: &'a [String],
+    load: L,
+    grid: Grid2,
+    frames: usize,
+}
+
+impl<'a, M, L> Members<'a, L>
+where
+    M: std::ops::Deref<Target = Fields> + Send + Sync,
+    L: Fn(usize) -> Result<M, String> + Sync,
+{
+    /// Checks `iso` and the ids, and loads the first member, which it returns.
+    fn open(ids: &'a [String], iso: f64, load: L) -> Result<(Members<'a, L>, M), FeaturesError> {
+        if !iso.is_finite() {
+            return Err(FeaturesError::BadIso { iso });
+        }
+        let Some(first_id) = ids.first() else {
+            return Err(FeaturesError::NoMembers);
+        };
+        let mut seen = std::collections::HashSet::new();
+        for id in ids {
+            if !seen.insert(id.as_str()) {
+                return Err(FeaturesError::DuplicateMember { member: id.clone() });
+            }
+        }
+        let first = load(0).map_err(|why| FeaturesError::Member {
+            member: first_id.clone(),
+            why,
+        })?;
+        let (grid, frames) = (first.grid, first.frames());
+        check_member(first_id, &first, first_id, (grid, frames))?;
+        Ok((
+            Members {
+                ids,
+                load,
+                grid,
+                frames,
+            },
+            first,
+        ))
+    }
+
+    /// Loads members `lo..hi` in parallel, each checked against the first; `have` is member
+    /// `lo`, already loaded. The error is the first member's in gather order.
+    fn block(&self, (lo, hi): (usize, usize), have: Option<M>) -> Result<Vec<M>, FeaturesError> {
+        let rest = lo + usize::from(have.is_some());
+        let loaded: Vec<Result<M, FeaturesError>> = (rest..hi)
+            .into_par_iter()
+            .map(|k| {
+                let m = (self.load)(k).map_err(|why| FeaturesError::Member {
+                    member: self.ids[k].clone(),
+                    why,
+                })?;
+                check_member(&self.ids[k], &m, &self.ids[0], (self.grid, self.frames))?;
+                Ok(m)
+            })
+            .collect();
+        have.into_iter().map(Ok).chain(loaded).collect()
+    }
+
+    /// The heights `h_n(a, t)` (`heights`, member × frame × column) and their maxima over
+    /// frames, `H_n(a)` of eq. 4 (`max_heights`, member × column), of the loaded `members`.
+    fn heights(&self, members: &[M], iso: f64, heights: &mut [f32], max_heights: &mut [f32]) {
+        let (grid, frames, nx) = (&self.grid, self.frames, self.grid.nx);
+        if nx == 0 {
+            return;
+        }
+        heights.par_chunks_mut(nx).enumerate().for_each(|(k, out)| {
+            let (m, t) = (k / frames, k % frames);
+            out.copy_from_slice(&column_heights(grid, members[m].frame(t), iso));
+        });
+        max_heights.fill(grid.origin[1] as f32);
+        for (m, out) in max_heights.chunks_mut(nx).enumerate() {
+            for t in 0..frames {
+                let row = &heights[(m * frames + t) * nx..(m * frames + t + 1) * nx];
+                for (o, &h) in out.iter_mut().zip(row) {
+                    // The first frame replaces the placeholder so that H = max over frames only.
+                    *o = if t == 0 { h } else { o.max(h) };
+                }
+            }
+        }
+    }
+}
+
+/// Bytes of members' fields in one block of [`build_database_streamed`]: it holds at most
+/// two blocks at once, so a database of any size is built in about twice this.
+pub const BLOCK_BYTES: usize = 384 << 20;
 
 /// [`build_database`] for members handed over by `load` (member index to its fields) a block
 /// at a time: blocks of about `block_bytes` of fields, at most two held at once. Every pair
@@ -190,78 +287,31 @@ where
     M: std::ops::Deref<Target = Fields> + Send + Sync,
     L: Fn(usize) -> Result<M, String> + Sync,
 {
-    if !iso.is_finite() {
-        return Err(FeaturesError::BadIso { iso });
-    }
-    let Some(first_id) = ids.first() else {
-        return Err(FeaturesError::NoMembers);
-    };
-    let mut seen = std::collections::HashSet::new();
-    for id in ids {
-        if !seen.insert(id.as_str()) {
-            return Err(FeaturesError::DuplicateMember { member: id.clone() });
-        }
-    }
-    let fetch = |k: usize| {
-        load(k).map_err(|why| FeaturesError::Member {
-            member: ids[k].clone(),
-            why,
-        })
-    };
-    let first = fetch(0)?;
-    let (grid, frames, times) = (first.grid, first.frames(), first.times.clone());
-    check_member(first_id, &first, first_id, (grid, frames))?;
-    let n = ids.len();
+    let (members, first) = Members::open(ids, iso, load)?;
+    let times = first.times.clone();
+    let (grid, frames, n) = (members.grid, members.frames, ids.len());
     let nx = grid.nx;
     let per_member = first.data.len().saturating_mul(4).max(1);
     let block = (block_bytes / per_member).clamp(1, n);
     let blocks: Vec<(usize, usize)> = (0..n.div_ceil(block))
         .map(|b| (b * block, ((b + 1) * block).min(n)))
         .collect();
-    // Loads members `lo..hi` in parallel, each checked against the first; the error is the
-    // first member's in gather order.
-    let load_block = |(lo, hi): (usize, usize), have: Option<M>| -> Result<Vec<M>, FeaturesError> {
-        let rest = lo + usize::from(have.is_some());
-        let loaded: Vec<Result<M, FeaturesError>> = (rest..hi)
-            .into_par_iter()
-            .map(|k| {
-                let m = fetch(k)?;
-                check_member(&ids[k], &m, first_id, (grid, frames))?;
-                Ok(m)
-            })
-            .collect();
-        have.into_iter().map(Ok).chain(loaded).collect()
-    };
 
     let mut heights = vec![0.0f32; n * frames * nx];
-    let bottom = grid.origin[1] as f32;
-    let mut max_heights = vec![bottom; n * nx];
+    let mut max_heights = vec![0.0f32; n * nx];
     let mut raw = vec![0.0f64; n * n];
     let set = |raw: &mut [f64], i: usize, j: usize, v: f64| {
         raw[i * n + j] = v;
         raw[j * n + i] = v;
     };
-    let mut row = load_block(blocks[0], Some(first))?;
+    let mut row = members.block(blocks[0], Some(first))?;
     for (a, &(lo, hi)) in blocks.iter().enumerate() {
-        if nx > 0 {
-            heights[lo * frames * nx..hi * frames * nx]
-                .par_chunks_mut(nx)
-                .enumerate()
-                .for_each(|(k, out)| {
-                    let (m, t) = (k / frames, k % frames);
-                    out.copy_from_slice(&column_heights(&grid, row[m].frame(t), iso));
-                });
-        }
-        for m in lo..hi {
-            for t in 0..frames {
-                let row = &heights[(m * frames + t) * nx..(m * frames + t + 1) * nx];
-                let out = &mut max_heights[m * nx..(m + 1) * nx];
-                for (o, &h) in out.iter_mut().zip(row) {
-                    // The first frame replaces the placeholder so that H = max over frames only.
-                    *o = if t == 0 { h } else { o.max(h) };
-                }
-            }
-        }
+        members.heights(
+            &row,
+            iso,
+            &mut heights[lo * frames * nx..hi * frames * nx],
+            &mut max_heights[lo * nx..hi * nx],
+        );
         let data: Vec<&[f32]> = row.iter().map(|f| f.data.as_slice()).collect();
         let within = pair_sums(&data, Pairs::Within);
         let mut k = 0;
@@ -275,7 +325,7 @@ where
         let mut next = None;
         // Later blocks last to first, so the one after the row is loaded last and stays.
         for &(clo, chi) in blocks[a + 1..].iter().rev() {
-            let col = load_block((clo, chi), None)?;
+            let col = members.block((clo, chi), None)?;
             let both: Vec<&[f32]> = row.iter().chain(&col).map(|f| f.data.as_slice()).collect();
             let across = pair_sums(&both, Pairs::Across(hi - lo));
             for i in lo..hi {
@@ -452,7 +502,7 @@ mod tests {
     const L0: f64 = 0.01;
 
     /// Members: lattice blocks of `rows` rows (and a column shift per frame), 3 frames.
-    fn member(rows: &[usize], grid: &Grid2) -> Fields {
+    pub(crate) fn member(rows: &[usize], grid: &Grid2) -> Fields {
         let p = GridParams::default();
         let blocks: Vec<_> = rows
             .iter()
@@ -467,7 +517,7 @@ mod tests {
         density_frames(grid, &frames, L0, &p)
     }
 
-    fn grid() -> Grid2 {
+    pub(crate) fn grid() -> Grid2 {
         tank_grid([0.5, 0.3], L0, &GridParams::default())
     }
 

@@ -354,9 +354,14 @@ impl Pipeline {
                 default_role,
                 &mut axes,
             )?;
-            let Value::Table(params) = params else {
+            let Value::Table(mut params) = params else {
                 unreachable!("stage params stay a table")
             };
+            if kind == "dissimilarity" {
+                axes.push(self.tile_axis(&name, &params, &axes)?);
+                // The sweep's place, which each node's tile fills.
+                params.insert("tile".into(), Value::Integer(0));
+            }
             defs.push(StageDef {
                 name,
                 kind,
@@ -383,6 +388,65 @@ impl Pipeline {
             }
         }
         Ok(())
+    }
+
+    /// The member axis `tile` of a `dissimilarity` stage: one node per tile of its `blocks`
+    /// (`features::tiles`), which `features` gathers like members. `blocks` fixes the number of
+    /// nodes, so it cannot be swept, and `tile` is not the user's to set.
+    fn tile_axis(
+        &self,
+        stage: &str,
+        params: &toml::Table,
+        axes: &[Axis],
+    ) -> Result<Axis, ConfigError> {
+        let key = |k: &str| format!("stages.{stage}.{k}");
+        if params.contains_key("tile") {
+            return Err(self.error(
+                &key("tile"),
+                "`tile` is set by wavedb, one node per tile of `blocks`: remove it",
+            ));
+        }
+        if let Some(a) = axes.iter().find(|a| {
+            a.paths
+                .iter()
+                .any(|p| p.first() == Some(&PathSeg::Key("blocks".into())))
+        }) {
+            return Err(self.error(
+                &format!("stages.{stage}.{}", path_string(&a.paths[0])),
+                "`blocks` cannot be swept: each value cuts the members into another number of \
+                 tiles, so run the pipeline once per value (`--set`)",
+            ));
+        }
+        let max = crate::features::tiles::MAX_BLOCKS;
+        let blocks = match params.get("blocks") {
+            Some(Value::Integer(b)) if (1..=max as i64).contains(b) => *b as usize,
+            Some(_) => {
+                return Err(self.error(
+                    &key("blocks"),
+                    format!(
+                        "must be an integer from 1 to {max}: the blocks the members are cut into, \
+                         one node per pair of blocks"
+                    ),
+                ));
+            }
+            None => {
+                return Err(self.error(
+                    &key("blocks"),
+                    "missing: give `blocks = B`, the blocks the members are cut into (B (B + 1) / 2 \
+                     tiles, one node each)",
+                ));
+            }
+        };
+        Ok(Axis {
+            label: "tile".into(),
+            stage: stage.to_string(),
+            paths: vec![vec![PathSeg::Key("tile".into())]],
+            values: (0..crate::features::tiles::tile_count(blocks))
+                .map(|t| vec![Value::Integer(t as i64)])
+                .collect(),
+            role: Role::Member,
+            thins: None,
+        })
     }
 
     /// Topological order (Kahn's algorithm, ties by name so the order is reproducible).

@@ -98,6 +98,8 @@ pub enum Output {
     Images(Box<ImageSet>),
     /// `compare`.
     Comparison(Box<crate::study::Comparison>),
+    /// `dissimilarity`.
+    Tile(Box<crate::features::tiles::PairTile>),
 }
 
 impl Output {
@@ -329,6 +331,7 @@ static KINDS: &[&dyn Kind] = &[
     &simulate::Simulate,
     &database::Grid,
     &database::Features,
+    &database::Dissimilarity,
     &database::Sdf,
     &select::Select,
     &mesh::MeshKind,
@@ -473,6 +476,8 @@ output_views! {
     images => Images(ImageSet);
     /// The `compare` output.
     comparison => Comparison(crate::study::Comparison);
+    /// The `dissimilarity` output.
+    tile => Tile(crate::features::tiles::PairTile);
 }
 
 #[cfg(test)]

@@ -65,6 +65,7 @@ pub fn default_resources(kind: &str) -> Resources {
         "simulate" => (1, "2G", "4:00:00"),
         "grid" | "sdf" => (1, "1G", "1:00:00"),
         "features" => (1, "2G", "1:00:00"),
+        "dissimilarity" => (2, "2G", "1:00:00"),
         "select" => (1, "512M", "0:15:00"),
         "mesh" => (2, "2G", "2:00:00"),
         "render" => (1, "1G", "1:00:00"),

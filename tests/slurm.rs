@@ -28,6 +28,9 @@ use std::time::{Duration, Instant};
 
 use common::{Env, TINY, parse_nodes};
 
+/// Tiny's features stage, which the tiled round feeds from a `dissimilarity` stage.
+const FEATURES: &str = "[stages.features]\nkind = \"features\"\ninputs = [\"grid\"]";
+
 /// Make the member at column height 0.14 fail at run time: a pressure solve limited to 10
 /// iterations cannot converge. Parameters are validated before anything runs, so an invalid
 /// value would stop the submission itself; a valid value that fails while computing is what
@@ -311,7 +314,11 @@ struct Submitted {
 }
 
 fn submit(env: &Env, cluster: &Cluster, sets: &[&str]) -> Submitted {
-    let mut args = vec!["submit", "p.toml", "--scheduler", "slurm", "--json"];
+    submit_file(env, cluster, "p.toml", sets)
+}
+
+fn submit_file(env: &Env, cluster: &Cluster, file: &str, sets: &[&str]) -> Submitted {
+    let mut args = vec!["submit", file, "--scheduler", "slurm", "--json"];
     for s in sets {
         args.extend(["--set", s]);
     }
@@ -554,4 +561,62 @@ fn slurm_runs_a_pipeline_and_a_resubmission_retries_only_what_failed() {
     let store = wavedb::cache::Store::open_existing(&env.dir.path().join("cache")).unwrap();
     let entries: BTreeSet<String> = store.entries().into_iter().map(|e| e.key).collect();
     assert_eq!(entries, keys);
+
+    // 5. The database's features in tiles, one job per pair of member blocks: the assembled
+    //    features have the untiled digest, so the jobs after them find their outputs cached.
+    let features = FEATURES.replace("[\"grid\"]", "[\"pairs\"]");
+    let tiled = TINY.replace(
+        FEATURES,
+        &format!("[stages.pairs]\nkind = \"dissimilarity\"\ninputs = [\"grid\"]\nblocks = 2\n\n{features}"),
+    );
+    assert_ne!(tiled, TINY, "tests/data/tiny.toml changed");
+    std::fs::write(env.dir.path().join("tiled.toml"), tiled).unwrap();
+    let t3 = Instant::now();
+    let third = submit_file(&env, &cluster, "tiled.toml", &[]);
+    let tiles: BTreeSet<&str> = third
+        .job
+        .keys()
+        .map(String::as_str)
+        .filter(|n| n.starts_with("pairs["))
+        .collect();
+    assert_eq!(
+        tiles,
+        BTreeSet::from(["pairs[tile=0]", "pairs[tile=1]", "pairs[tile=2]"])
+    );
+    assert!(
+        third
+            .cached
+            .iter()
+            .all(|n| !n.starts_with("pairs") && n != "features")
+    );
+    let ids: Vec<String> = third.job.values().cloned().collect();
+    let states = cluster.wait(&ids, timeout);
+    let mut status: BTreeMap<String, (String, Option<String>)> = BTreeMap::new();
+    for (n, j) in &third.job {
+        assert_eq!(state(&states, j).0, "COMPLETED", "{n}");
+        let out = std::fs::read_dir(&logs)
+            .unwrap()
+            .map(|f| f.unwrap().path())
+            .find(|p| p.to_string_lossy().ends_with(&format!("-{j}.out")))
+            .expect("the task's log");
+        // A task's report lists the nodes it read too; its own node is the one to take.
+        let own = parse_nodes(std::fs::read_to_string(out).unwrap().as_bytes())
+            .into_iter()
+            .find(|r| &r.id == n)
+            .expect("the task reports its node");
+        status.insert(own.id, (own.status, own.digest));
+    }
+    notice!(
+        "tiled round {:.1} s on the local cluster",
+        t3.elapsed().as_secs_f64()
+    );
+    let untiled = |id: &str| local.iter().find(|n| n.id == id).unwrap().digest.clone();
+    assert_eq!(status["features"].0, "ran");
+    assert_eq!(status["features"].1, untiled("features"));
+    for (n, (st, digest)) in &status {
+        if !n.starts_with("pairs[") && n != "features" {
+            assert_eq!(st, "hit", "{n} is cached from the untiled run");
+            assert_eq!(digest, &untiled(n), "{n}");
+        }
+    }
 }

@@ -257,9 +257,10 @@ impl Kind for Features {
         1
     }
     fn ports(&self) -> &'static [Port] {
+        // Its members' grids, or the tiles a `dissimilarity` stage computed from them.
         &[Port {
             name: "grids",
-            kinds: &["grid"],
+            kinds: &["grid", "dissimilarity"],
             mode: PortMode::Gather,
         }]
     }
@@ -276,6 +277,9 @@ impl Kind for Features {
         inputs: &[Vec<&Facts>],
     ) -> Result<Facts, Conflict> {
         let members = &inputs[0];
+        if members.iter().any(|f| f.tile.is_some()) {
+            return tiles_facts(members);
+        }
         let grid = members_agree(members)?;
         // The database holds two blocks of members' densities at once (all of a small one).
         let scene = members.first().and_then(|f| f.scene.as_ref());
@@ -319,28 +323,21 @@ impl Kind for Features {
         _params: &Params,
         _inputs: &[Vec<Arc<Output>>],
     ) -> Result<Output, StageError> {
-        let ids: Vec<String> = ctx.inputs[0].iter().map(|m| m.id.clone()).collect();
-        let member = |k: usize| Member::new(ctx.upstream.load(0, k).map_err(|e| e.0)?);
-        // The first member's iso level is the database's; the kernel is handed the same
-        // member again rather than a second decoding of it.
-        let first = match ids.is_empty() {
-            true => None,
-            false => Some(member(0).map_err(|e| StageError(format!("member `{}`: {e}", ids[0])))?),
+        let n = ctx.inputs[0].len();
+        let first = match n {
+            0 => None,
+            _ => Some(ctx.upstream.load(0, 0)?),
         };
-        let iso = first.as_ref().map_or(0.5, |m| m.iso);
-        let db = features::build_database_streamed(&ids, iso, features::BLOCK_BYTES, |k| {
-            let m = match (k, &first) {
-                (0, Some(m)) => m.clone(),
-                _ => member(k)?,
-            };
-            if m.iso != iso {
-                return Err(format!(
-                    "gridded at iso level {}, the first member at {iso}: grid all members with the same iso level",
-                    m.iso
-                ));
-            }
-            Ok(m)
-        });
+        if let Some(Output::Tile(_)) = first.as_deref() {
+            return assemble_tiles(ctx, n, first);
+        }
+        let members = MemberLoader::new(ctx, first)?;
+        let db = features::build_database_streamed(
+            &members.ids,
+            members.iso,
+            features::BLOCK_BYTES,
+            |k| members.load(k),
+        );
         Ok(Output::Database(Box::new(
             db.map_err(|e| StageError(e.to_string()))?,
         )))
@@ -371,6 +368,282 @@ impl Kind for Features {
                 write: features_csv,
             },
         ]
+    }
+}
+
+/// `features`' facts when it gathers a `dissimilarity` stage's tiles: the database's grid,
+/// scene and members as the tiles know them, once every tile of the cut is there. The
+/// database itself is held: its heights and the two N × N matrices.
+fn tiles_facts(tiles: &[&Facts]) -> Result<Facts, Conflict> {
+    let Some(first) = tiles.first() else {
+        return Ok(Facts::default());
+    };
+    let (blocks, _) = first.tile.expect("a tile");
+    let mut seen = vec![false; features::tiles::tile_count(blocks)];
+    for f in tiles {
+        match f.tile {
+            Some((b, t)) if b == blocks && t < seen.len() => seen[t] = true,
+            _ => {
+                return Err(Conflict::new(
+                    "inputs",
+                    format!(
+                        "the tiles come from cuts into different numbers of blocks: gather one \
+                         `dissimilarity` stage of {blocks} blocks"
+                    ),
+                    vec![],
+                ));
+            }
+        }
+    }
+    if let Some(t) = seen.iter().position(|s| !s) {
+        return Err(Conflict::new(
+            "inputs",
+            format!(
+                "tile {t} of the {} tiles of {blocks} blocks is not among the inputs: gather \
+                 the whole `dissimilarity` stage",
+                seen.len()
+            ),
+            vec![],
+        ));
+    }
+    let n = first.members.unwrap_or(0);
+    let memory = first.grid.as_ref().zip(first.scene.as_ref()).map(|(g, s)| {
+        let mut need = fields_need(
+            (n, "the heights of"),
+            &field::Grid2 { ny: 1, ..g.grid },
+            s.frames,
+            "inputs",
+            "cut fewer members into the database, or store fewer frames",
+            vec![g.source(), s.source("frames")],
+        );
+        need.bytes += 16.0 * (n as f64).powi(2);
+        need.what += &format!(" members, and the {n} × {n} dissimilarities");
+        need
+    });
+    Ok(Facts {
+        memory,
+        scene: first.scene.clone(),
+        grid: first.grid.clone(),
+        members: first.members,
+        ..Facts::default()
+    })
+}
+
+/// `features` from the tiles of a `dissimilarity` stage, read one at a time
+/// ([`features::tiles::assemble`]).
+fn assemble_tiles(ctx: &Ctx, n: usize, first: Option<Arc<Output>>) -> Result<Output, StageError> {
+    let mut failed = None;
+    let tiles = (0..n).map_while(|k| {
+        let out = match (k, &first) {
+            (0, Some(f)) => Ok(f.clone()),
+            _ => ctx.upstream.load(0, k),
+        };
+        match out.and_then(Tile::new) {
+            Ok(t) => Some(t),
+            Err(e) => {
+                failed = Some(StageError(format!("`{}`: {}", ctx.inputs[0][k].id, e.0)));
+                None
+            }
+        }
+    });
+    let db = features::tiles::assemble(tiles);
+    if let Some(e) = failed {
+        return Err(e);
+    }
+    Ok(Output::Database(Box::new(
+        db.map_err(|e| StageError(e.to_string()))?,
+    )))
+}
+
+/// A stored tile, as the assembly reads it.
+struct Tile(Arc<Output>);
+
+impl Tile {
+    fn new(out: Arc<Output>) -> Result<Tile, StageError> {
+        out.tile()?;
+        Ok(Tile(out))
+    }
+}
+
+impl std::ops::Deref for Tile {
+    type Target = features::tiles::PairTile;
+    fn deref(&self) -> &features::tiles::PairTile {
+        self.0.tile().expect("Tile::new takes only tiles")
+    }
+}
+
+/// The members a gather of `grid` nodes hands a kind: their ids, and each one's fields,
+/// loaded when asked, checked to share the first member's iso level (which is the
+/// database's). The first member, once loaded, is kept and handed out again rather than
+/// decoded twice.
+struct MemberLoader<'c> {
+    ctx: &'c Ctx<'c>,
+    ids: Vec<String>,
+    first: Option<Member>,
+    iso: f64,
+}
+
+impl<'c> MemberLoader<'c> {
+    fn new(ctx: &'c Ctx<'c>, first: Option<Arc<Output>>) -> Result<MemberLoader<'c>, StageError> {
+        let ids: Vec<String> = ctx.inputs[0].iter().map(|m| m.id.clone()).collect();
+        let first = match first {
+            None => None,
+            Some(out) => Some(
+                Member::new(out).map_err(|e| StageError(format!("member `{}`: {e}", ids[0])))?,
+            ),
+        };
+        let iso = first.as_ref().map_or(0.5, |m| m.iso);
+        Ok(MemberLoader {
+            ctx,
+            ids,
+            first,
+            iso,
+        })
+    }
+
+    fn load(&self, k: usize) -> Result<Member, String> {
+        let m = match (k, &self.first) {
+            (0, Some(m)) => m.clone(),
+            _ => Member::new(self.ctx.upstream.load(0, k).map_err(|e| e.0)?)?,
+        };
+        if m.iso != self.iso {
+            return Err(format!(
+                "gridded at iso level {}, the first member at {}: grid all members with the same iso level",
+                m.iso, self.iso
+            ));
+        }
+        Ok(m)
+    }
+}
+
+/// Parameters of `dissimilarity`: the cut, and which of its tiles the node computes.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TileParams {
+    /// The members are cut into this many blocks (as even as can be, in gather order).
+    pub blocks: usize,
+    /// The tile, `0..blocks (blocks + 1) / 2`: set by the pipeline, one node per tile.
+    #[serde(default)]
+    pub tile: Option<usize>,
+}
+
+/// The `dissimilarity` kind: one tile of `features`' work, for a database too large for one
+/// machine's time (docs/cluster.md). The pipeline makes one node per tile of `blocks`, a
+/// member axis `tile` that `features` gathers.
+pub struct Dissimilarity;
+
+impl Kind for Dissimilarity {
+    fn name(&self) -> &'static str {
+        "dissimilarity"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn ports(&self) -> &'static [Port] {
+        &[Port {
+            name: "grids",
+            kinds: &["grid"],
+            mode: PortMode::Gather,
+        }]
+    }
+    fn check(&self, params: &toml::Value) -> Result<Params, Invalid> {
+        typed::<TileParams>(params, |p| {
+            let max = features::tiles::MAX_BLOCKS;
+            if !(1..=max).contains(&p.blocks) {
+                return Err(Invalid::new(
+                    "blocks",
+                    format!("must be from 1 to {max}, the blocks the members are cut into"),
+                ));
+            }
+            let count = features::tiles::tile_count(p.blocks);
+            match p.tile {
+                Some(t) if t < count => Ok(()),
+                Some(t) => Err(Invalid::new(
+                    "tile",
+                    format!("tile {t} is past the {count} tiles of {} blocks", p.blocks),
+                )),
+                None => Err(Invalid::new(
+                    "tile",
+                    "missing: the pipeline sets it, one node per tile of `blocks`",
+                )),
+            }
+        })
+    }
+    /// The members' grid and scene, and the tile; refuses more blocks than members, and
+    /// members that could not form one database (as `features` does).
+    fn facts(
+        &self,
+        _ctx: &PlanCtx,
+        params: &Params,
+        inputs: &[Vec<&Facts>],
+    ) -> Result<Facts, Conflict> {
+        let Ok(p) = params.get::<TileParams>() else {
+            return Ok(Facts::default());
+        };
+        let members = &inputs[0];
+        let n = members.len();
+        if p.blocks > n {
+            return Err(Conflict::new(
+                "blocks",
+                format!(
+                    "blocks = {} but the database has {n} members: cut it into at most {n} blocks",
+                    p.blocks
+                ),
+                vec![],
+            ));
+        }
+        let grid = members_agree(members)?;
+        let scene = members.first().and_then(|f| f.scene.as_ref());
+        let tile = p.tile.unwrap_or(0);
+        let (a, b) = features::tiles::tile_blocks(p.blocks, tile).unwrap_or((0, 0));
+        let size = |b| {
+            let (lo, hi) = features::tiles::block_range(n, p.blocks, b);
+            hi - lo
+        };
+        let held = 1 + size(a) + if a == b { 0 } else { size(b) };
+        let memory = grid.zip(scene).map(|(g, scene)| {
+            fields_need(
+                (held, &format!("the densities of {held} members, each")),
+                &g.grid,
+                scene.frames,
+                "blocks",
+                "cut the members into more blocks",
+                vec![g.source(), scene.source("frames")],
+            )
+        });
+        Ok(Facts {
+            memory,
+            scene: scene.cloned(),
+            grid: grid.cloned(),
+            members: Some(n),
+            tile: Some((p.blocks, tile)),
+            ..Facts::default()
+        })
+    }
+    fn streams_port(&self, port: usize) -> bool {
+        port == 0
+    }
+    fn run(
+        &self,
+        ctx: &Ctx,
+        params: &Params,
+        _inputs: &[Vec<Arc<Output>>],
+    ) -> Result<Output, StageError> {
+        let p: &TileParams = params.get()?;
+        let tile = p
+            .tile
+            .ok_or_else(|| StageError("internal: no tile".into()))?;
+        let first = match ctx.inputs[0].is_empty() {
+            true => None,
+            false => Some(ctx.upstream.load(0, 0)?),
+        };
+        let members = MemberLoader::new(ctx, first)?;
+        let t = features::tiles::compute_tile(&members.ids, members.iso, p.blocks, tile, |k| {
+            members.load(k)
+        });
+        Ok(Output::Tile(Box::new(
+            t.map_err(|e| StageError(e.to_string()))?,
+        )))
     }
 }
 

@@ -118,8 +118,10 @@ pub struct Facts {
     pub scene: Option<SceneFacts>,
     /// The database grid the output is sampled on.
     pub grid: Option<GridFacts>,
-    /// Members of a database (`features`).
+    /// Members of a database (`features`, and each tile of `dissimilarity`).
     pub members: Option<usize>,
+    /// The cut into blocks and the tile (`dissimilarity`).
+    pub tile: Option<(usize, usize)>,
     /// What a `mesh` node keeps.
     pub meshes: Option<MeshFacts>,
     /// The memory the node itself needs while it computes (the engine takes it out of the

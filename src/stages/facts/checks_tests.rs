@@ -51,6 +51,7 @@ fn db(s: SceneFacts, cell: f64) -> Facts {
         scene: Some(s),
         grid: Some(grid),
         members: Some(2),
+        tile: None,
         meshes: None,
         memory: None,
     }
