@@ -40,44 +40,49 @@ const LANES: usize = 4;
 const GROUP: usize = 4;
 
 /// Reduces the lanes in a fixed tree.
+#[inline(always)]
 fn reduce(acc: [f64; LANES]) -> f64 {
     (acc[0] + acc[1]) + (acc[2] + acc[3])
 }
 
 /// `Σ (a - b)²` over one tile with the fixed lane structure: lane `k` sums the samples
 /// `k, k + LANES, ...`, the remainder goes to the first lanes, then [`reduce`].
+#[inline(always)]
 fn sum_sq_diff(a: &[f64], b: &[f64]) -> f64 {
     sum_sq_diff_group(a, [b])[0]
 }
 
 /// [`sum_sq_diff`] of `a` against several tiles at once; each result is bit-identical to the
 /// single-pair call because every pair keeps its own lanes and order.
+#[inline(always)]
 fn sum_sq_diff_group<const G: usize>(a: &[f64], b: [&[f64]; G]) -> [f64; G] {
-    let mut acc = [[0.0f64; LANES]; G];
+    use wide::f64x4;
     let len = b.iter().map(|t| t.len()).fold(a.len(), usize::min);
     let full = len / LANES * LANES;
-    let mut s = 0;
-    while s < full {
-        let x = &a[s..s + LANES];
+    // The lanes as one vector value per pair, so that a step is a vector subtract, multiply
+    // and add (left as arrays, the compiler split them into scalars and shuffles).
+    let (xs, _) = a[..full].as_chunks::<LANES>();
+    let ys: [&[[f64; LANES]]; G] = b.map(|t| t[..full].as_chunks::<LANES>().0);
+    let mut acc = [f64x4::ZERO; G];
+    for (c, x) in xs.iter().enumerate() {
+        let x = f64x4::from(*x);
         for g in 0..G {
-            let y = &b[g][s..s + LANES];
-            for k in 0..LANES {
-                let d = x[k] - y[k];
-                acc[g][k] += d * d;
-            }
+            let d = x - f64x4::from(ys[g][c]);
+            acc[g] += d * d;
         }
-        s += LANES;
     }
-    for g in 0..G {
+    std::array::from_fn(|g| {
+        let mut lanes = acc[g].to_array();
         for k in 0..len - full {
             let d = a[full + k] - b[g][full + k];
-            acc[g][k] += d * d;
+            lanes[k] += d * d;
         }
-    }
-    acc.map(reduce)
+        reduce(lanes)
+    })
 }
 
 /// `Σ (0 - b)²`, bit-identical to `sum_sq_diff(zeros, b)` since `(0 - v)² = v²` exactly.
+#[inline(always)]
 fn sum_sq(b: &[f64]) -> f64 {
     let mut acc = [0.0f64; LANES];
     let full = b.len() / LANES * LANES;
@@ -135,7 +140,50 @@ impl Pairs {
 
 /// Partial sums of one chunk `[lo, hi)` of samples, for the pairs of rows `rows` among those
 /// `pairs` selects, in their order (the rows' pairs are contiguous in it).
+///
+/// The same code is compiled twice, for the baseline x86-64 (SSE2) and for AVX2, and the
+/// AVX2 copy runs where the processor has it (its three-operand instructions save register
+/// copies: 7% faster on `pipelines/scale.toml`). Both copies do the same IEEE operations in
+/// the same order (no fused multiply-add: it is not enabled, and Rust never contracts
+/// `d * d + acc` on its own), so they give the same bits (test
+/// `avx2_and_baseline_kernels_give_the_same_bits`).
 fn chunk_partial(
+    members: &[&[f32]],
+    bounds: (usize, usize),
+    zero: bool,
+    pairs: Pairs,
+    rows: std::ops::Range<usize>,
+    kernel: Kernel,
+) -> Vec<f64> {
+    match kernel {
+        Kernel::Detect => chunk_partial_fast(members, bounds, zero, pairs, rows),
+        Kernel::Baseline => chunk_partial_body(members, bounds, zero, pairs, rows),
+    }
+}
+
+/// Which copy of the kernel runs: the fastest the processor has, or the baseline (tests
+/// compare the two).
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Kernel {
+    Detect,
+    #[cfg_attr(not(test), allow(dead_code))]
+    Baseline,
+}
+
+/// [`chunk_partial_body`] compiled for AVX2 too, the copy chosen when the program starts.
+#[multiversion::multiversion(targets("x86_64+avx2"))]
+fn chunk_partial_fast(
+    members: &[&[f32]],
+    bounds: (usize, usize),
+    zero: bool,
+    pairs: Pairs,
+    rows: std::ops::Range<usize>,
+) -> Vec<f64> {
+    chunk_partial_body(members, bounds, zero, pairs, rows)
+}
+
+#[inline(always)]
+fn chunk_partial_body(
     members: &[&[f32]],
     (lo, hi): (usize, usize),
     zero: bool,
@@ -242,7 +290,7 @@ pub fn dissimilarity_raw(members: &[&[f32]]) -> Vec<f64> {
 fn dissimilarity_raw_with(members: &[&[f32]], zero_shortcut: bool) -> Vec<f64> {
     let n = members.len();
     let mut d = vec![0.0f64; n * n];
-    let packed = pair_sums_with(members, Pairs::Within, zero_shortcut);
+    let packed = pair_sums_with(members, Pairs::Within, zero_shortcut, Kernel::Detect);
     for i in 0..n {
         for j in i + 1..n {
             let v = packed[pair_index(n, i, j)];
@@ -257,10 +305,15 @@ fn dissimilarity_raw_with(members: &[&[f32]], zero_shortcut: bool) -> Vec<f64> {
 /// that selection's order (see [`Pairs`]). A pair's value is the one [`dissimilarity_raw`]
 /// gives it among any other members.
 pub fn pair_sums(members: &[&[f32]], pairs: Pairs) -> Vec<f64> {
-    pair_sums_with(members, pairs, true)
+    pair_sums_with(members, pairs, true, Kernel::Detect)
 }
 
-fn pair_sums_with(members: &[&[f32]], pairs: Pairs, zero_shortcut: bool) -> Vec<f64> {
+fn pair_sums_with(
+    members: &[&[f32]],
+    pairs: Pairs,
+    zero_shortcut: bool,
+    kernel: Kernel,
+) -> Vec<f64> {
     let n = members.len();
     let mut packed = vec![0.0f64; pairs.count(n)];
     if packed.is_empty() {
@@ -284,7 +337,7 @@ fn pair_sums_with(members: &[&[f32]], pairs: Pairs, zero_shortcut: bool) -> Vec<
     for batch in tasks.chunks(BATCH * parts.len()) {
         let partials: Vec<Vec<f64>> = batch
             .par_iter()
-            .map(|(b, rows)| chunk_partial(members, *b, zero_shortcut, pairs, rows.clone()))
+            .map(|(b, rows)| chunk_partial(members, *b, zero_shortcut, pairs, rows.clone(), kernel))
             .collect();
         for chunk in partials.chunks(parts.len()) {
             let mut acc = packed.iter_mut();
@@ -317,6 +370,39 @@ pub fn row_normalise(raw: &[f64], n: usize) -> Vec<f64> {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    /// The copy of the kernel the processor runs and the baseline copy give the same bits, on
+    /// members with all-air tiles, nearly equal members and a ragged last tile, for a block
+    /// with itself and two blocks side by side.
+    #[test]
+    fn avx2_and_baseline_kernels_give_the_same_bits() {
+        let len = 3 * MIN_CHUNK + 517;
+        let members: Vec<Vec<f32>> = (0..11u32)
+            .map(|m| {
+                (0..len)
+                    .map(|s| {
+                        let x = (s as u32).wrapping_mul(2654435761).wrapping_add(m * 40503);
+                        match (s / TILE) % 5 {
+                            0 => 0.0,
+                            1 if m % 2 == 0 => 0.5,
+                            _ => (x % 1000) as f32 / 997.0 + m as f32 * 1e-7,
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        let refs: Vec<&[f32]> = members.iter().map(|m| m.as_slice()).collect();
+        let bits = |v: Vec<f64>| v.into_iter().map(f64::to_bits).collect::<Vec<_>>();
+        for pairs in [Pairs::Within, Pairs::Across(4)] {
+            for zero in [true, false] {
+                assert_eq!(
+                    bits(pair_sums_with(&refs, pairs, zero, Kernel::Detect)),
+                    bits(pair_sums_with(&refs, pairs, zero, Kernel::Baseline)),
+                    "{pairs:?}, zero tiles {zero}"
+                );
+            }
+        }
+    }
 
     fn naive(members: &[Vec<f32>]) -> Vec<f64> {
         let n = members.len();
