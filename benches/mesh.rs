@@ -205,7 +205,7 @@ fn warp(c: &mut Criterion) {
                 .map(|s| register(&grid, &slices[s], &slices[s + 1], &p))
                 .collect();
             black_box(flows);
-            wavedb::mesh::extract_warped(black_box(&stack), true, &p, &wavedb::node::NoAux)
+            wavedb::mesh::extract_warped(black_box(&stack), true, &p, &wavedb::node::NoAux, false)
         })
     });
     group.finish();

@@ -1,6 +1,6 @@
 //! The crease each blend in z leaves at the slice planes of a run's meshes, and how far it
-//! moves the field, over every frame: `mesh::stack::crease` of the linear, cubic (C1) and
-//! warped fields of one variant's slices.
+//! moves the field, over every frame: `mesh::stack::crease` of the linear, cubic (C1),
+//! warped and warped-C1 fields of one variant's slices.
 //!
 //!     cargo run --release -- run pipelines/quick.toml --out /tmp/q
 //!     cargo run --release --example creases -- /tmp/q alpha-1 cache
@@ -60,7 +60,7 @@ fn main() {
     let z: Vec<f64> = slices.iter().map(|s| s["z"].as_f64().unwrap()).collect();
     let times = &fields[0].times;
     let p = WarpParams::default();
-    let mut sums = [0.0f64; 3];
+    let mut sums = [0.0f64; 4];
     let mut n = 0usize;
     for (f, &t) in times.iter().enumerate() {
         let frames: Vec<&[f32]> = slices
@@ -75,20 +75,24 @@ fn main() {
         let c = [
             crease(&st, &linear_planes(&st)),
             crease(&st, &cubic_planes(&st)),
-            crease(&st, &warped_planes(&st, &p, &wavedb::node::NoAux)),
+            crease(&st, &warped_planes(&st, &p, &wavedb::node::NoAux, false)),
+            crease(&st, &warped_planes(&st, &p, &wavedb::node::NoAux, true)),
         ];
-        if let [Some(l), Some(c), Some(w)] = c {
+        if let [Some(l), Some(c), Some(w), Some(wc)] = c {
             sums[0] += l;
             sums[1] += c;
             sums[2] += w;
+            sums[3] += wc;
             n += 1;
         }
         let _ = f;
     }
     println!(
-        "{variant}: mean crease over {n} frames: linear {:.4}, cubic {:.4}, warp {:.4}",
+        "{variant}: mean crease over {n} frames: linear {:.4}, cubic {:.4}, warp {:.4}, warp \
+         cubic {:.4}",
         sums[0] / n as f64,
         sums[1] / n as f64,
-        sums[2] / n as f64
+        sums[2] / n as f64,
+        sums[3] / n as f64
     );
 }

@@ -322,8 +322,9 @@ pub struct MeshParams {
     pub interpolation: Interpolation,
     /// The blend along z between slices: `"linear"` (default; the field's slope in z jumps
     /// at every slice, a crease) or `"cubic"` (monotone cubic Hermite through the
-    /// neighbouring slices, C1 across them: [`stack::cubic_planes`]). `"cubic"` takes
-    /// `interpolation = "linear"`. Left out of the canonical form at its default.
+    /// neighbouring slices, C1 across them: [`stack::cubic_planes`]; with `"warp"`, the
+    /// warped blend along Hermite paths, C1 too: [`warp::blend_c1`]). Left out of the
+    /// canonical form at its default.
     #[serde(skip_serializing_if = "ZBlend::is_linear")]
     pub z_blend: ZBlend,
     /// Default true: everything outside the domain (beyond the grid and beyond the outer slices)
@@ -393,14 +394,6 @@ impl MeshParams {
     /// Checks ranges (frame indices against the frame count are checked by
     /// [`FrameSelection::indices`]).
     pub fn validate(&self) -> Result<(), Invalid> {
-        if self.z_blend == ZBlend::Cubic && self.interpolation == Interpolation::Warp {
-            return Err(Invalid::new(
-                "z_blend",
-                "\"cubic\" blends the slices' own fields and cannot follow a warp: set \
-                 interpolation = \"linear\", or z_blend = \"linear\""
-                    .to_string(),
-            ));
-        }
         if !(1..=MAX_Z_CELLS).contains(&self.z_cells) {
             return Err(Invalid::new(
                 "z_cells",

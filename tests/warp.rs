@@ -1,7 +1,8 @@
 //! The warped interpolation between slices (`stages.mesh.interpolation = "warp"`) through the
 //! binary: closed, outward meshes for every frame, the same bytes on one thread and two, a
 //! warped mesh that differs from the linear one where the slices differ, and a located
-//! refusal of an unknown interpolation; and the C1 blend in z (`z_blend = "cubic"`).
+//! refusal of an unknown interpolation; and the C1 blend in z (`z_blend = "cubic"`), alone
+//! and with the warp.
 
 mod common;
 
@@ -83,7 +84,7 @@ fn an_unknown_interpolation_is_refused_at_its_key() {
 }
 
 #[test]
-fn a_cubic_blend_in_z_makes_closed_meshes_and_refuses_a_warp() {
+fn a_cubic_blend_in_z_makes_closed_meshes_alone_and_with_a_warp() {
     let env = Env::new(TINY);
     let rows = env.run_ok(&[
         "--target",
@@ -95,18 +96,29 @@ fn a_cubic_blend_in_z_makes_closed_meshes_and_refuses_a_warp() {
     ]);
     assert!(rows.iter().any(|r| r.stage == "mesh" && r.status == "ran"));
     assert_closed_and_outward(&plys(&env.dir.path().join("out/tiny/default/meshes")));
-    let err = env.wavedb_refused(&[
-        "plan",
-        "p.toml",
-        "--set",
-        "stages.mesh.z_blend=\"cubic\"",
-        "--set",
-        "stages.mesh.interpolation=\"warp\"",
-    ]);
-    assert!(
-        err.contains("stages.mesh.z_blend") && err.contains("interpolation"),
-        "{err}"
-    );
+    // With the warp: the C1 warped blend, closed, the same on one thread and two, and not
+    // the warp's C0 blend.
+    let c1 = |jobs: &str| {
+        let env = Env::new(TINY);
+        env.run_ok(&[
+            "--target",
+            "mesh",
+            "--set",
+            "stages.select.alpha=1.0",
+            "--set",
+            "stages.mesh.z_blend=\"cubic\"",
+            "--set",
+            "stages.mesh.interpolation=\"warp\"",
+            "--jobs",
+            jobs,
+        ]);
+        plys(&env.dir.path().join("out/tiny/default/meshes"))
+    };
+    let one = c1("1");
+    assert_closed_and_outward(&one);
+    assert_eq!(c1("2"), one);
+    let warped = run_mesh(&Env::new(TINY), "warp", "2");
+    assert!(warped.iter().any(|(name, bytes)| one[name] != *bytes));
 }
 
 /// Every frame of `pipelines/quick.toml`, warped, for every α: closed and outward. Heavy (the
@@ -119,27 +131,36 @@ fn every_warped_frame_of_the_quick_pipeline_is_closed_and_outward() {
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/pipelines/quick.toml"))
             .unwrap();
     let env = Env::new(&quick);
-    env.run_ok(&[
-        "--target",
-        "mesh",
-        "--set",
-        "stages.mesh.interpolation=\"warp\"",
-    ]);
-    let out = env.dir.path().join("out/quick");
-    let mut variants = 0;
-    for e in std::fs::read_dir(&out).unwrap().flatten() {
-        let meshes = e.path().join("meshes");
-        if meshes.is_dir() {
-            let m = plys(&meshes);
-            assert_eq!(m.len(), 49, "{:?}", e.path());
-            for (name, bytes) in &m {
-                let mesh = wavedb::mesh::ply::read(bytes).unwrap();
-                assert!(mesh.is_watertight() && mesh.signed_volume() > 0.0, "{name}");
+    // The warped blend, and its C1 form: the second run shares the simulations.
+    for z_blend in ["linear", "cubic"] {
+        let set = format!("stages.mesh.z_blend=\"{z_blend}\"");
+        env.run_ok(&[
+            "--target",
+            "mesh",
+            "--set",
+            "stages.mesh.interpolation=\"warp\"",
+            "--set",
+            &set,
+        ]);
+        let out = env.dir.path().join("out/quick");
+        let mut variants = 0;
+        for e in std::fs::read_dir(&out).unwrap().flatten() {
+            let meshes = e.path().join("meshes");
+            if meshes.is_dir() {
+                let m = plys(&meshes);
+                assert_eq!(m.len(), 49, "{:?}", e.path());
+                for (name, bytes) in &m {
+                    let mesh = wavedb::mesh::ply::read(bytes).unwrap();
+                    assert!(
+                        mesh.is_watertight() && mesh.signed_volume() > 0.0,
+                        "{z_blend}: {name}"
+                    );
+                }
+                variants += 1;
             }
-            variants += 1;
         }
+        assert_eq!(variants, 3, "{z_blend}");
     }
-    assert_eq!(variants, 3);
 }
 
 /// Files under `dir`, recursively (none when it does not exist).

@@ -559,16 +559,19 @@ pub fn linear_planes(stack: &SliceStack) -> Vec<Vec<f32>> {
 ///
 /// Registrations are looked up and kept through [`super::warp::register_memo`], with
 /// `aux` as the store beyond the process.
+///
+/// With `c1`, the planes are [`super::warp::blend_c1`]'s, C1 across the slices.
 pub fn extract_warped(
     stack: &SliceStack,
     close: bool,
     params: &super::warp::WarpParams,
     aux: &dyn crate::node::AuxStore,
+    c1: bool,
 ) -> Mesh {
     if stack.slices.len() < 2 || stack.grid.is_empty() {
         return extract(stack, close);
     }
-    extract_planes(stack, &warped_planes(stack, params, aux), close)
+    extract_planes(stack, &warped_planes(stack, params, aux, c1), close)
 }
 
 /// The planes of the warped field of [`extract_warped`], one per z sample.
@@ -576,6 +579,7 @@ pub fn warped_planes(
     stack: &SliceStack,
     params: &super::warp::WarpParams,
     aux: &dyn crate::node::AuxStore,
+    c1: bool,
 ) -> Vec<Vec<f32>> {
     let l = stack.slices.len();
     if l < 2 {
@@ -593,14 +597,20 @@ pub fn warped_planes(
         })
         .collect();
     planes(stack, |s, t, out| {
-        super::warp::blend(
-            &stack.grid,
-            stack.slices[s],
-            stack.slices[s + 1],
-            &flows[s],
-            t,
-            out,
-        )
+        let (a, b) = (stack.slices[s], stack.slices[s + 1]);
+        match c1 {
+            false => super::warp::blend(&stack.grid, a, b, &flows[s], t, out),
+            true => super::warp::blend_c1(
+                &stack.grid,
+                a,
+                b,
+                &flows[s],
+                s.checked_sub(1).map(|p| &*flows[p]),
+                flows.get(s + 1).map(|f| &**f),
+                t,
+                out,
+            ),
+        }
     })
 }
 
@@ -774,20 +784,28 @@ mod tests {
         let st = SliceStack::new(g, &z, fields.iter().map(|f| f.as_slice()).collect(), 4).unwrap();
         let run = |threads: usize| {
             crate::testing::on_threads(threads, || {
-                extract_warped(&st, true, &p, &crate::node::NoAux)
+                (
+                    extract_warped(&st, true, &p, &crate::node::NoAux, false),
+                    extract_warped(&st, true, &p, &crate::node::NoAux, true),
+                )
             })
         };
-        let m = run(1);
-        assert_eq!(m, run(2));
-        assert!(m.is_watertight() && m.signed_volume() > 0.0);
-        assert_ne!(m, extract(&st, true));
+        let (m, c1) = run(1);
+        assert_eq!((m.clone(), c1.clone()), run(2));
+        for m in [&m, &c1] {
+            assert!(m.is_watertight() && m.signed_volume() > 0.0);
+            assert_ne!(m, &extract(&st, true));
+        }
+        assert_ne!(m, c1);
         // Equal slices: no displacement, and the field between them is theirs.
         let same = vec![fields[1].as_slice(); 4];
         let st = SliceStack::new(g, &z, same, 4).unwrap();
-        assert_eq!(
-            extract_warped(&st, true, &p, &crate::node::NoAux),
-            extract(&st, true)
-        );
+        for c1 in [false, true] {
+            assert_eq!(
+                extract_warped(&st, true, &p, &crate::node::NoAux, c1),
+                extract(&st, true)
+            );
+        }
     }
 
     /// Water below y = h(z) = 0.1 + a z² on each slice: the linear blend's slope in z jumps

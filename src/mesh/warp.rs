@@ -576,6 +576,65 @@ pub fn blend(grid: &Grid2, a: &[f32], b: &[f32], flow: &Flow, w: f64, out: &mut 
     }
 }
 
+/// The C1 form of [`blend`] (`z_blend = "cubic"` with the warp): a point's path from slice
+/// `a` to slice `b` is the cubic Hermite curve H(t) with H(0) = 0, H(1) = u and the tangents
+/// at the ends the mean of the flows on either side of that slice (Catmull–Rom; at the
+/// stack's end slices the flow itself), and the two moved fields are weighted by the
+/// smoothstep s(t) = t²(3 − 2t):
+///
+/// φ(p; t) = (1 − s) φ_a(p − H(t)) + s φ_b(p + u − H(t)).
+///
+/// At a slice both neighbouring intervals give the slice's field, and the derivative in t
+/// is −∇φ · m there from both sides (s′ = 0 at the ends, and both paths have the slice's
+/// tangent m), so the field is C1 across slice planes where [`blend`] is only C0. `before`
+/// is the flow of the interval before (into `a`), `after` of the one after (out of `b`).
+/// At t = 0 this is `a` and at t = 1 `b`, exactly; with every flow zero it is the
+/// smoothstep blend of the two fields.
+#[allow(clippy::too_many_arguments)]
+pub fn blend_c1(
+    grid: &Grid2,
+    a: &[f32],
+    b: &[f32],
+    flow: &Flow,
+    before: Option<&Flow>,
+    after: Option<&Flow>,
+    t: f64,
+    out: &mut [f32],
+) {
+    if t <= 0.0 {
+        out.copy_from_slice(a);
+        return;
+    }
+    if t >= 1.0 {
+        out.copy_from_slice(b);
+        return;
+    }
+    let nx = grid.nx;
+    // Hermite basis for the start tangent, the end value and the end tangent.
+    let (h10, h01, h11) = (
+        t * (1.0 - t) * (1.0 - t),
+        t * t * (3.0 - 2.0 * t),
+        t * t * (t - 1.0),
+    );
+    let s = h01;
+    let mean = |f: Option<&Flow>, k: usize, own: (f64, f64)| match f {
+        Some(f) => (0.5 * (f.u[k] as f64 + own.0), 0.5 * (f.v[k] as f64 + own.1)),
+        None => own,
+    };
+    for (k, o) in out.iter_mut().enumerate() {
+        let (i, j) = ((k % nx) as f64, (k / nx) as f64);
+        let u = (flow.u[k] as f64, flow.v[k] as f64);
+        let (m0, m1) = (mean(before, k, u), mean(after, k, u));
+        let h = (
+            h10 * m0.0 + h01 * u.0 + h11 * m1.0,
+            h10 * m0.1 + h01 * u.1 + h11 * m1.1,
+        );
+        let va = sample(grid, a, i - h.0, j - h.1);
+        let vb = sample(grid, b, i + u.0 - h.0, j + u.1 - h.1);
+        *o = ((1.0 - s) * va + s * vb) as f32;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -710,6 +769,72 @@ mod tests {
         // Just inside the ends: within rounding of a sample lookup away.
         blend(&g, &a, &b, &f, 1e-12, &mut out);
         assert!(out.iter().zip(&a).all(|(x, y)| (x - y).abs() < 1e-6));
+    }
+
+    /// A plane front moving 6 cells, then 10: the warped blend's slope in z jumps at the
+    /// middle slice by the change of flow, the C1 blend's does not; both give the slices at
+    /// their ends, and identical fields with no flow give the field itself.
+    #[test]
+    fn the_c1_blend_has_no_crease_at_a_slice() {
+        let g = grid(80, 10);
+        let fronts = [0.2, 0.26, 0.36];
+        let fields: Vec<Vec<f32>> = fronts
+            .iter()
+            .map(|&f| (0..g.len()).map(|k| (f - g.x(k % g.nx)) as f32).collect())
+            .collect();
+        let flow = |cells: f32| Flow {
+            u: vec![cells; g.len()],
+            v: vec![0.0; g.len()],
+            ..Flow::zero(g.nx, g.ny)
+        };
+        let (f0, f1) = (flow(6.0), flow(10.0));
+        let mut out = vec![0.0; g.len()];
+        let at = |c1: bool, interval: usize, t: f64, out: &mut Vec<f32>| {
+            let (a, b, f) = match interval {
+                0 => (&fields[0], &fields[1], &f0),
+                _ => (&fields[1], &fields[2], &f1),
+            };
+            match c1 {
+                false => blend(&g, a, b, f, t, out),
+                true => {
+                    let (before, after) = match interval {
+                        0 => (None, Some(&f1)),
+                        _ => (Some(&f0), None),
+                    };
+                    blend_c1(&g, a, b, f, before, after, t, out)
+                }
+            }
+            out.clone()
+        };
+        for c1 in [false, true] {
+            assert_eq!(at(c1, 0, 0.0, &mut out), fields[0]);
+            assert_eq!(at(c1, 0, 1.0, &mut out), fields[1]);
+        }
+        // Slopes per unit t on either side of the middle slice, at samples well inside.
+        let eps = 1e-3;
+        let jump = |c1: bool, out: &mut Vec<f32>| {
+            let left: Vec<f32> = at(c1, 0, 1.0 - eps, out);
+            let right: Vec<f32> = at(c1, 1, eps, out);
+            let k = 5 * g.nx + 30;
+            let mid = fields[1][k] as f64;
+            ((right[k] as f64 - mid) - (mid - left[k] as f64)) / eps
+        };
+        let (c0, smooth) = (jump(false, &mut out), jump(true, &mut out));
+        // The warped blend's slope is the flow's: 6 cells, then 10.
+        assert!((c0 - 4.0 * g.cell).abs() < 0.05 * g.cell, "{c0}");
+        assert!(smooth.abs() < 0.01 * c0.abs(), "{smooth} against {c0}");
+        let zero = Flow::zero(g.nx, g.ny);
+        blend_c1(
+            &g,
+            &fields[1],
+            &fields[1],
+            &zero,
+            Some(&zero),
+            None,
+            0.4,
+            &mut out,
+        );
+        assert_eq!(out, fields[1]);
     }
 
     #[test]

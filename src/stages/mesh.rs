@@ -391,9 +391,13 @@ fn frame_of(
             mesh::extract_cubic(&stack, p.close)
         }
         mesh::Interpolation::Linear => mesh::extract(&stack, p.close),
-        mesh::Interpolation::Warp => {
-            mesh::extract_warped(&stack, p.close, &mesh::warp::WarpParams::default(), aux)
-        }
+        mesh::Interpolation::Warp => mesh::extract_warped(
+            &stack,
+            p.close,
+            &mesh::warp::WarpParams::default(),
+            aux,
+            p.z_blend == mesh::ZBlend::Cubic,
+        ),
     }
 }
 
