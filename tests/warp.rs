@@ -28,8 +28,18 @@ fn plys(dir: &Path) -> BTreeMap<String, Vec<u8>> {
 }
 
 fn run_mesh(env: &Env, interpolation: &str, jobs: &str) -> BTreeMap<String, Vec<u8>> {
+    run_mesh_with(env, interpolation, jobs, &[])
+}
+
+/// [`run_mesh`] with more arguments.
+fn run_mesh_with(
+    env: &Env,
+    interpolation: &str,
+    jobs: &str,
+    extra: &[&str],
+) -> BTreeMap<String, Vec<u8>> {
     let set = format!("stages.mesh.interpolation=\"{interpolation}\"");
-    env.run_ok(&[
+    let mut args = vec![
         "--target",
         "mesh",
         "--set",
@@ -38,7 +48,9 @@ fn run_mesh(env: &Env, interpolation: &str, jobs: &str) -> BTreeMap<String, Vec<
         &set,
         "--jobs",
         jobs,
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    env.run_ok(&args);
     plys(&env.dir.path().join("out/tiny/default/meshes"))
 }
 
@@ -99,20 +111,12 @@ fn a_cubic_blend_in_z_makes_closed_meshes_alone_and_with_a_warp() {
     // With the warp: the C1 warped blend, closed, the same on one thread and two, and not
     // the warp's C0 blend.
     let c1 = |jobs: &str| {
-        let env = Env::new(TINY);
-        env.run_ok(&[
-            "--target",
-            "mesh",
-            "--set",
-            "stages.select.alpha=1.0",
-            "--set",
-            "stages.mesh.z_blend=\"cubic\"",
-            "--set",
-            "stages.mesh.interpolation=\"warp\"",
-            "--jobs",
+        run_mesh_with(
+            &Env::new(TINY),
+            "warp",
             jobs,
-        ]);
-        plys(&env.dir.path().join("out/tiny/default/meshes"))
+            &["--set", "stages.mesh.z_blend=\"cubic\""],
+        )
     };
     let one = c1("1");
     assert_closed_and_outward(&one);
