@@ -5,7 +5,17 @@
 //!
 //! `<low>` etc. are node ids such as `sdf[column_height=0.25]`. Prints one line per frame:
 //! the time, the linear and warped blends' mean and 95th-percentile surface distances and
-//! water-area errors, and the nearer outer member's mean distance (mm, %).
+//! water-area errors, and the nearer outer member's mean and 95th-percentile distances (mm,
+//! %).
+//!
+//! Where the cache holds nodes of those ids from several pipelines, `LIKE=<node>` picks the
+//! ones on that node's grid; `key:<hex>` names a node by its key instead (from `wavedb plan
+//! P --json`), since an entry keeps the id of the node that first stored it.
+//!
+//! With `SHIFTS=<k>` it tries the outer members shifted in time against each other by up to
+//! k frames each way, and prints the shift that comes closest to the middle member in each
+//! frame (an oracle: it looks at the answer), and the warped blend at fixed shifts of 1 and
+//! 2 frames.
 //!
 //! With `SVG=<file> FRAME=<k>` it writes instead the cross-section of frame k: the outer
 //! members' surfaces, the middle member's, and the linear and warped blends of the outer two
@@ -17,26 +27,35 @@ use wavedb::field::Fields;
 use wavedb::render::{Chart, Series, Style};
 use wavedb::stages::Output;
 
-fn load(store: &Store, node: &str) -> Fields {
-    let e = store
+/// The `sdf` output of `node`; where several pipelines in the cache have a node of that id
+/// (on other grids), the one on `like`'s grid.
+fn load(store: &Store, node: &str, like: Option<&Fields>) -> Fields {
+    store
         .entries()
         .into_iter()
-        .find(|e| e.node == node)
-        .unwrap_or_else(|| panic!("no entry for {node}"));
-    let raw = store.read_blob(&e.digest).expect("blob");
-    match Output::decode(&raw).expect("decodes") {
-        Output::Sdf(f) => *f,
-        _ => panic!("{node} is not an sdf node"),
-    }
+        .filter(|e| match node.strip_prefix("key:") {
+            Some(key) => e.key == key,
+            None => e.node == node,
+        })
+        .filter_map(
+            |e| match Output::decode(&store.read_blob(&e.digest)?).ok()? {
+                Output::Sdf(f) => Some(*f),
+                _ => None,
+            },
+        )
+        .find(|f| like.is_none_or(|l| l.grid == f.grid && l.frames() == f.frames()))
+        .unwrap_or_else(|| panic!("no sdf entry for {node} (on the first member's grid)"))
 }
 
 fn main() {
     let a: Vec<String> = std::env::args().skip(1).collect();
     let store = Store::open(std::path::Path::new(&a[0])).expect("cache");
-    let (lo, mid, hi) = (
-        load(&store, &a[1]),
-        load(&store, &a[2]),
-        load(&store, &a[3]),
+    // LIKE=<node>: take the members on that node's grid.
+    let like = std::env::var("LIKE").ok().map(|n| load(&store, &n, None));
+    let mid = load(&store, &a[2], like.as_ref());
+    let (lo, hi) = (
+        load(&store, &a[1], Some(&mid)),
+        load(&store, &a[3], Some(&mid)),
     );
     let far = 4.0 * mid.grid.cell;
     if let Ok(path) = std::env::var("TIME_SVG") {
@@ -46,6 +65,16 @@ fn main() {
     if let (Ok(path), Ok(k)) = (std::env::var("SVG"), std::env::var("FRAME")) {
         let k: usize = k.parse().expect("FRAME is a frame index");
         std::fs::write(&path, section(&lo, &mid, &hi, k, &a[1..4])).expect("writes the SVG");
+        return;
+    }
+    if let Ok(max) = std::env::var("SHIFTS") {
+        shifted(
+            &lo,
+            &mid,
+            &hi,
+            far,
+            max.parse().expect("SHIFTS is a frame count"),
+        );
         return;
     }
     if std::env::var("TIME").is_ok() {
@@ -61,7 +90,7 @@ fn main() {
             far,
         );
         println!(
-            "{:.3} lin {:.2} {:.2} {:+.1}% warp {:.2} {:.2} {:+.1}% near {:.2}",
+            "{:.3} lin {:.2} {:.2} {:+.1}% warp {:.2} {:.2} {:+.1}% near {:.2} {:.2}",
             mid.times[t],
             e.linear.mean * 1e3,
             e.linear.p95 * 1e3,
@@ -69,7 +98,57 @@ fn main() {
             e.warp.mean * 1e3,
             e.warp.p95 * 1e3,
             e.warp.area_rel * 100.0,
-            e.nearest.mean * 1e3
+            e.nearest.mean * 1e3,
+            e.nearest.p95 * 1e3
+        );
+    }
+}
+
+/// For each frame t of `mid`: the outer members taken at t + δ and t − δ frames, |δ| up to
+/// `max`, and the δ whose blends come closest (95th percentile) to `mid` at t: how much of
+/// the error a shift in time between the outer members could remove. Prints t, the
+/// unshifted linear and warped p95, and the best shift's δ and p95 of each (mm).
+fn shifted(lo: &Fields, mid: &Fields, hi: &Fields, far: f64, max: i64) {
+    let n = mid.frames() as i64;
+    for t in 0..n {
+        let at = |d: i64| {
+            let (a, b) = (t + d, t - d);
+            (a >= 0 && a < n && b >= 0 && b < n).then(|| {
+                wavedb::study::interp::frame_errors(
+                    &mid.grid,
+                    lo.frame(a as usize),
+                    mid.frame(t as usize),
+                    hi.frame(b as usize),
+                    far,
+                )
+            })
+        };
+        let all: Vec<(i64, _)> = (-max..=max).filter_map(|d| at(d).map(|e| (d, e))).collect();
+        let zero = &all.iter().find(|(d, _)| *d == 0).expect("no shift").1;
+        let best_lin = all
+            .iter()
+            .min_by(|x, y| x.1.linear.p95.total_cmp(&y.1.linear.p95))
+            .unwrap();
+        let best_warp = all
+            .iter()
+            .min_by(|x, y| x.1.warp.p95.total_cmp(&y.1.warp.p95))
+            .unwrap();
+        let fixed = |d: i64| {
+            all.iter()
+                .find(|(x, _)| *x == d)
+                .map_or(f64::NAN, |(_, e)| e.warp.p95 * 1e3)
+        };
+        println!(
+            "{:.3} lin {:.2} warp {:.2} best-lin {} {:.2} best-warp {} {:.2} warp-at-1 {:.2} warp-at-2 {:.2}",
+            mid.times[t as usize],
+            zero.linear.p95 * 1e3,
+            zero.warp.p95 * 1e3,
+            best_lin.0,
+            best_lin.1.linear.p95 * 1e3,
+            best_warp.0,
+            best_warp.1.warp.p95 * 1e3,
+            fixed(1),
+            fixed(2)
         );
     }
 }
