@@ -87,9 +87,117 @@ struct MeshSetup {
     node: String,
     params: MeshParams,
     /// The distance fields, in the mesh node's gather order.
-    sdfs: Vec<Arc<Output>>,
+    sdfs: MemberFields,
     frames: Vec<usize>,
     times: Vec<f64>,
+}
+
+/// The database's distance fields as the editor reads them: by digest from the cache when
+/// a frame needs them, the most recently used kept decoded ([`MemberFields::HELD`] selections'
+/// worth), so a database of a thousand members holds a few dozen fields rather than all.
+struct MemberFields {
+    digests: Vec<String>,
+    /// The graph the session opened with and its `sdf` nodes, to recompute a field whose
+    /// blob another process has removed since.
+    graph: Arc<Graph>,
+    nodes: Vec<usize>,
+    store: Store,
+    held: Mutex<Recent<Arc<Output>>>,
+}
+
+/// The `cap` most recently used values by index, newest first.
+struct Recent<T> {
+    cap: usize,
+    items: VecDeque<(usize, T)>,
+}
+
+impl<T: Clone> Recent<T> {
+    fn new(cap: usize) -> Self {
+        Recent {
+            cap,
+            items: VecDeque::new(),
+        }
+    }
+
+    /// The value of `k`, now the most recent.
+    fn get(&mut self, k: usize) -> Option<T> {
+        let at = self.items.iter().position(|(m, _)| *m == k)?;
+        let hit = self.items.remove(at).expect("found");
+        let v = hit.1.clone();
+        self.items.push_front(hit);
+        Some(v)
+    }
+
+    /// Keeps `v` as `k`'s, dropping the least recently used past `cap`.
+    fn put(&mut self, k: usize, v: T) {
+        self.items.retain(|(m, _)| *m != k);
+        self.items.push_front((k, v));
+        self.items.truncate(self.cap);
+    }
+
+    fn len(&self) -> usize {
+        self.items.len()
+    }
+}
+
+impl MemberFields {
+    /// Selections' worth of members kept decoded.
+    const HELD: usize = 4;
+
+    fn new(
+        graph: Arc<Graph>,
+        nodes: Vec<usize>,
+        digests: Vec<String>,
+        store: Store,
+        slices: usize,
+    ) -> Self {
+        MemberFields {
+            digests,
+            graph,
+            nodes,
+            store,
+            held: Mutex::new(Recent::new(Self::HELD * (slices + 1))),
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.digests.len()
+    }
+
+    /// The distance fields of member `k`.
+    fn load(&self, k: usize) -> Result<Arc<Output>, stages::StageError> {
+        if let Some(out) = self.held.lock().expect("held").get(k) {
+            return Ok(out);
+        }
+        let read = self
+            .store
+            .read_blob(&self.digests[k])
+            .and_then(|raw| Output::decode(&raw).ok());
+        let out = match read {
+            Some(out) => Arc::new(out),
+            None => {
+                let opts = Options {
+                    out_dir: self.graph.pipeline.output.clone(),
+                    progress: false,
+                    only: None,
+                    files: false,
+                    memo: None,
+                    known: None,
+                };
+                exec::run_and_load(&self.graph, &self.store, self.nodes[k], &opts)
+                    .1
+                    .map_err(stages::StageError)?
+            }
+        };
+        out.sdf()?;
+        self.held.lock().expect("held").put(k, out.clone());
+        Ok(out)
+    }
+
+    /// How many members are held decoded.
+    fn held(&self) -> usize {
+        self.held.lock().expect("held").len()
+    }
 }
 
 /// What changes as the user edits and saves.
@@ -192,7 +300,7 @@ impl Session {
         save_to: Option<&Path>,
         progress: bool,
     ) -> Result<Session, AppError> {
-        let g = app::load(c)?;
+        let g = Arc::new(app::load(c)?);
         let stage = match g.pipeline.stages.iter().find(|s| s.kind == "select") {
             Some(s) => s.name.clone(),
             None => {
@@ -263,7 +371,10 @@ impl Session {
             memo: None,
             known: Some(known.clone()),
         };
-        let (report, outs) = exec::run_and_load_all(&g, &store, &wanted, &opts);
+        // The features and the first distance field decoded; the other fields stay in the
+        // cache until a frame needs them.
+        let load: Vec<usize> = wanted.iter().take(2).copied().collect();
+        let (report, outs) = exec::run_and_load_some(&g, &store, &wanted, &load, &opts);
         if let Some(f) = report.nodes.iter().find(|n| n.status == Status::Failed) {
             return Err(AppError::Failed(format!(
                 "{}: {}",
@@ -284,8 +395,7 @@ impl Session {
                 .expect("a node that did not fail has a digest")
         };
         let memo = Arc::new(Memo(
-            wanted
-                .iter()
+            load.iter()
                 .zip(&outs)
                 .map(|(&i, o)| (digest_of(i), o.clone()))
                 .collect::<HashMap<_, _>>(),
@@ -305,8 +415,7 @@ impl Session {
                     .get::<MeshParams>()
                     .cloned()
                     .map_err(|e| AppError::Failed(e.to_string()))?;
-                let sdfs = outs[1..].to_vec();
-                let times = sdfs[0]
+                let times = outs[1]
                     .sdf()
                     .map_err(|e| AppError::Failed(e.to_string()))?
                     .times
@@ -316,6 +425,15 @@ impl Session {
                     .indices(times.len())
                     .map_err(|e| AppError::Failed(e.to_string()))?;
                 let times = frames.iter().map(|&f| times[f]).collect();
+                let slices = node
+                    .params
+                    .canonical()
+                    .get("slices")
+                    .and_then(Value::as_u64)
+                    .unwrap_or(1) as usize;
+                let digests = sdf_nodes.iter().map(|&i| digest_of(i)).collect();
+                let sdfs =
+                    MemberFields::new(g.clone(), sdf_nodes.clone(), digests, store.clone(), slices);
                 Ok(MeshSetup {
                     node: g.nodes[m].meta.id.clone(),
                     params,
@@ -578,9 +696,24 @@ impl Session {
                 frames_text(&m.frames)
             )));
         }
-        let inputs = vec![vec![edit.output.clone()], m.sdfs.clone()];
-        stages::mesh_one_frame(&m.params, &inputs, f, &self.store)
-            .map_err(|e| EditError::new(500, e.to_string()))
+        let sel = edit
+            .output
+            .selection()
+            .map_err(|e| EditError::new(500, e.to_string()))?;
+        stages::mesh_one_frame_loading(
+            &m.params,
+            sel,
+            m.sdfs.len(),
+            |k| m.sdfs.load(k),
+            f,
+            &self.store,
+        )
+        .map_err(|e| EditError::new(500, e.to_string()))
+    }
+
+    /// How many of the database's distance fields the session holds decoded (for tests).
+    pub fn fields_held(&self) -> usize {
+        self.mesh.as_ref().map_or(0, |m| m.sdfs.held())
     }
 
     /// Writes the current edit into the `select` stage of the save target, keeping the file's
@@ -790,6 +923,24 @@ pub fn open_browser(url: &str) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn recent_keeps_the_most_recently_used() {
+        let mut r = Recent::new(3);
+        for k in 0..5 {
+            r.put(k, k * 10);
+        }
+        assert_eq!((r.len(), r.get(0), r.get(1)), (3, None, None));
+        assert_eq!(r.get(2), Some(20));
+        r.put(5, 50);
+        // 2 was used after 3 and 4, so 3 goes first.
+        assert_eq!(
+            (r.get(3), r.get(2), r.get(4), r.get(5)),
+            (None, Some(20), Some(40), Some(50))
+        );
+        r.put(4, 41);
+        assert_eq!((r.len(), r.get(4)), (3, Some(41)));
+    }
 
     #[test]
     fn toml_text_round_trips_what_json_can_hold() {

@@ -609,3 +609,82 @@ fn a_variant_it_does_not_have_and_a_pipeline_without_select_are_refused() {
         "a refusal computes nothing"
     );
 }
+
+/// A database of 13 members edited with 2 slices: the session decodes only the distance
+/// fields its frames use (member 0 and the slices' members; at most four selections' worth,
+/// unit test `recent_keeps_the_most_recently_used`), and a field whose blob another process
+/// removed is made again, giving the same mesh.
+#[test]
+fn the_editor_holds_only_the_distance_fields_its_frames_use() {
+    let heights = "height = { from = 0.1, to = 0.16, count = 13 }";
+    let src = TINY
+        .replace("height = { sweep = [0.1, 0.14] }", heights)
+        .replace("slices = 4", "slices = 2");
+    assert!(
+        src.contains(heights) && src.contains("slices = 2"),
+        "tests/data/tiny.toml changed"
+    );
+    let env = Env::new(&src);
+    let c = wavedb::app::Common {
+        pipeline: env.dir.path().join("p.toml"),
+        sets: Vec::new(),
+        cache_dir: env.dir.path().join("cache"),
+    };
+    let s = wavedb::edit::Session::open(&c, None, None, false).unwrap();
+    assert_eq!(
+        s.fields_held(),
+        0,
+        "nothing is decoded before a frame is asked for"
+    );
+    let frame = s.frames().unwrap().0[0];
+    let first = s.mesh(&s.current(), frame).unwrap();
+    let used = |e: &wavedb::edit::Edit| -> std::collections::BTreeSet<usize> {
+        let sel = e.output.selection().unwrap();
+        std::iter::once(0)
+            .chain(sel.slices.iter().map(|s| s.member))
+            .collect()
+    };
+    let mut seen = used(&s.current());
+    assert_eq!(s.fields_held(), seen.len());
+    // Edits that pick other members: the held fields are the members met so far, never past
+    // 4 × (2 slices + 1).
+    let heights: Vec<f64> = s.state()["members"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["height"].as_f64().unwrap())
+        .collect();
+    let (low, high) = heights
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), &h| (a.min(h), b.max(h)));
+    // Flat targets across the reachable band, each nearest to another member.
+    for k in 0..7 {
+        let peak = low + (high - low) * [0.0, 0.9, 0.2, 0.7, 0.4, 1.0, 0.55][k];
+        let body = format!(
+            r#"{{"seq": {}, "alpha": 1.0, "target": {{"points": [[0.0, {peak}], [0.3, {peak}]]}}}}"#,
+            k + 1
+        );
+        let (edit, _) = s.apply(body.as_bytes()).unwrap();
+        s.mesh(&edit, frame).unwrap();
+        seen.extend(used(&edit));
+        assert_eq!(s.fields_held(), seen.len().min(12));
+    }
+    // Tiny's coarse grid gives these 13 members four heights at the section, so the edits
+    // meet four members (and member 0): far fewer than the database holds.
+    assert!(
+        seen.len() >= 4 && seen.len() < 13,
+        "{seen:?} of {heights:?}"
+    );
+    // Every blob removed: the fields are made again from their inputs, and the first edit's
+    // frame is the same mesh.
+    let blobs = env.dir.path().join("cache/blobs");
+    let store = wavedb::cache::Store::open_existing(&env.dir.path().join("cache")).unwrap();
+    for e in store.entries().into_iter().filter(|e| e.kind == "sdf") {
+        let _ = std::fs::remove_file(blobs.join(&e.digest[..2]).join(&e.digest));
+    }
+    let again = wavedb::edit::Session::open(&c, None, None, false).unwrap();
+    for e in store.entries().into_iter().filter(|e| e.kind == "sdf") {
+        let _ = std::fs::remove_file(blobs.join(&e.digest[..2]).join(&e.digest));
+    }
+    assert_eq!(again.mesh(&again.current(), frame).unwrap(), first);
+}

@@ -192,6 +192,18 @@ pub fn run_and_load_all(
     run_inner(graph, store, nodes, opts, nodes)
 }
 
+/// Runs what `targets` need, then returns the outputs of `load` (some of the targets or
+/// their ancestors), in order (see [`run_and_load`]).
+pub fn run_and_load_some(
+    graph: &Graph,
+    store: &Store,
+    targets: &[usize],
+    load: &[usize],
+    opts: &Options,
+) -> (RunReport, Vec<Result<Arc<Output>, String>>) {
+    run_inner(graph, store, targets, opts, load)
+}
+
 type Loaded = Vec<Result<Arc<Output>, String>>;
 
 fn run_inner(

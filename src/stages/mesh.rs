@@ -77,10 +77,8 @@ fn unpack(inputs: &[Vec<Arc<Output>>]) -> Result<(&Selection, Vec<&Fields>), Sta
     Ok((sel, sdfs))
 }
 
-/// The selection and the distance fields a `mesh` node uses, loaded through `ctx.upstream`:
-/// member 0's (whose frame times and grid the frames follow) and those of the members its
-/// slices name, in member order, with the selection's member indices renumbered into that
-/// list. A database of a thousand members decodes at most its slices' count plus one.
+/// The selection and the distance fields a `mesh` node uses, loaded through `ctx.upstream`
+/// ([`used_members`]).
 fn load_used(
     ctx: &Ctx,
     inputs: &[Vec<Arc<Output>>],
@@ -90,7 +88,21 @@ fn load_used(
         .and_then(|v| v.first())
         .ok_or_else(|| StageError("internal: `mesh` got no selection".into()))?
         .selection()?;
-    members_named(sel, ctx.inputs.get(1).map_or(0, Vec::len))?;
+    used_members(sel, ctx.inputs.get(1).map_or(0, Vec::len), |m| {
+        ctx.upstream.load(1, m)
+    })
+}
+
+/// Member 0's distance fields (whose frame times and grid the frames follow) and those of
+/// the members `sel`'s slices name, among `n`, loaded by `load` in member order, with the
+/// selection's member indices renumbered into that list. A database of a thousand members
+/// decodes at most its slices' count plus one.
+fn used_members(
+    sel: &Selection,
+    n: usize,
+    load: impl Fn(usize) -> Result<Arc<Output>, StageError> + Sync,
+) -> Result<(Selection, Vec<Arc<Output>>), StageError> {
+    members_named(sel, n)?;
     let mut used: Vec<usize> = std::iter::once(0)
         .chain(sel.slices.iter().map(|s| s.member))
         .collect();
@@ -98,7 +110,7 @@ fn load_used(
     used.dedup();
     let loaded = used
         .par_iter()
-        .map(|&m| ctx.upstream.load(1, m))
+        .map(|&m| load(m))
         .collect::<Result<Vec<_>, _>>()?;
     let mut sel = sel.clone();
     for s in &mut sel.slices {
@@ -412,7 +424,32 @@ pub fn one_frame(
     aux: &dyn crate::node::AuxStore,
 ) -> Result<Mesh, StageError> {
     let (sel, sdfs) = unpack(inputs)?;
-    check_inputs(sel, &sdfs)?;
+    one_frame_of(p, sel, &sdfs, f, aux)
+}
+
+/// [`one_frame`] for a selection among `n` members whose distance fields `load` hands over
+/// by member index: only member 0 and the members its slices name are asked for (the
+/// editor's path, which keeps a few members decoded, not the whole database).
+pub fn one_frame_loading(
+    p: &MeshParams,
+    sel: &Selection,
+    n: usize,
+    load: impl Fn(usize) -> Result<Arc<Output>, StageError> + Sync,
+    f: usize,
+    aux: &dyn crate::node::AuxStore,
+) -> Result<Mesh, StageError> {
+    let (sel, outs) = used_members(sel, n, load)?;
+    one_frame_of(p, &sel, &fields(&outs)?, f, aux)
+}
+
+fn one_frame_of(
+    p: &MeshParams,
+    sel: &Selection,
+    sdfs: &[&Fields],
+    f: usize,
+    aux: &dyn crate::node::AuxStore,
+) -> Result<Mesh, StageError> {
+    check_inputs(sel, sdfs)?;
     let frames = p
         .frames
         .indices(sdfs[0].times.len())
@@ -426,7 +463,7 @@ pub fn one_frame(
         )));
     }
     let z: Vec<f64> = sel.slices.iter().map(|s| s.z).collect();
-    Ok(frame_of(p, sel, &sdfs, &z, f, aux))
+    Ok(frame_of(p, sel, sdfs, &z, f, aux))
 }
 
 /// Refuses distance fields on different grids or frame counts, and a selection naming a
