@@ -128,6 +128,12 @@ impl<T: Clone> Recent<T> {
         Some(v)
     }
 
+    /// Keeps at most `cap` values from now on, dropping the least recently used.
+    fn set_cap(&mut self, cap: usize) {
+        self.cap = cap;
+        self.items.truncate(cap);
+    }
+
     /// Keeps `v` as `k`'s, dropping the least recently used past `cap`.
     fn put(&mut self, k: usize, v: T) {
         self.items.retain(|(m, _)| *m != k);
@@ -144,20 +150,23 @@ impl MemberFields {
     /// Selections' worth of members kept decoded.
     const HELD: usize = 4;
 
-    fn new(
-        graph: Arc<Graph>,
-        nodes: Vec<usize>,
-        digests: Vec<String>,
-        store: Store,
-        slices: usize,
-    ) -> Self {
+    fn new(graph: Arc<Graph>, nodes: Vec<usize>, digests: Vec<String>, store: Store) -> Self {
         MemberFields {
             digests,
             graph,
             nodes,
             store,
-            held: Mutex::new(Recent::new(Self::HELD * (slices + 1))),
+            held: Mutex::new(Recent::new(0)),
         }
+    }
+
+    /// Holds [`MemberFields::HELD`] selections' worth for selections of `slices` slices (an
+    /// edit may change the count).
+    fn hold_for(&self, slices: usize) {
+        self.held
+            .lock()
+            .expect("held")
+            .set_cap(Self::HELD * (slices + 1));
     }
 
     fn len(&self) -> usize {
@@ -394,8 +403,10 @@ impl Session {
                 .and_then(|r| r.digest.clone())
                 .expect("a node that did not fail has a digest")
         };
+        // The features spare every edit's run a decoding; no edit runs an `sdf` node.
         let memo = Arc::new(Memo(
             load.iter()
+                .take(1)
                 .zip(&outs)
                 .map(|(&i, o)| (digest_of(i), o.clone()))
                 .collect::<HashMap<_, _>>(),
@@ -425,15 +436,8 @@ impl Session {
                     .indices(times.len())
                     .map_err(|e| AppError::Failed(e.to_string()))?;
                 let times = frames.iter().map(|&f| times[f]).collect();
-                let slices = node
-                    .params
-                    .canonical()
-                    .get("slices")
-                    .and_then(Value::as_u64)
-                    .unwrap_or(1) as usize;
                 let digests = sdf_nodes.iter().map(|&i| digest_of(i)).collect();
-                let sdfs =
-                    MemberFields::new(g.clone(), sdf_nodes.clone(), digests, store.clone(), slices);
+                let sdfs = MemberFields::new(g.clone(), sdf_nodes.clone(), digests, store.clone());
                 Ok(MeshSetup {
                     node: g.nodes[m].meta.id.clone(),
                     params,
@@ -700,6 +704,7 @@ impl Session {
             .output
             .selection()
             .map_err(|e| EditError::new(500, e.to_string()))?;
+        m.sdfs.hold_for(sel.slices.len());
         stages::mesh_one_frame_loading(
             &m.params,
             sel,
@@ -940,6 +945,8 @@ mod tests {
         );
         r.put(4, 41);
         assert_eq!((r.len(), r.get(4)), (3, Some(41)));
+        r.set_cap(2);
+        assert_eq!((r.len(), r.get(2), r.get(5)), (2, None, Some(50)));
     }
 
     #[test]

@@ -26,10 +26,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use common::{Env, TINY, parse_nodes};
-
-/// Tiny's features stage, which the tiled round feeds from a `dissimilarity` stage.
-const FEATURES: &str = "[stages.features]\nkind = \"features\"\ninputs = [\"grid\"]";
+use common::{Env, TINY, parse_nodes, tiled};
 
 /// Make the member at column height 0.14 fail at run time: a pressure solve limited to 10
 /// iterations cannot converge. Parameters are validated before anything runs, so an invalid
@@ -564,13 +561,7 @@ fn slurm_runs_a_pipeline_and_a_resubmission_retries_only_what_failed() {
 
     // 5. The database's features in tiles, one job per pair of member blocks: the assembled
     //    features have the untiled digest, so the jobs after them find their outputs cached.
-    let features = FEATURES.replace("[\"grid\"]", "[\"pairs\"]");
-    let tiled = TINY.replace(
-        FEATURES,
-        &format!("[stages.pairs]\nkind = \"dissimilarity\"\ninputs = [\"grid\"]\nblocks = 2\n\n{features}"),
-    );
-    assert_ne!(tiled, TINY, "tests/data/tiny.toml changed");
-    std::fs::write(env.dir.path().join("tiled.toml"), tiled).unwrap();
+    std::fs::write(env.dir.path().join("tiled.toml"), tiled(TINY, "2")).unwrap();
     let t3 = Instant::now();
     let third = submit_file(&env, &cluster, "tiled.toml", &[]);
     let tiles: BTreeSet<&str> = third

@@ -7,27 +7,13 @@ mod common;
 
 use std::collections::BTreeMap;
 
-use common::{Env, TINY, parse_nodes};
+use common::{Env, TINY, parse_nodes, tiled};
 
 const HEIGHTS: &str = "height = { sweep = [0.1, 0.14] }";
-const FEATURES: &str = "[stages.features]\nkind = \"features\"\ninputs = [\"grid\"]";
-
 /// Tiny with its member heights `heights`, untiled.
 fn with_heights(heights: &str) -> String {
     assert!(TINY.contains(HEIGHTS), "tests/data/tiny.toml changed");
     TINY.replace(HEIGHTS, &format!("height = {heights}"))
-}
-
-/// `src` with `features` fed by a `dissimilarity` stage `pairs` of `blocks` blocks.
-fn tiled(src: &str, blocks: &str) -> String {
-    assert!(src.contains(FEATURES), "tests/data/tiny.toml changed");
-    src.replace(
-        FEATURES,
-        &format!(
-            "[stages.pairs]\nkind = \"dissimilarity\"\ninputs = [\"grid\"]\nblocks = {blocks}\n\n\
-             [stages.features]\nkind = \"features\"\ninputs = [\"pairs\"]"
-        ),
-    )
 }
 
 /// `run --json` of the work directory's `p.toml`: node id → (status, digest).

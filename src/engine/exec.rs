@@ -182,16 +182,6 @@ pub fn run_and_load(
     (report, out.pop().expect("requested"))
 }
 
-/// Runs what `nodes` need, then returns each one's output, in order (see [`run_and_load`]).
-pub fn run_and_load_all(
-    graph: &Graph,
-    store: &Store,
-    nodes: &[usize],
-    opts: &Options,
-) -> (RunReport, Vec<Result<Arc<Output>, String>>) {
-    run_inner(graph, store, nodes, opts, nodes)
-}
-
 /// Runs what `targets` need, then returns the outputs of `load` (some of the targets or
 /// their ancestors), in order (see [`run_and_load`]).
 pub fn run_and_load_some(

@@ -323,13 +323,9 @@ impl Kind for Features {
         _params: &Params,
         _inputs: &[Vec<Arc<Output>>],
     ) -> Result<Output, StageError> {
-        let n = ctx.inputs[0].len();
-        let first = match n {
-            0 => None,
-            _ => Some(ctx.upstream.load(0, 0)?),
-        };
+        let first = first_input(ctx)?;
         if let Some(Output::Tile(_)) = first.as_deref() {
-            return assemble_tiles(ctx, n, first);
+            return assemble_tiles(ctx, ctx.inputs[0].len(), first);
         }
         let members = MemberLoader::new(ctx, first)?;
         let db = features::build_database_streamed(
@@ -408,8 +404,9 @@ fn tiles_facts(tiles: &[&Facts]) -> Result<Facts, Conflict> {
     }
     let n = first.members.unwrap_or(0);
     let memory = first.grid.as_ref().zip(first.scene.as_ref()).map(|(g, s)| {
+        // One height per column, member and frame: a field one sample high.
         let mut need = fields_need(
-            (n, "the heights of"),
+            (n, &format!("the heights of {n} members, each")),
             &field::Grid2 { ny: 1, ..g.grid },
             s.frames,
             "inputs",
@@ -417,7 +414,7 @@ fn tiles_facts(tiles: &[&Facts]) -> Result<Facts, Conflict> {
             vec![g.source(), s.source("frames")],
         );
         need.bytes += 16.0 * (n as f64).powi(2);
-        need.what += &format!(" members, and the {n} × {n} dissimilarities");
+        need.what += &format!(", and the {n} × {n} dissimilarities");
         need
     });
     Ok(Facts {
@@ -453,6 +450,15 @@ fn assemble_tiles(ctx: &Ctx, n: usize, first: Option<Arc<Output>>) -> Result<Out
     Ok(Output::Database(Box::new(
         db.map_err(|e| StageError(e.to_string()))?,
     )))
+}
+
+/// The first input of the streamed port 0, which tells `features` members from tiles and is
+/// the members' reference; `None` for a gather of nothing.
+fn first_input(ctx: &Ctx) -> Result<Option<Arc<Output>>, StageError> {
+    match ctx.inputs[0].is_empty() {
+        true => Ok(None),
+        false => Ok(Some(ctx.upstream.load(0, 0)?)),
+    }
 }
 
 /// A stored tile, as the assembly reads it.
@@ -633,11 +639,7 @@ impl Kind for Dissimilarity {
         let tile = p
             .tile
             .ok_or_else(|| StageError("internal: no tile".into()))?;
-        let first = match ctx.inputs[0].is_empty() {
-            true => None,
-            false => Some(ctx.upstream.load(0, 0)?),
-        };
-        let members = MemberLoader::new(ctx, first)?;
+        let members = MemberLoader::new(ctx, first_input(ctx)?)?;
         let t = features::tiles::compute_tile(&members.ids, members.iso, p.blocks, tile, |k| {
             members.load(k)
         });

@@ -13,6 +13,20 @@ use std::process::Command;
 /// A small but complete pipeline: two members of a dam break onto still water, a few frames.
 pub const TINY: &str = include_str!("../data/tiny.toml");
 
+/// `src` (tiny or a variation of it) with `features` fed by a `dissimilarity` stage `pairs`
+/// of `blocks` blocks.
+pub fn tiled(src: &str, blocks: &str) -> String {
+    let features = "[stages.features]\nkind = \"features\"\ninputs = [\"grid\"]";
+    assert!(src.contains(features), "tests/data/tiny.toml changed");
+    src.replace(
+        features,
+        &format!(
+            "[stages.pairs]\nkind = \"dissimilarity\"\ninputs = [\"grid\"]\nblocks = {blocks}\n\n\
+             [stages.features]\nkind = \"features\"\ninputs = [\"pairs\"]"
+        ),
+    )
+}
+
 /// Runs `f` on a pool of `threads` threads (results are checked equal on one and two).
 pub fn on_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
     rayon::ThreadPoolBuilder::new()
