@@ -17,6 +17,9 @@
 //! frame (an oracle: it looks at the answer), and the warped blend at fixed shifts of 1 and
 //! 2 frames.
 //!
+//! With `RESIDUAL=1` it prints, per frame, how closely the registration carries the low
+//! member's field onto the high one's near the surfaces (cells), against no displacement.
+//!
 //! With `SVG=<file> FRAME=<k>` it writes instead the cross-section of frame k: the outer
 //! members' surfaces, the middle member's, and the linear and warped blends of the outer two
 //! at w = 1/2. With `TIME_SVG=<file>` it writes the 95th-percentile distance of both blends
@@ -75,6 +78,10 @@ fn main() {
             far,
             max.parse().expect("SHIFTS is a frame count"),
         );
+        return;
+    }
+    if std::env::var("RESIDUAL").is_ok() {
+        residual(&lo, &hi);
         return;
     }
     if std::env::var("TIME").is_ok() {
@@ -149,6 +156,50 @@ fn shifted(lo: &Fields, mid: &Fields, hi: &Fields, far: f64, max: i64) {
             best_warp.1.warp.p95 * 1e3,
             fixed(1),
             fixed(2)
+        );
+    }
+}
+
+/// How well the registration fits the outer members to each other: per frame, the mean of
+/// |φ_lo(p − u/2) − φ_hi(p + u/2)| (cells) over the samples within two cells of either
+/// surface, against the same with u = 0. Prints t, the fitted and unfitted means.
+fn residual(lo: &Fields, hi: &Fields) {
+    let g = &lo.grid;
+    let p = wavedb::mesh::warp::WarpParams::default();
+    let inv = 1.0 / g.cell;
+    let at = |phi: &[f32], x: f64, y: f64| {
+        let x = x.clamp(0.0, (g.nx - 1) as f64);
+        let y = y.clamp(0.0, (g.ny - 1) as f64);
+        let (i0, j0) = (x as usize, y as usize);
+        let (i1, j1) = ((i0 + 1).min(g.nx - 1), (j0 + 1).min(g.ny - 1));
+        let (fx, fy) = (x - i0 as f64, y - j0 as f64);
+        let v = |i: usize, j: usize| phi[j * g.nx + i] as f64;
+        let a = v(i0, j0) + (v(i1, j0) - v(i0, j0)) * fx;
+        let b = v(i0, j1) + (v(i1, j1) - v(i0, j1)) * fx;
+        (a + (b - a) * fy) * inv
+    };
+    for t in 0..lo.frames() {
+        let (a, b) = (lo.frame(t), hi.frame(t));
+        let f = wavedb::mesh::warp::register(g, a, b, &p);
+        let (mut fit, mut raw, mut n) = (0.0, 0.0, 0usize);
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                let k = j * g.nx + i;
+                if (a[k].abs().min(b[k].abs()) as f64) * inv > 2.0 {
+                    continue;
+                }
+                let (hu, hv) = (0.5 * f.u[k] as f64, 0.5 * f.v[k] as f64);
+                let (x, y) = (i as f64, j as f64);
+                fit += (at(b, x + hu, y + hv) - at(a, x - hu, y - hv)).abs();
+                raw += ((b[k] - a[k]) as f64).abs() * inv;
+                n += 1;
+            }
+        }
+        println!(
+            "{:.3} fitted {:.4} unfitted {:.4}",
+            lo.times[t],
+            fit / n.max(1) as f64,
+            raw / n.max(1) as f64
         );
     }
 }
