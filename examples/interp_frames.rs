@@ -17,6 +17,9 @@
 //! frame (an oracle: it looks at the answer), and the warped blend at fixed shifts of 1 and
 //! 2 frames.
 //!
+//! With `ALIGN=<k>` it chooses the shift without looking at the middle member: the one that
+//! brings the outer members' frames closest to each other, per frame and for the whole run.
+//!
 //! With `RESIDUAL=1` it prints, per frame, how closely the registration carries the low
 //! member's field onto the high one's near the surfaces (cells), against no displacement.
 //!
@@ -77,6 +80,16 @@ fn main() {
             &hi,
             far,
             max.parse().expect("SHIFTS is a frame count"),
+        );
+        return;
+    }
+    if let Ok(max) = std::env::var("ALIGN") {
+        aligned(
+            &lo,
+            &mid,
+            &hi,
+            far,
+            max.parse().expect("ALIGN is a frame count"),
         );
         return;
     }
@@ -156,6 +169,94 @@ fn shifted(lo: &Fields, mid: &Fields, hi: &Fields, far: f64, max: i64) {
             best_warp.1.warp.p95 * 1e3,
             fixed(1),
             fixed(2)
+        );
+    }
+}
+
+/// Like [`shifted`], but the shift is chosen without the middle member: per frame, the δ
+/// within ±`max` whose outer frames t + δ and t − δ lie closest to each other (mean surface
+/// distance), and one δ for the whole run chosen so from the frames after 0.3 s. Prints the
+/// mean 95th percentiles before and after 0.3 s: unshifted, per-frame δ, whole-run δ.
+fn aligned(lo: &Fields, mid: &Fields, hi: &Fields, far: f64, max: i64) {
+    let n = mid.frames() as i64;
+    let g = &mid.grid;
+    let ok = |t: i64, d: i64| t + d >= 0 && t + d < n && t - d >= 0 && t - d < n;
+    let score = |t: i64, d: i64| {
+        wavedb::study::interp::compare_frame(
+            g,
+            lo.frame((t + d) as usize),
+            hi.frame((t - d) as usize),
+            far,
+        )
+        .mean
+    };
+    let mut total = vec![0.0; (2 * max + 1) as usize];
+    let mut per = Vec::new();
+    for t in 0..n {
+        let mut best = (0, score(t, 0));
+        for d in -max..=max {
+            if d != 0 && ok(t, d) {
+                let s = score(t, d);
+                if s < best.1 {
+                    best = (d, s);
+                }
+                if mid.times[t as usize] >= 0.3 {
+                    total[(d + max) as usize] += s;
+                }
+            } else if d == 0 && mid.times[t as usize] >= 0.3 {
+                total[max as usize] += best.1;
+            }
+        }
+        per.push(best.0);
+    }
+    let whole = (-max..=max)
+        .min_by(|a, b| total[(a + max) as usize].total_cmp(&total[(b + max) as usize]))
+        .unwrap();
+    let err = |t: i64, d: i64| {
+        let d = if ok(t, d) { d } else { 0 };
+        wavedb::study::interp::frame_errors(
+            g,
+            lo.frame((t + d) as usize),
+            mid.frame(t as usize),
+            hi.frame((t - d) as usize),
+            far,
+        )
+    };
+    let mut sums = [[0.0f64; 6]; 2];
+    let mut counts = [0usize; 2];
+    for t in 0..n {
+        let ph = (mid.times[t as usize] >= 0.3) as usize;
+        let (e0, e1, e2) = (err(t, 0), err(t, per[t as usize]), err(t, whole));
+        let row = [
+            e0.linear.p95,
+            e0.warp.p95,
+            e1.linear.p95,
+            e1.warp.p95,
+            e2.linear.p95,
+            e2.warp.p95,
+        ];
+        for (s, v) in sums[ph].iter_mut().zip(row) {
+            *s += v * 1e3;
+        }
+        counts[ph] += 1;
+        println!(
+            "{:.3} d {} {:.2} {:.2} {:.2} {:.2}",
+            mid.times[t as usize],
+            per[t as usize],
+            row[0] * 1e3,
+            row[1] * 1e3,
+            row[3] * 1e3,
+            row[5] * 1e3
+        );
+    }
+    for (ph, name) in [(0, "before"), (1, "after")] {
+        let m: Vec<String> = sums[ph]
+            .iter()
+            .map(|s| format!("{:.2}", s / counts[ph] as f64))
+            .collect();
+        println!(
+            "{name}: none lin {} warp {} | per-frame lin {} warp {} | whole-run (d = {whole}) lin {} warp {}",
+            m[0], m[1], m[2], m[3], m[4], m[5]
         );
     }
 }
