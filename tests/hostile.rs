@@ -51,6 +51,43 @@ fn every_shipped_pipeline_is_mutated_and_plans() {
     }
 }
 
+/// Every shipped pipeline with a `mesh` stage plans with the warped interpolation, alone and
+/// with the C1 blend in z, and refuses a misspelt interpolation there (so the override
+/// reaches that stage).
+#[test]
+fn every_shipped_pipeline_with_a_mesh_plans_warped() {
+    let mut meshed = 0;
+    for text in SHIPPED.iter().filter(|t| t.contains("kind = \"mesh\"")) {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("p.toml");
+        std::fs::write(&file, text).unwrap();
+        let with = |sets: &[&str]| Common {
+            pipeline: file.clone(),
+            sets: sets.iter().map(|s| s.to_string()).collect(),
+            cache_dir: dir.path().join("cache"),
+        };
+        for sets in [
+            &["stages.mesh.interpolation=\"warp\""][..],
+            &[
+                "stages.mesh.interpolation=\"warp\"",
+                "stages.mesh.z_blend=\"cubic\"",
+            ],
+        ] {
+            let rows = plan(&with(sets), &[]).unwrap_or_else(|e| panic!("{sets:?}: {e}\n{text}"));
+            assert!(rows.iter().any(|r| r.kind == "mesh"));
+        }
+        let err = plan(&with(&["stages.mesh.interpolation=\"warpx\""]), &[])
+            .expect_err("a misspelt interpolation is refused")
+            .to_string();
+        assert!(err.contains("interpolation"), "{err}");
+        meshed += 1;
+    }
+    assert_eq!(
+        meshed, 5,
+        "quick, paper, members, two-parameters and scale mesh"
+    );
+}
+
 /// Planning one pipeline may take this long at most (a shipped one takes milliseconds).
 const BOUND: Duration = Duration::from_secs(20);
 
