@@ -20,6 +20,10 @@
 //! With `ALIGN=<k>` it chooses the shift without looking at the middle member: the one that
 //! brings the outer members' frames closest to each other, per frame and for the whole run.
 //!
+//! With `FRONT=1` it takes the outer members at the times their wave fronts stood where the
+//! middle of the two fronts stands (until a front reaches the far wall), without looking at
+//! the middle member.
+//!
 //! With `RESIDUAL=1` it prints, per frame, how closely the registration carries the low
 //! member's field onto the high one's near the surfaces (cells), against no displacement.
 //!
@@ -81,6 +85,10 @@ fn main() {
             far,
             max.parse().expect("SHIFTS is a frame count"),
         );
+        return;
+    }
+    if std::env::var("FRONT").is_ok() {
+        by_front(&lo, &mid, &hi, far);
         return;
     }
     if let Ok(max) = std::env::var("ALIGN") {
@@ -257,6 +265,95 @@ fn aligned(lo: &Fields, mid: &Fields, hi: &Fields, far: f64, max: i64) {
         println!(
             "{name}: none lin {} warp {} | per-frame lin {} warp {} | whole-run (d = {whole}) lin {} warp {}",
             m[0], m[1], m[2], m[3], m[4], m[5]
+        );
+    }
+}
+
+/// The front of the wave at each frame: the largest x whose surface stands 30 mm above the
+/// still water (the lowest surface height at t = 0), running maximum.
+fn fronts(f: &Fields) -> Vec<f64> {
+    let g = &f.grid;
+    let h0 = wavedb::field::height::column_heights(g, f.frame(0), 0.0);
+    let still = h0.iter().fold(f32::INFINITY, |m, &v| m.min(v)) as f64;
+    let mut run = f64::NEG_INFINITY;
+    (0..f.frames())
+        .map(|t| {
+            let h = wavedb::field::height::column_heights(g, f.frame(t), 0.0);
+            let x = (0..g.nx)
+                .filter(|&i| h[i] as f64 > still + 0.03)
+                .map(|i| g.x(i))
+                .fold(f64::NEG_INFINITY, f64::max);
+            run = run.max(x);
+            run
+        })
+        .collect()
+}
+
+/// The time (in frames, fractional) at which the running front `x` first reaches `target`,
+/// or None past its end.
+fn time_at(x: &[f64], target: f64) -> Option<f64> {
+    if target <= x[0] {
+        return Some(0.0);
+    }
+    (1..x.len()).find(|&k| x[k] >= target).map(|k| {
+        let (a, b) = (x[k - 1], x[k]);
+        (k - 1) as f64 + if b > a { (target - a) / (b - a) } else { 1.0 }
+    })
+}
+
+/// The outer members taken at the times their fronts stood where the middle of their two
+/// fronts stands now: a registration in time that does not look at the middle member. Once
+/// either front has reached the far wall the middle of the two is no longer the middle
+/// member's front, and no shift is made.
+/// Prints per frame the frames taken and the warped blend's 95th percentile unshifted and
+/// shifted, then the means before and after 0.3 s.
+fn by_front(lo: &Fields, mid: &Fields, hi: &Fields, far: f64) {
+    let (xl, xh) = (fronts(lo), fronts(hi));
+    let n = mid.frames();
+    let wall = mid.grid.x(mid.grid.nx - 1) - 2.0 * mid.grid.cell;
+    let mut sums = [[0.0f64; 4]; 2];
+    let mut counts = [0usize; 2];
+    for t in 0..n {
+        let xm = 0.5 * (xl[t] + xh[t]);
+        let at = |x: &[f64]| time_at(x, xm).map_or(t, |k| (k.round() as usize).min(n - 1));
+        let (kl, kh) = if xl[t].max(xh[t]) < wall {
+            (at(&xl), at(&xh))
+        } else {
+            (t, t)
+        };
+        let e = |a: usize, b: usize| {
+            wavedb::study::interp::frame_errors(
+                &mid.grid,
+                lo.frame(a),
+                mid.frame(t),
+                hi.frame(b),
+                far,
+            )
+        };
+        let (e0, e1) = (e(t, t), e(kl, kh));
+        let ph = (mid.times[t] >= 0.3) as usize;
+        let row = [e0.linear.p95, e0.warp.p95, e1.linear.p95, e1.warp.p95];
+        for (s, v) in sums[ph].iter_mut().zip(row) {
+            *s += v * 1e3;
+        }
+        counts[ph] += 1;
+        println!(
+            "{:.3} fronts {:.3} {:.3} frames {kl} {kh} warp {:.2} shifted {:.2}",
+            mid.times[t],
+            xl[t],
+            xh[t],
+            row[1] * 1e3,
+            row[3] * 1e3
+        );
+    }
+    for (ph, name) in [(0, "before"), (1, "after")] {
+        let m: Vec<String> = sums[ph]
+            .iter()
+            .map(|s| format!("{:.2}", s / counts[ph] as f64))
+            .collect();
+        println!(
+            "{name}: unshifted lin {} warp {} | shifted lin {} warp {}",
+            m[0], m[1], m[2], m[3]
         );
     }
 }
