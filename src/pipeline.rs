@@ -373,18 +373,38 @@ impl Pipeline {
             });
         }
         self.stages = self.order_stages(defs)?;
-        let mut labels = BTreeMap::new();
+        // Label -> (stage, the sweep's key, whether it is a `dissimilarity` stage's tiles).
+        let mut labels: BTreeMap<String, (String, String, bool)> = BTreeMap::new();
         for s in &self.stages {
             for a in &s.axes {
-                if let Some(other) = labels.insert(a.label.clone(), s.name.clone()) {
-                    return Err(self.error(
-                        &format!("stages.{}.{}", s.name, path_string(&a.paths[0])),
-                        format!(
-                            "the sweep label `{}` is used by stage `{other}` too: give one of them `name = \"...\"`",
-                            a.label
-                        ),
-                    ));
-                }
+                let here = (
+                    s.name.clone(),
+                    format!("stages.{}.{}", s.name, path_string(&a.paths[0])),
+                    s.kind == "dissimilarity" && a.label == "tile",
+                );
+                let Some(other) = labels.insert(a.label.clone(), here.clone()) else {
+                    continue;
+                };
+                // The tiles' label is wavedb's, so the user's sweep is the one to rename.
+                let (user, tiles) = if here.2 {
+                    (&other, &here)
+                } else {
+                    (&here, &other)
+                };
+                let why = if here.2 || other.2 {
+                    format!(
+                        "the sweep label `tile` names the tiles of stage `{}`: give this sweep \
+                         another `name = \"...\"`",
+                        tiles.0
+                    )
+                } else {
+                    format!(
+                        "the sweep label `{}` is used by stage `{}` too: give one of them \
+                         `name = \"...\"`",
+                        a.label, other.0
+                    )
+                };
+                return Err(self.error(&user.1, why));
             }
         }
         Ok(())
