@@ -15,7 +15,8 @@
 //! ```
 //!
 //! `WAVEDB_BENCH_SET` passes one `--set` to the editor; `WAVEDB_BENCH_PIPELINE` edits another
-//! pipeline (`pipelines/scale.toml`: 1000 members).
+//! pipeline (`pipelines/scale.toml`: 1000 members); `WAVEDB_BENCH_BIN` runs another build of
+//! the `wavedb` binary, for comparing two builds in turn.
 //!
 //! Each new edit adds one small selection (about 2 KB) to the cache.
 
@@ -80,7 +81,10 @@ fn main() {
     let cache = std::env::var("WAVEDB_BENCH_CACHE").unwrap_or_else(|_| "cache".into());
     let pipeline =
         std::env::var("WAVEDB_BENCH_PIPELINE").unwrap_or_else(|_| "pipelines/paper.toml".into());
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_wavedb"));
+    // WAVEDB_BENCH_BIN: another build of wavedb, to compare two builds run in turn.
+    let bin =
+        std::env::var("WAVEDB_BENCH_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_wavedb").into());
+    let mut cmd = Command::new(bin);
     cmd.args(["edit", &pipeline, "--no-open", "--cache-dir", &cache])
         .current_dir(root)
         .env_remove("WAVEDB_LOG");

@@ -118,6 +118,29 @@ fn bench(c: &mut Criterion) {
             black_box(wavedb::engine::Graph::build(p).unwrap().nodes.len())
         })
     });
+    // The editor expands its pipeline again on every edit: at 1000 members this is its share.
+    let scale = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/scale.toml");
+    g.bench_function("expand_scale_pipeline", |b| {
+        b.iter(|| {
+            let p = wavedb::pipeline::Pipeline::load(&scale, &[]).unwrap();
+            black_box(wavedb::engine::Graph::build(p).unwrap().nodes.len())
+        })
+    });
+    // An edit's graph, its stages upstream of `select` taken from the graph built at start.
+    let base = wavedb::engine::Graph::build(wavedb::pipeline::Pipeline::load(&scale, &[]).unwrap())
+        .unwrap();
+    let edit = vec!["stages.select.alpha=0.5".to_string()];
+    g.bench_function("expand_scale_pipeline_reusing", |b| {
+        b.iter(|| {
+            let p = wavedb::pipeline::Pipeline::load(&scale, &edit).unwrap();
+            black_box(
+                wavedb::engine::Graph::build_reusing(p, &base)
+                    .unwrap()
+                    .nodes
+                    .len(),
+            )
+        })
+    });
     // A no-op run: every node of a small complete pipeline cached, files in place. This is the
     // engine's fixed cost per run (parse, expand, key, look up, check manifests).
     let dir = tempfile::tempdir().unwrap();

@@ -238,6 +238,9 @@ pub struct Session {
     /// The keys this session has found or stored: later edits take them as hits without
     /// reading the store, since every edit runs the database's thousands of nodes again.
     known: Arc<exec::Known>,
+    /// The graph the session started with: each edit's graph takes its stages upstream of
+    /// the edited one from it ([`Graph::build_reusing`]) instead of expanding them again.
+    base: Arc<Graph>,
     mesh: Result<MeshSetup, String>,
     tank: Option<[f64; 2]>,
     section_range: [f64; 2],
@@ -465,6 +468,7 @@ impl Session {
             variants: ids,
             memo,
             known,
+            base: g.clone(),
             mesh,
             tank: node.facts.scene.as_ref().map(|s| s.tank),
             section_range,
@@ -530,7 +534,7 @@ impl Session {
         let mut sets = self.sets.clone();
         sets.extend(pins(&self.stage, params)?);
         let p = Pipeline::parse(&self.file, source, &sets).map_err(config)?;
-        let g = Graph::build(p).map_err(config)?;
+        let g = Graph::build_reusing(p, &self.base).map_err(config)?;
         let i = g
             .stage_nodes(&self.stage)
             .into_iter()

@@ -22,6 +22,7 @@ pub mod plan;
 pub mod stale;
 
 use std::collections::{BTreeMap, HashMap};
+use std::sync::Arc;
 
 use crate::pipeline::{Axis, ConfigError, Pipeline, Role, StageDef, path_string, set_at};
 use crate::stages::facts::{MemoryLimit, MemoryNeed, fits_memory};
@@ -54,8 +55,9 @@ pub struct Graph {
     pub pipeline: Pipeline,
     /// All sweep axes, in stage order.
     pub axes: Vec<Axis>,
-    /// Nodes in dependency order.
-    pub nodes: Vec<Node>,
+    /// Nodes in dependency order. Shared, so that a graph built again with some stages
+    /// unchanged ([`Graph::build_reusing`]) takes theirs as they are.
+    pub nodes: Vec<Arc<Node>>,
 }
 
 impl Graph {
@@ -63,10 +65,37 @@ impl Graph {
     /// checked here, before anything runs (the memory the nodes need is checked by
     /// [`Graph::check_memory`], for the nodes a command will compute).
     pub fn build(pipeline: Pipeline) -> Result<Graph, ConfigError> {
+        Self::build_with(pipeline, None)
+    }
+
+    /// [`Graph::build`], taking from `base` the nodes of every leading stage whose definition
+    /// (kind, inputs, parameters, sweeps) is the same in both pipelines instead of making and
+    /// checking them again: stage by stage, build makes a stage's nodes from its definition
+    /// and its inputs' nodes alone, so those are the nodes it would make. The first stage
+    /// that differs, and every stage after it, is built and checked as by `build`. The editor
+    /// builds each edit's graph so, from the graph it started with.
+    pub fn build_reusing(pipeline: Pipeline, base: &Graph) -> Result<Graph, ConfigError> {
+        Self::build_with(pipeline, Some(base))
+    }
+
+    fn build_with(pipeline: Pipeline, mut base: Option<&Graph>) -> Result<Graph, ConfigError> {
         let mut axes: Vec<Axis> = Vec::new();
-        let mut nodes: Vec<Node> = Vec::new();
+        let mut nodes: Vec<Arc<Node>> = Vec::new();
         let mut by_stage: BTreeMap<String, Vec<usize>> = BTreeMap::new();
-        for stage in &pipeline.stages {
+        for (si, stage) in pipeline.stages.iter().enumerate() {
+            if let Some(b) = base {
+                if b.pipeline.stages.get(si) == Some(stage) {
+                    // The same stage after the same stages: its nodes follow theirs in both.
+                    let ids: Vec<usize> = (nodes.len()..b.nodes.len())
+                        .take_while(|&i| b.nodes[i].meta.stage == stage.name)
+                        .collect();
+                    nodes.extend(ids.iter().map(|&i| b.nodes[i].clone()));
+                    axes.extend(stage.axes.iter().cloned());
+                    by_stage.insert(stage.name.clone(), ids);
+                    continue;
+                }
+                base = None;
+            }
             let key = format!("stages.{}", stage.name);
             let kind = stage_kind(&pipeline, stage, &key)?;
             let input_kinds: Vec<&str> = stage
@@ -280,7 +309,7 @@ fn combine_inputs(
     kind: &dyn Kind,
     stage: &StageDef,
     by_stage: &BTreeMap<String, Vec<usize>>,
-    nodes: &[Node],
+    nodes: &[Arc<Node>],
     axes: &[Axis],
 ) -> Vec<(Coords, Vec<Vec<usize>>)> {
     let ports = kind.ports();
@@ -384,7 +413,7 @@ fn check_variants(
 /// indices.
 #[allow(clippy::too_many_arguments)]
 fn make_nodes(
-    nodes: &mut Vec<Node>,
+    nodes: &mut Vec<Arc<Node>>,
     kind: &'static dyn Kind,
     stage: &StageDef,
     axes: &[Axis],
@@ -400,7 +429,7 @@ fn make_nodes(
             c.extend(own.iter().zip(v).map(|(a, vi)| (*a, *vi)));
             let meta = meta_for(&stage.name, axes, &c);
             ids.push(nodes.len());
-            nodes.push(Node {
+            nodes.push(Arc::new(Node {
                 meta,
                 kind,
                 params: canon.clone(),
@@ -409,7 +438,7 @@ fn make_nodes(
                 facts: Facts::default(),
                 memory: None,
                 coords: c,
-            });
+            }));
         }
     }
     ids
@@ -420,7 +449,7 @@ fn make_nodes(
 fn derive_facts(
     pipeline: &Pipeline,
     key: &str,
-    nodes: &mut [Node],
+    nodes: &mut [Arc<Node>],
     ids: &[usize],
 ) -> Result<(), ConfigError> {
     // Cross-stage checks: each node's facts from its inputs' (already derived, since
@@ -444,15 +473,20 @@ fn derive_facts(
             .kind
             .facts(&ctx, &n.params, &inputs)
             .map_err(|c| conflict_error(pipeline, key, &n.meta.id, c))?;
-        nodes[i].memory = facts.memory.take();
-        nodes[i].facts = facts;
+        let n = Arc::get_mut(&mut nodes[i]).expect("a node just made is not shared");
+        n.memory = facts.memory.take();
+        n.facts = facts;
     }
     Ok(())
 }
 
 /// A database size that no gather splits by would make no variant at all: its members would
 /// stand together, silently. Refused at the count sweep.
-fn ungathered_sizes(pipeline: &Pipeline, axes: &[Axis], nodes: &[Node]) -> Result<(), ConfigError> {
+fn ungathered_sizes(
+    pipeline: &Pipeline,
+    axes: &[Axis],
+    nodes: &[Arc<Node>],
+) -> Result<(), ConfigError> {
     for (t, a) in axes.iter().enumerate() {
         if a.thins.is_none() || nodes.iter().any(|n| n.coords.contains_key(&t)) {
             continue;
@@ -503,7 +537,7 @@ fn outside_its_database(thin: &[Thin<'_>], c: &Coords) -> bool {
 /// The members of a gathering port's upstream nodes grouped by their variant coordinates, in
 /// order of first appearance; a database-size sweep over their member axis splits each group
 /// into the members each of its values keeps.
-fn gather_groups(nodes: &[Node], axes: &[Axis], ups: &[usize]) -> Vec<(Coords, Vec<usize>)> {
+fn gather_groups(nodes: &[Arc<Node>], axes: &[Axis], ups: &[usize]) -> Vec<(Coords, Vec<usize>)> {
     let mut groups: Vec<(Coords, Vec<usize>)> = Vec::new();
     let mut at: HashMap<Coords, usize> = HashMap::new();
     for &u in ups {
@@ -823,6 +857,67 @@ mod facts_tests {
     fn build(text: &str, sets: &[&str]) -> Result<Graph, crate::pipeline::ConfigError> {
         let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
         Graph::build(Pipeline::parse(Path::new("tiny.toml"), text, &sets).unwrap())
+    }
+
+    fn assert_same_graph(a: &Graph, b: &Graph) {
+        assert_eq!(a.nodes.len(), b.nodes.len());
+        assert_eq!(a.axes, b.axes);
+        for (x, y) in a.nodes.iter().zip(&b.nodes) {
+            assert_eq!(x.meta, y.meta);
+            assert_eq!(x.kind.name(), y.kind.name());
+            assert_eq!(x.params.canonical(), y.params.canonical(), "{}", x.meta.id);
+            assert_eq!(x.inputs, y.inputs, "{}", x.meta.id);
+            assert_eq!(x.ephemeral, y.ephemeral);
+            assert_eq!(x.facts, y.facts, "{}", x.meta.id);
+            assert_eq!(x.memory, y.memory);
+            assert_eq!(x.coords, y.coords);
+        }
+    }
+
+    /// A graph built reusing another is the one built afresh: the stages before the changed
+    /// one are taken as they are (the same nodes, shared), the changed stage and those after
+    /// it are made again, and a bad value there is refused with the same diagnostic.
+    #[test]
+    fn a_graph_built_reusing_another_is_the_one_built_afresh() {
+        let parse = |sets: &[&str]| {
+            let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+            Pipeline::parse(Path::new("tiny.toml"), TINY, &sets).unwrap()
+        };
+        let base = build(TINY, &[]).unwrap();
+        let shared = |g: &Graph, stage: &str| {
+            g.stage_nodes(stage)
+                .iter()
+                .all(|&i| Arc::ptr_eq(&g.nodes[i], &base.nodes[i]))
+        };
+        // An edit of `select`: everything upstream of it is shared.
+        let sets = [
+            "stages.select.alpha={ sweep = [0.3, 0.6] }",
+            "stages.select.slices=3",
+        ];
+        let fresh = build(TINY, &sets).unwrap();
+        let reused = Graph::build_reusing(parse(&sets), &base).unwrap();
+        assert_same_graph(&reused, &fresh);
+        for stage in ["simulate", "grid", "features", "sdf"] {
+            assert!(shared(&reused, stage), "{stage} is shared");
+        }
+        assert!(!reused.stage_nodes("select").is_empty());
+        assert!(!shared(&reused, "select") && !shared(&reused, "mesh"));
+        // A change at the first stage: nothing is shared, and the graph is still the fresh one.
+        let sets = ["stages.simulate.l0=0.025"];
+        let reused = Graph::build_reusing(parse(&sets), &base).unwrap();
+        assert_same_graph(&reused, &build(TINY, &sets).unwrap());
+        assert!(!shared(&reused, "simulate") && !shared(&reused, "grid"));
+        // The same pipeline: every node shared.
+        let reused = Graph::build_reusing(parse(&[]), &base).unwrap();
+        assert!((0..base.nodes.len()).all(|i| Arc::ptr_eq(&reused.nodes[i], &base.nodes[i])));
+        // A section outside the tank, checked against the reused stages' facts.
+        let sets = ["stages.select.section=0.7"];
+        let e = Graph::build_reusing(parse(&sets), &base).err().unwrap();
+        let f = build(TINY, &sets).err().unwrap();
+        assert_eq!(
+            (e.key, e.location, e.message),
+            (f.key, f.location, f.message)
+        );
     }
 
     /// Facts flow through the graph in dependency order: `select`, two stages below `simulate`,
