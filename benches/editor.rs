@@ -244,6 +244,10 @@ fn main() {
         "  switch to a frame already fetched (input to gl.finish)",
         &mut sw,
     );
-    std::fs::write(root.join("target/editor-paper.png"), b.screenshot()).unwrap();
-    println!("(a screenshot of the page is in target/editor-paper.png)");
+    let stem = std::path::Path::new(&pipeline)
+        .file_stem()
+        .map_or_else(|| "pipeline".into(), |s| s.to_string_lossy().into_owned());
+    let shot = format!("target/editor-{stem}.png");
+    std::fs::write(root.join(&shot), b.screenshot()).unwrap();
+    println!("(a screenshot of the page is in {shot})");
 }
