@@ -198,27 +198,30 @@ fn aligned(lo: &Fields, mid: &Fields, hi: &Fields, far: f64, max: i64) {
         )
         .mean
     };
-    let mut total = vec![0.0; (2 * max + 1) as usize];
+    let mut total = vec![(0.0, 0usize); (2 * max + 1) as usize];
     let mut per = Vec::new();
     for t in 0..n {
-        let mut best = (0, score(t, 0));
-        for d in -max..=max {
-            if d != 0 && ok(t, d) {
-                let s = score(t, d);
-                if s < best.1 {
-                    best = (d, s);
-                }
-                if mid.times[t as usize] >= 0.3 {
-                    total[(d + max) as usize] += s;
-                }
-            } else if d == 0 && mid.times[t as usize] >= 0.3 {
-                total[max as usize] += best.1;
+        let mut best = (0, f64::INFINITY);
+        for d in (-max..=max).filter(|&d| ok(t, d)) {
+            let s = score(t, d);
+            if s < best.1 || (s == best.1 && d == 0) {
+                best = (d, s);
+            }
+            if mid.times[t as usize] >= 0.3 {
+                // Means over the frames where the shift fits, not sums: a large shift fits
+                // fewer frames.
+                total[(d + max) as usize].0 += s;
+                total[(d + max) as usize].1 += 1;
             }
         }
         per.push(best.0);
     }
+    let mean = |d: i64| {
+        let (s, c) = total[(d + max) as usize];
+        if c == 0 { f64::INFINITY } else { s / c as f64 }
+    };
     let whole = (-max..=max)
-        .min_by(|a, b| total[(a + max) as usize].total_cmp(&total[(b + max) as usize]))
+        .min_by(|a, b| mean(*a).total_cmp(&mean(*b)))
         .unwrap();
     let err = |t: i64, d: i64| {
         let d = if ok(t, d) { d } else { 0 };
