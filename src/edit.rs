@@ -2,11 +2,12 @@
 //! by [`server`].
 //!
 //! No second implementation: an edit is the pipeline with the edit's values given as `--set`
-//! overrides of the `select` stage, expanded by [`Graph::build`] (so a bad value gets the
-//! command line's own message) and run by the engine ([`exec::run_and_load`]), which keys it,
-//! finds it in the store or computes and stores it. Only the database is held in memory, as an
+//! overrides of the `select` stage, expanded by [`Graph::build_reusing`] (so a bad value gets
+//! the command line's own message) and run by the engine ([`exec::run_and_load`]), which keys
+//! it, finds it in the store or computes and stores it. The features are held in memory, as an
 //! [`exec::Memo`] of decoded outputs by digest, so an edit decodes nothing; a frame is meshed by
-//! the `mesh` stage's own per-frame function ([`stages::mesh_one_frame`]).
+//! the `mesh` stage's own per-frame function ([`stages::mesh_one_frame`]), with the few
+//! distance fields it needs read from the cache.
 
 pub mod http;
 pub mod page;
@@ -709,7 +710,7 @@ impl Session {
             .selection()
             .map_err(|e| EditError::new(500, e.to_string()))?;
         m.sdfs.hold_for(sel.slices.len());
-        stages::mesh_one_frame_loading(
+        stages::mesh_one_frame(
             &m.params,
             sel,
             m.sdfs.len(),

@@ -61,22 +61,6 @@ impl MeshIndex {
 /// The `mesh` kind.
 pub struct MeshKind;
 
-/// The selection and the distance fields of a `mesh` node's inputs.
-fn unpack(inputs: &[Vec<Arc<Output>>]) -> Result<(&Selection, Vec<&Fields>), StageError> {
-    let sel = inputs
-        .first()
-        .and_then(|v| v.first())
-        .ok_or_else(|| StageError("internal: `mesh` got no selection".into()))?
-        .selection()?;
-    let sdfs = inputs
-        .get(1)
-        .map_or(&[][..], |v| v.as_slice())
-        .iter()
-        .map(|o| o.sdf())
-        .collect::<Result<_, _>>()?;
-    Ok((sel, sdfs))
-}
-
 /// The selection and the distance fields a `mesh` node uses, loaded through `ctx.upstream`
 /// ([`used_members`]).
 fn load_used(
@@ -413,24 +397,13 @@ fn frame_of(
     }
 }
 
-/// One frame of what the `mesh` stage makes for this selection and these distance fields
-/// (the stage's inputs, in port order): the mesh a run encodes into `frame_NNNN.<ext>`. `f`
-/// must be one of the frames `p.frames` selects. For the editor, which meshes frames on
-/// demand; `aux` is where warp registrations are kept (the cache, as for a run).
+/// One frame of what the `mesh` stage makes for the selection `sel` among `n` members: the
+/// mesh a run encodes into `frame_NNNN.<ext>`. `load` hands over a member's distance fields
+/// by index; only member 0 and the members the slices name are asked for ([`used_members`]),
+/// as in a run. `f` must be one of the frames `p.frames` selects. For the editor, which
+/// meshes frames on demand and keeps a few members decoded, not the whole database; `aux`
+/// is where warp registrations are kept (the cache, as for a run).
 pub fn one_frame(
-    p: &MeshParams,
-    inputs: &[Vec<Arc<Output>>],
-    f: usize,
-    aux: &dyn crate::node::AuxStore,
-) -> Result<Mesh, StageError> {
-    let (sel, sdfs) = unpack(inputs)?;
-    one_frame_of(p, sel, &sdfs, f, aux)
-}
-
-/// [`one_frame`] for a selection among `n` members whose distance fields `load` hands over
-/// by member index: only member 0 and the members its slices name are asked for (the
-/// editor's path, which keeps a few members decoded, not the whole database).
-pub fn one_frame_loading(
     p: &MeshParams,
     sel: &Selection,
     n: usize,
