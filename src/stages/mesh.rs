@@ -399,8 +399,8 @@ fn frame_of(
 
 /// One frame of what the `mesh` stage makes for the selection `sel` among `n` members: the
 /// mesh a run encodes into `frame_NNNN.<ext>`. `load` hands over a member's distance fields
-/// by index; only member 0 and the members the slices name are asked for ([`used_members`]),
-/// as in a run. `f` must be one of the frames `p.frames` selects. For the editor, which
+/// by index; only member 0 and the members the slices name are asked for, as in a run. `f`
+/// must be one of the frames `p.frames` selects. For the editor, which
 /// meshes frames on demand and keeps a few members decoded, not the whole database; `aux`
 /// is where warp registrations are kept (the cache, as for a run).
 pub fn one_frame(
