@@ -181,6 +181,41 @@ fn shifted(lo: &Fields, mid: &Fields, hi: &Fields, far: f64, max: i64) {
     }
 }
 
+/// Sums of a row of 95th percentiles (m) per phase, before and after 0.3 s, for their
+/// means in mm.
+struct Phases<const N: usize> {
+    sums: [[f64; N]; 2],
+    counts: [usize; 2],
+}
+
+impl<const N: usize> Phases<N> {
+    fn new() -> Self {
+        Phases {
+            sums: [[0.0; N]; 2],
+            counts: [0; 2],
+        }
+    }
+
+    fn add(&mut self, time: f64, row: [f64; N]) {
+        let ph = (time >= 0.3) as usize;
+        for (s, v) in self.sums[ph].iter_mut().zip(row) {
+            *s += v * 1e3;
+        }
+        self.counts[ph] += 1;
+    }
+
+    /// The phases' names and their means (mm), formatted.
+    fn means(&self) -> [(&'static str, Vec<String>); 2] {
+        let m = |ph: usize| -> Vec<String> {
+            self.sums[ph]
+                .iter()
+                .map(|s| format!("{:.2}", s / self.counts[ph] as f64))
+                .collect()
+        };
+        [("before", m(0)), ("after", m(1))]
+    }
+}
+
 /// Like [`shifted`], but the shift is chosen without the middle member: per frame, the δ
 /// within ±`max` whose outer frames t + δ and t − δ lie closest to each other (mean surface
 /// distance), and one δ for the whole run chosen so from the frames after 0.3 s. Prints the
@@ -233,10 +268,8 @@ fn aligned(lo: &Fields, mid: &Fields, hi: &Fields, far: f64, max: i64) {
             far,
         )
     };
-    let mut sums = [[0.0f64; 6]; 2];
-    let mut counts = [0usize; 2];
+    let mut phases = Phases::<6>::new();
     for t in 0..n {
-        let ph = (mid.times[t as usize] >= 0.3) as usize;
         let (e0, e1, e2) = (err(t, 0), err(t, per[t as usize]), err(t, whole));
         let row = [
             e0.linear.p95,
@@ -246,10 +279,7 @@ fn aligned(lo: &Fields, mid: &Fields, hi: &Fields, far: f64, max: i64) {
             e2.linear.p95,
             e2.warp.p95,
         ];
-        for (s, v) in sums[ph].iter_mut().zip(row) {
-            *s += v * 1e3;
-        }
-        counts[ph] += 1;
+        phases.add(mid.times[t as usize], row);
         println!(
             "{:.3} d {} {:.2} {:.2} {:.2} {:.2}",
             mid.times[t as usize],
@@ -260,11 +290,7 @@ fn aligned(lo: &Fields, mid: &Fields, hi: &Fields, far: f64, max: i64) {
             row[5] * 1e3
         );
     }
-    for (ph, name) in [(0, "before"), (1, "after")] {
-        let m: Vec<String> = sums[ph]
-            .iter()
-            .map(|s| format!("{:.2}", s / counts[ph] as f64))
-            .collect();
+    for (name, m) in phases.means() {
         println!(
             "{name}: none lin {} warp {} | per-frame lin {} warp {} | whole-run (d = {whole}) lin {} warp {}",
             m[0], m[1], m[2], m[3], m[4], m[5]
@@ -314,8 +340,7 @@ fn by_front(lo: &Fields, mid: &Fields, hi: &Fields, far: f64) {
     let (xl, xh) = (fronts(lo), fronts(hi));
     let n = mid.frames();
     let wall = mid.grid.x(mid.grid.nx - 1) - 2.0 * mid.grid.cell;
-    let mut sums = [[0.0f64; 4]; 2];
-    let mut counts = [0usize; 2];
+    let mut phases = Phases::<4>::new();
     for t in 0..n {
         let xm = 0.5 * (xl[t] + xh[t]);
         let at = |x: &[f64]| time_at(x, xm).map_or(t, |k| (k.round() as usize).min(n - 1));
@@ -334,12 +359,8 @@ fn by_front(lo: &Fields, mid: &Fields, hi: &Fields, far: f64) {
             )
         };
         let (e0, e1) = (e(t, t), e(kl, kh));
-        let ph = (mid.times[t] >= 0.3) as usize;
         let row = [e0.linear.p95, e0.warp.p95, e1.linear.p95, e1.warp.p95];
-        for (s, v) in sums[ph].iter_mut().zip(row) {
-            *s += v * 1e3;
-        }
-        counts[ph] += 1;
+        phases.add(mid.times[t], row);
         println!(
             "{:.3} fronts {:.3} {:.3} frames {kl} {kh} warp {:.2} shifted {:.2}",
             mid.times[t],
@@ -349,11 +370,7 @@ fn by_front(lo: &Fields, mid: &Fields, hi: &Fields, far: f64) {
             row[3] * 1e3
         );
     }
-    for (ph, name) in [(0, "before"), (1, "after")] {
-        let m: Vec<String> = sums[ph]
-            .iter()
-            .map(|s| format!("{:.2}", s / counts[ph] as f64))
-            .collect();
+    for (name, m) in phases.means() {
         println!(
             "{name}: unshifted lin {} warp {} | shifted lin {} warp {}",
             m[0], m[1], m[2], m[3]
@@ -368,17 +385,7 @@ fn residual(lo: &Fields, hi: &Fields) {
     let g = &lo.grid;
     let p = wavedb::mesh::warp::WarpParams::default();
     let inv = 1.0 / g.cell;
-    let at = |phi: &[f32], x: f64, y: f64| {
-        let x = x.clamp(0.0, (g.nx - 1) as f64);
-        let y = y.clamp(0.0, (g.ny - 1) as f64);
-        let (i0, j0) = (x as usize, y as usize);
-        let (i1, j1) = ((i0 + 1).min(g.nx - 1), (j0 + 1).min(g.ny - 1));
-        let (fx, fy) = (x - i0 as f64, y - j0 as f64);
-        let v = |i: usize, j: usize| phi[j * g.nx + i] as f64;
-        let a = v(i0, j0) + (v(i1, j0) - v(i0, j0)) * fx;
-        let b = v(i0, j1) + (v(i1, j1) - v(i0, j1)) * fx;
-        (a + (b - a) * fy) * inv
-    };
+    let at = |phi: &[f32], x: f64, y: f64| wavedb::mesh::warp::sample(g, phi, x, y) * inv;
     for t in 0..lo.frames() {
         let (a, b) = (lo.frame(t), hi.frame(t));
         let f = wavedb::mesh::warp::register(g, a, b, &p);

@@ -537,7 +537,7 @@ fn refine(a: &Image, b: &Image, f: &mut Flow, lambda2: f32) {
 
 /// Bilinear sample of a world-unit field on `grid` at (x, y) in samples, clamped to the grid.
 #[inline]
-fn sample(grid: &Grid2, phi: &[f32], x: f64, y: f64) -> f64 {
+pub fn sample(grid: &Grid2, phi: &[f32], x: f64, y: f64) -> f64 {
     let (nx, ny) = (grid.nx, grid.ny);
     let x = x.clamp(0.0, (nx - 1) as f64);
     let y = y.clamp(0.0, (ny - 1) as f64);
