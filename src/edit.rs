@@ -151,13 +151,22 @@ impl MemberFields {
     /// Selections' worth of members kept decoded.
     const HELD: usize = 4;
 
-    fn new(graph: Arc<Graph>, nodes: Vec<usize>, digests: Vec<String>, store: Store) -> Self {
+    /// `first` is member 0's fields, decoded already for the frame times.
+    fn new(
+        graph: Arc<Graph>,
+        nodes: Vec<usize>,
+        digests: Vec<String>,
+        store: Store,
+        first: Arc<Output>,
+    ) -> Self {
+        let mut held = Recent::new(Self::HELD);
+        held.put(0, first);
         MemberFields {
             digests,
             graph,
             nodes,
             store,
-            held: Mutex::new(Recent::new(0)),
+            held: Mutex::new(held),
         }
     }
 
@@ -441,7 +450,13 @@ impl Session {
                     .map_err(|e| AppError::Failed(e.to_string()))?;
                 let times = frames.iter().map(|&f| times[f]).collect();
                 let digests = sdf_nodes.iter().map(|&i| digest_of(i)).collect();
-                let sdfs = MemberFields::new(g.clone(), sdf_nodes.clone(), digests, store.clone());
+                let sdfs = MemberFields::new(
+                    g.clone(),
+                    sdf_nodes.clone(),
+                    digests,
+                    store.clone(),
+                    outs[1].clone(),
+                );
                 Ok(MeshSetup {
                     node: g.nodes[m].meta.id.clone(),
                     params,

@@ -633,8 +633,8 @@ fn the_editor_holds_only_the_distance_fields_its_frames_use() {
     let s = wavedb::edit::Session::open(&c, None, None, false).unwrap();
     assert_eq!(
         s.fields_held(),
-        0,
-        "nothing is decoded before a frame is asked for"
+        1,
+        "before a frame is asked for, only member 0's fields (which give the frame times) are decoded"
     );
     let frame = s.frames().unwrap().0[0];
     let first = s.mesh(&s.current(), frame).unwrap();
