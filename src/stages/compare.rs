@@ -371,7 +371,9 @@ impl Kind for Compare {
         // 8: the `edit`, `noise` and `interpolation` metrics.
         // 9: `interpolation` also measures the warped blend.
         // 10: the warp's flows rounded to 1/64 cell (`mesh::warp::VERSION` 2).
-        10
+        // 11: spacings of `interpolation` and `noise` rows to 12 significant digits, so
+        //     that equally spaced triples share one.
+        11
     }
     fn ports(&self) -> &'static [Port] {
         &[Port {
@@ -694,7 +696,7 @@ fn interpolation_table(
                 .to_vec();
             rows.push(Row {
                 node: metas[order[m]].id.clone(),
-                values: vec![v(m), lo],
+                values: vec![v(m), table::tidy(lo)],
                 size: f(m).frames() as u64,
                 errors,
             });

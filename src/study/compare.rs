@@ -369,10 +369,12 @@ pub fn noise(
     while k < n {
         let pairs = n - k;
         // The members' mean distance in the swept value (k steps of an even sweep).
-        let spacing = (0..pairs)
-            .map(|m| (values[order[m + k]] - values[order[m]]).abs())
-            .sum::<f64>()
-            / pairs as f64;
+        let spacing = super::table::tidy(
+            (0..pairs)
+                .map(|m| (values[order[m + k]] - values[order[m]]).abs())
+                .sum::<f64>()
+                / pairs as f64,
+        );
         let mean_over = |f: &dyn Fn(&crate::features::Section, usize) -> f64| -> f64 {
             sections
                 .iter()

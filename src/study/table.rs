@@ -62,6 +62,13 @@ pub struct Comparison {
     pub orders: Vec<Order>,
 }
 
+/// `v` to 12 significant digits: a spacing taken as a difference of swept values
+/// (0.225 − 0.2 = 0.024999999999999994) is the value the sweep meant, the same for every pair
+/// that the sweep spaces equally, so rows group by it.
+pub fn tidy(v: f64) -> f64 {
+    format!("{v:.11e}").parse().unwrap_or(v)
+}
+
 /// Finds the parameters that vary among the variants (`coords` of each: label and value text)
 /// and each variant's numeric value of them.
 pub fn parameters(
@@ -218,6 +225,24 @@ pub(super) mod tests {
             .iter()
             .map(|(a, b)| (a.to_string(), b.to_string()))
             .collect()
+    }
+
+    #[test]
+    fn spacings_of_an_even_sweep_are_one_value() {
+        // The paper's heights, 0.2 to 0.55 m in 15 steps, as the sweep writes them.
+        let h: Vec<f64> = (0..15).map(|i| 0.2 + 0.025 * i as f64).collect();
+        let raw: Vec<f64> = h.windows(2).map(|w| w[1] - w[0]).collect();
+        assert!(
+            raw.iter().any(|&d| d != raw[0]),
+            "the raw differences are not all equal bits: {raw:?}"
+        );
+        for d in raw {
+            assert_eq!(tidy(d), 0.025);
+        }
+        assert_eq!(tidy(0.015625), 0.015625);
+        assert_eq!(tidy(1e-300), 1e-300);
+        assert!(tidy(f64::NAN).is_nan());
+        assert_eq!(tidy(f64::INFINITY), f64::INFINITY);
     }
 
     #[test]
