@@ -51,19 +51,46 @@ pub struct EditError {
     pub status: u16,
     /// What is wrong and what would be valid.
     pub message: String,
+    /// For 405: the method the path takes.
+    pub allow: Option<&'static str>,
 }
+
+/// The longest error message answered: messages quote the values they refuse, and a
+/// request's value may be up to a body long.
+const MAX_MESSAGE: usize = 2000;
 
 impl EditError {
     fn new(status: u16, message: impl Into<String>) -> EditError {
+        let mut message: String = message.into();
+        if message.len() > MAX_MESSAGE {
+            let total = message.len();
+            let mut cut = MAX_MESSAGE;
+            while !message.is_char_boundary(cut) {
+                cut -= 1;
+            }
+            message.truncate(cut);
+            message.push_str(&format!("… (the message's first {cut} of {total} bytes)"));
+        }
         EditError {
             status,
-            message: message.into(),
+            message,
+            allow: None,
         }
     }
     fn bad(message: impl Into<String>) -> EditError {
         EditError::new(400, message)
     }
+    fn allow(self, method: &'static str) -> EditError {
+        EditError {
+            allow: Some(method),
+            ..self
+        }
+    }
 }
+
+/// The largest `seq` an edit may carry: the largest whole number a page's script holds
+/// exactly (2^53 − 1), so the page can always send the next one.
+pub const MAX_SEQ: u64 = (1 << 53) - 1;
 
 /// One computed edit: the `select` node for one set of values.
 pub struct Edit {
@@ -85,7 +112,9 @@ pub struct Edit {
 
 /// What the session's `mesh` stage needs besides the selection.
 struct MeshSetup {
-    node: String,
+    /// The `mesh` stage's name (its node's id names the variant the session opened with,
+    /// which an edit leaves).
+    stage: String,
     params: MeshParams,
     /// The distance fields, in the mesh node's gather order.
     sdfs: MemberFields,
@@ -458,7 +487,7 @@ impl Session {
                     outs[1].clone(),
                 );
                 Ok(MeshSetup {
-                    node: g.nodes[m].meta.id.clone(),
+                    stage: g.nodes[m].meta.stage.clone(),
                     params,
                     sdfs,
                     frames,
@@ -550,6 +579,25 @@ impl Session {
         let mut sets = self.sets.clone();
         sets.extend(pins(&self.stage, params)?);
         let p = Pipeline::parse(&self.file, source, &sets).map_err(config)?;
+        // The edit's values are pinned over the file's, so a sweep left in the stage is one
+        // the request gave.
+        let swept = p
+            .stages
+            .iter()
+            .filter(|s| s.name == self.stage)
+            .flat_map(|s| &s.axes)
+            .flat_map(|a| &a.paths)
+            .find_map(|path| match path.first() {
+                Some(crate::pipeline::PathSeg::Key(k)) if params.contains_key(k) => Some(k),
+                _ => None,
+            });
+        if let Some(k) = swept {
+            return Err(EditError::bad(format!(
+                "stages.{}.{k}: an edit sets one value, not a sweep: sweep it in the pipeline \
+                 file or with `wavedb run --set`",
+                self.stage
+            )));
+        }
         let g = Graph::build_reusing(p, &self.base).map_err(config)?;
         let i = g
             .stage_nodes(&self.stage)
@@ -641,9 +689,10 @@ impl Session {
         let mut changes = Map::new();
         for (k, v) in obj {
             if k == "seq" {
-                seq = Some(v.as_u64().ok_or_else(|| {
+                seq = Some(v.as_u64().filter(|&s| s <= MAX_SEQ).ok_or_else(|| {
                     EditError::bad(format!(
-                        "seq must be a whole number ≥ 0 (the edit's sequence number), got {v}"
+                        "seq must be a whole number from 0 to {MAX_SEQ} (the edit's sequence \
+                         number), got {v}"
                     ))
                 })?);
             } else if EDITABLE.contains(&k.as_str()) {
@@ -714,8 +763,8 @@ impl Session {
             .map_err(|why| EditError::new(404, why.clone()))?;
         if m.frames.binary_search(&f).is_err() {
             return Err(EditError::bad(format!(
-                "frame={f}: `{}` meshes {} frames, {}: ask for one of them",
-                m.node,
+                "frame={f}: the `{}` stage meshes {} frames, {}: ask for one of them",
+                m.stage,
                 m.frames.len(),
                 frames_text(&m.frames)
             )));
@@ -818,7 +867,7 @@ impl Session {
             Ok(m) => (
                 m.frames.clone(),
                 m.times.clone(),
-                json!({"available": true, "node": m.node, "format": m.params.format.extension()}),
+                json!({"available": true, "stage": m.stage, "format": m.params.format.extension()}),
             ),
             Err(why) => (
                 Vec::new(),

@@ -199,6 +199,20 @@ impl SelectParams {
                 format!("gives a non-finite height {t} at slice {i}: use finite heights"),
             ));
         }
+        if let Some((i, t)) = self
+            .targets()
+            .into_iter()
+            .enumerate()
+            .find(|(_, t)| t.abs() > MAX_TARGET_HEIGHT)
+        {
+            return Err(Invalid::new(
+                "target",
+                format!(
+                    "gives the height {t:e} m at slice {i}: heights are in metres, within \
+                     ±{MAX_TARGET_HEIGHT} m"
+                ),
+            ));
+        }
         Ok(())
     }
 
@@ -221,6 +235,10 @@ impl SelectParams {
             .collect()
     }
 }
+
+/// The largest target height, metres, either sign. Far above any tank, and far enough
+/// below overflow that squared errors (eq. 6) stay finite.
+pub const MAX_TARGET_HEIGHT: f64 = 1000.0;
 
 /// The database features `select` works on (all from one database, one grid).
 #[derive(Clone, Copy, Debug)]

@@ -239,6 +239,36 @@ fn requests_need_the_token_and_this_servers_host_and_origin() {
             ),
             403,
         ),
+        // The scheme's name in any case.
+        (
+            format!("GET /api/state HTTP/1.1\r\n{host}Authorization: bearer {t}\r\n"),
+            200,
+        ),
+        // Every token carried must be right, in either place.
+        (
+            format!("GET /api/state?token={t} HTTP/1.1\r\n{host}Authorization: Bearer x\r\n"),
+            403,
+        ),
+        (
+            format!("GET /api/state?token=x HTTP/1.1\r\n{host}Authorization: Bearer {t}\r\n"),
+            403,
+        ),
+        (
+            format!("GET /api/state?token={t}&token=x HTTP/1.1\r\n{host}"),
+            403,
+        ),
+        // A second Host or Origin could name another server than the one checked.
+        (
+            format!("GET /api/state?token={t} HTTP/1.1\r\n{host}Host: evil.example\r\n"),
+            400,
+        ),
+        (
+            format!(
+                "GET /api/state?token={t} HTTP/1.1\r\n{host}Origin: http://{}\r\nOrigin: http://evil.example\r\n",
+                ed.addr
+            ),
+            400,
+        ),
     ];
     for (head, want) in cases {
         let r = raw(head.clone());
@@ -317,6 +347,38 @@ fn bad_values_get_the_command_lines_message_and_change_nothing() {
         (r#"{"align": 3}"#.into(), 400, "align"),
         (r#"{"width": 2.0}"#.into(), 400, "unknown key `width`"),
         (r#"{"seq": -1}"#.into(), 400, "seq must be"),
+        // Past the largest whole number the page's script holds exactly, the page could
+        // never send a later edit.
+        (
+            r#"{"seq": 9007199254740992}"#.into(),
+            400,
+            "from 0 to 9007199254740991",
+        ),
+        (
+            r#"{"alpha": {"sweep": [0.2, 0.4]}}"#.into(),
+            400,
+            "stages.select.alpha: an edit sets one value, not a sweep",
+        ),
+        (
+            r#"{"alpha": {"from": 0.1, "to": 0.9, "count": 10000}}"#.into(),
+            400,
+            "not a sweep",
+        ),
+        (
+            r#"{"target": {"points": [[0.0, {"sweep": [0.1, 0.2]}], [0.1, 0.1]]}}"#.into(),
+            400,
+            "stages.select.target: an edit sets one value, not a sweep",
+        ),
+        (
+            r#"{"target": {"points": [[0.0, 1e308], [0.1, 0.2]]}}"#.into(),
+            400,
+            "heights are in metres, within ±1000 m",
+        ),
+        (
+            format!(r#"{{"method": "{}"}}"#, "x".repeat(900_000)),
+            400,
+            "(the message's first 2000 of 900078 bytes)",
+        ),
         (r#"[1, 2]"#.into(), 400, "must be a JSON object"),
         ("alpha=0.5".into(), 400, "not valid JSON"),
         (String::new(), 400, "not valid JSON"),
@@ -360,13 +422,25 @@ fn bad_values_get_the_command_lines_message_and_change_nothing() {
             400,
             "unknown query parameter",
         ),
+        ("/api/mesh?frame=1&frame=2", 400, "`frame` is given twice"),
+        (
+            "/api/mesh?frame=1&seq=9007199254740992",
+            400,
+            "from 0 to 9007199254740991",
+        ),
     ];
     for (path, status, part) in mesh_cases {
         let r = ed.get(path);
         assert_eq!(r.status, status, "{path}: {}", r.error());
         assert!(r.error().contains(part), "{path}: {}", r.error());
     }
-    assert_eq!(ed.get("/api/select").status, 405);
+    let wrong = ed.get("/api/select");
+    assert_eq!(
+        (wrong.status, wrong.header("Allow")),
+        (405, Some("POST")),
+        "{}",
+        wrong.error()
+    );
     assert_eq!(ed.post("/api/state", "{}").status, 405);
     assert_eq!(ed.get("/api/nothing").status, 404);
     assert_eq!(

@@ -2,14 +2,16 @@
 //! dimension a client controls (head size, header count, body size, time, open connections),
 //! so no request can make it allocate more than it allows or wait forever: a body declared
 //! larger than the limit is refused unread, never buffered (test
-//! `thousands_of_random_and_malformed_requests_leave_it_answering_and_the_cache_sound`). The
+//! `thousands_of_random_and_malformed_requests_leave_it_answering_and_the_cache_sound`), and a
+//! request not received whole within [`TIMEOUT`] of its connection is dropped, however slowly
+//! its bytes trickle in (test `a_client_sending_slowly_is_cut_off_at_the_deadline`). The
 //! editor needs neither keep-alive nor chunked bodies, so it has neither.
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Largest request head (request line and headers).
 const MAX_HEAD: usize = 16 << 10;
@@ -17,8 +19,44 @@ const MAX_HEAD: usize = 16 << 10;
 const MAX_HEADERS: usize = 64;
 /// Most connections served at once; more are answered 503 at once.
 const MAX_CONNECTIONS: usize = 64;
-/// How long a client may take to send its request, or to read the answer.
-const TIMEOUT: Duration = Duration::from_secs(10);
+/// How long a client may take to send its whole request, or to read the answer.
+pub const TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Headers a request may carry once: a second `Host` or `Origin` could name another server
+/// than the one checked, and a second token another client.
+const SINGLE: [&str; 4] = ["Host", "Origin", "Authorization", "Content-Length"];
+
+/// A stream whose reads fail once `deadline` has passed: the socket's own timeout bounds
+/// one read, this bounds them all.
+struct Deadline {
+    stream: TcpStream,
+    deadline: Instant,
+}
+
+impl Read for Deadline {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let left = self.deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Err(std::io::ErrorKind::TimedOut.into());
+        }
+        self.stream.set_read_timeout(Some(left))?;
+        self.stream.read(buf).map_err(|e| match e.kind() {
+            std::io::ErrorKind::WouldBlock => std::io::ErrorKind::TimedOut.into(),
+            _ => e,
+        })
+    }
+}
+
+/// The refusal of a request that could not be read.
+fn unreadable(e: std::io::Error, otherwise: impl FnOnce() -> Refused) -> Refused {
+    match e.kind() {
+        std::io::ErrorKind::TimedOut => Refused(
+            408,
+            "the request did not arrive whole in time: send it at once".into(),
+        ),
+        _ => otherwise(),
+    }
+}
 
 /// A request as received.
 #[derive(Debug, Clone)]
@@ -61,6 +99,7 @@ fn reason(status: u16) -> &'static str {
         403 => "Forbidden",
         404 => "Not Found",
         405 => "Method Not Allowed",
+        408 => "Request Timeout",
         409 => "Conflict",
         413 => "Content Too Large",
         431 => "Request Header Fields Too Large",
@@ -82,7 +121,7 @@ fn line(r: &mut impl BufRead, left: &mut usize) -> Result<String, Refused> {
         .by_ref()
         .take(*left as u64 + 1)
         .read_until(b'\n', &mut buf)
-        .map_err(|e| Refused(400, format!("cannot read the request: {e}")))?;
+        .map_err(|e| unreadable(e, || Refused(400, "cannot read the request".into())))?;
     if n > *left {
         return Err(Refused(
             431,
@@ -133,6 +172,13 @@ pub fn read_request(r: &mut impl BufRead, max_body: usize) -> Result<Request, Re
         let Some((k, v)) = l.split_once(':').filter(|(k, _)| token(k)) else {
             return Err(Refused(400, format!("a malformed header line: {l:?}")));
         };
+        if let Some(one) = SINGLE.iter().find(|s| s.eq_ignore_ascii_case(k))
+            && headers
+                .iter()
+                .any(|(h, _): &(String, String)| h.eq_ignore_ascii_case(k))
+        {
+            return Err(Refused(400, format!("more than one {one} header")));
+        }
         headers.push((k.to_string(), v.trim().to_string()));
         if headers.len() > MAX_HEADERS {
             return Err(Refused(431, format!("more than {MAX_HEADERS} headers")));
@@ -150,18 +196,13 @@ pub fn read_request(r: &mut impl BufRead, max_body: usize) -> Result<Request, Re
             "a body must come with Content-Length, not Transfer-Encoding".into(),
         ));
     }
-    let lengths: Vec<&str> = req
-        .headers
-        .iter()
-        .filter(|(k, _)| k.eq_ignore_ascii_case("Content-Length"))
-        .map(|(_, v)| v.as_str())
-        .collect();
-    let len = match lengths.as_slice() {
-        [] => 0,
-        [one] => one
+    let len = match req.header("Content-Length") {
+        None => 0,
+        Some(n) => n
             .parse::<usize>()
-            .map_err(|_| Refused(400, format!("Content-Length `{one}` is not a byte count")))?,
-        _ => return Err(Refused(400, "more than one Content-Length".into())),
+            .ok()
+            .filter(|_| n.bytes().all(|b| b.is_ascii_digit()))
+            .ok_or_else(|| Refused(400, format!("Content-Length `{n}` is not a byte count")))?,
     };
     if len > max_body {
         return Err(Refused(
@@ -170,8 +211,11 @@ pub fn read_request(r: &mut impl BufRead, max_body: usize) -> Result<Request, Re
         ));
     }
     let mut body = vec![0; len];
-    r.read_exact(&mut body)
-        .map_err(|_| Refused(400, format!("the body ends before its {len} bytes")))?;
+    r.read_exact(&mut body).map_err(|e| {
+        unreadable(e, || {
+            Refused(400, format!("the body ends before its {len} bytes"))
+        })
+    })?;
     Ok(Request { body, ..req })
 }
 
@@ -195,6 +239,7 @@ pub struct Listener {
     socket: TcpListener,
     addr: SocketAddr,
     active: Arc<AtomicUsize>,
+    timeout: Duration,
 }
 
 impl Listener {
@@ -206,7 +251,13 @@ impl Listener {
             socket,
             addr,
             active: Arc::new(AtomicUsize::new(0)),
+            timeout: TIMEOUT,
         })
+    }
+
+    /// Gives each request `t` instead of [`TIMEOUT`] to arrive whole.
+    pub fn with_timeout(self, t: Duration) -> Listener {
+        Listener { timeout: t, ..self }
     }
 
     /// The bound address.
@@ -250,8 +301,9 @@ impl Listener {
                     continue;
                 }
                 let (handle, refusal, active) = (&handle, &refusal, &self.active);
+                let timeout = self.timeout;
                 s.spawn(move || {
-                    serve_one(stream, max_body, handle, refusal);
+                    serve_one(stream, max_body, timeout, handle, refusal);
                     active.fetch_sub(1, Ordering::SeqCst);
                 });
             }
@@ -262,16 +314,19 @@ impl Listener {
 fn serve_one(
     stream: TcpStream,
     max_body: usize,
+    timeout: Duration,
     handle: &(dyn Fn(&Request) -> Response + Sync),
     refusal: &(dyn Fn(Refused) -> Response + Sync),
 ) {
-    let _ = stream.set_read_timeout(Some(TIMEOUT));
     let _ = stream.set_write_timeout(Some(TIMEOUT));
     let _ = stream.set_nodelay(true);
     let Ok(read_half) = stream.try_clone() else {
         return;
     };
-    let mut reader = BufReader::new(read_half);
+    let mut reader = BufReader::new(Deadline {
+        stream: read_half,
+        deadline: Instant::now() + timeout,
+    });
     let resp = match read_request(&mut reader, max_body) {
         Ok(req) => handle(&req),
         Err(r) => refusal(r),
@@ -282,7 +337,7 @@ fn serve_one(
     // destroy the answer before the client reads it (a refused body, say). So the rest of the
     // client's input is read and dropped, a bounded amount for a bounded time.
     let _ = w.shutdown(std::net::Shutdown::Write);
-    let _ = w.set_read_timeout(Some(Duration::from_secs(1)));
+    reader.get_mut().deadline = Instant::now() + Duration::from_secs(1);
     let mut sink = [0u8; 16 << 10];
     let mut drained = 0usize;
     while drained < LINGER_BYTES {
@@ -330,6 +385,20 @@ mod tests {
             status("GET / HTTP/1.1\r\nContent-Length: 1\r\nContent-Length: 1\r\n\r\nx"),
             400
         );
+        assert_eq!(status("GET / HTTP/1.1\r\nContent-Length: +1\r\n\r\nx"), 400);
+        for h in ["Host", "origin", "AUTHORIZATION"] {
+            let raw = format!("GET / HTTP/1.1\r\n{h}: a\r\nX: 1\r\n{h}: b\r\n\r\n");
+            assert_eq!(
+                read(&raw).unwrap_err(),
+                Refused(
+                    400,
+                    format!(
+                        "more than one {}",
+                        SINGLE.iter().find(|s| s.eq_ignore_ascii_case(h)).unwrap()
+                    ) + " header"
+                )
+            );
+        }
         assert_eq!(status("GET / HTTP/1.1\r\nContent-Length: 5\r\n\r\nab"), 400);
         assert_eq!(
             status("GET / HTTP/1.1\r\nTransfer-Encoding: chunked\r\n\r\n"),
@@ -350,6 +419,52 @@ mod tests {
         );
         let many: String = (0..=MAX_HEADERS).map(|i| format!("X{i}: 1\r\n")).collect();
         assert_eq!(status(&format!("GET / HTTP/1.1\r\n{many}\r\n")), 431);
+    }
+
+    /// A request whose bytes come one at a time, each well within a read's timeout, is cut
+    /// off when the whole request's time is up: without the deadline it would arrive whole
+    /// and be answered 200.
+    #[test]
+    fn a_client_sending_slowly_is_cut_off_at_the_deadline() {
+        let l = Listener::bind("127.0.0.1:0".parse().unwrap())
+            .unwrap()
+            .with_timeout(Duration::from_millis(300));
+        let addr = l.addr();
+        let stop = AtomicBool::new(false);
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                l.serve(
+                    &stop,
+                    100,
+                    |_| Response {
+                        status: 200,
+                        headers: vec![],
+                        body: b"ok".to_vec(),
+                    },
+                    |Refused(status, m)| Response {
+                        status,
+                        headers: vec![],
+                        body: m.into_bytes(),
+                    },
+                )
+            });
+            let mut c = TcpStream::connect(addr).unwrap();
+            let request = b"GET / HTTP/1.1\r\nHost: a\r\nX-Padding: 0123456789\r\n\r\n";
+            for b in request {
+                // The server closing its side ends the trickle early.
+                if c.write_all(&[*b]).is_err() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(40));
+            }
+            let mut answer = String::new();
+            let _ = c.read_to_string(&mut answer);
+            stop.store(true, Ordering::SeqCst);
+            assert!(
+                answer.starts_with("HTTP/1.1 408") && answer.contains("in time"),
+                "{answer:?}"
+            );
+        });
     }
 
     #[test]

@@ -89,7 +89,11 @@ impl Answer {
         }
     }
     fn error(e: EditError) -> Answer {
-        Answer::json(e.status, &serde_json::json!({"error": e.message}))
+        let a = Answer::json(e.status, &serde_json::json!({"error": e.message}));
+        match e.allow {
+            Some(m) => a.with("Allow", m),
+            None => a,
+        }
     }
     fn with(mut self, k: &str, v: impl Into<String>) -> Answer {
         self.headers.push((k.to_string(), v.into()));
@@ -119,7 +123,7 @@ impl Server {
             format!("localhost:{port}"),
             format!("[::1]:{port}"),
         ];
-        if !addr.ip().is_loopback() {
+        if !addr.ip().is_unspecified() && !hosts.contains(&addr.to_string()) {
             hosts.push(addr.to_string());
         }
         Server {
@@ -133,12 +137,7 @@ impl Server {
 
     /// The page's address, token included.
     pub fn url(&self) -> String {
-        let host = if self.addr.ip().is_unspecified() || self.addr.ip().is_loopback() {
-            format!("127.0.0.1:{}", self.addr.port())
-        } else {
-            self.addr.to_string()
-        };
-        format!("http://{host}/?token={}", self.token)
+        page_url(self.addr, &self.token)
     }
 
     /// The address bound.
@@ -199,21 +198,33 @@ impl Server {
                 "Origin `{o}` is not this server: only its own page may send requests"
             )));
         }
-        let bearer = get("Authorization")
-            .and_then(|a| a.strip_prefix("Bearer ").map(|t| t.trim().to_string()));
-        let given = bearer.or_else(|| {
-            query
-                .iter()
-                .find(|(k, _)| k == "token")
-                .map(|(_, v)| v.clone())
+        // The scheme's name is case-insensitive (RFC 9110 §11.1). Every token a request
+        // carries must be right, wherever it carries one.
+        let bearer = get("Authorization").map(|a| match a.split_once(' ') {
+            Some((scheme, t)) if scheme.eq_ignore_ascii_case("Bearer") => t.trim().to_string(),
+            _ => String::new(),
         });
-        match given {
-            Some(t) if same_secret(&t, &self.token) => Ok(()),
-            Some(_) => Err(forbidden("wrong token: use the address `wavedb edit` printed".into())),
-            None => Err(forbidden(
+        let given: Vec<String> = bearer
+            .into_iter()
+            .chain(
+                query
+                    .iter()
+                    .filter(|(k, _)| k == "token")
+                    .map(|(_, v)| v.clone()),
+            )
+            .collect();
+        if given.is_empty() {
+            return Err(forbidden(
                 "no token: use the address `wavedb edit` printed (it ends in ?token=…), or send `Authorization: Bearer TOKEN`"
                     .into(),
-            )),
+            ));
+        }
+        if given.iter().all(|t| same_secret(t, &self.token)) {
+            Ok(())
+        } else {
+            Err(forbidden(
+                "wrong token: use the address `wavedb edit` printed".into(),
+            ))
         }
     }
 
@@ -223,14 +234,11 @@ impl Server {
         if let Err(e) = self.check(req, &query) {
             return Answer::error(e);
         }
-        let want = |m: &str| -> Result<(), EditError> {
+        let want = |m: &'static str| -> Result<(), EditError> {
             if req.method == m {
                 Ok(())
             } else {
-                Err(EditError::new(
-                    405,
-                    format!("{path} takes {m}, not {}", req.method),
-                ))
+                Err(EditError::new(405, format!("{path} takes {m}, not {}", req.method)).allow(m))
             }
         };
         let result = match path {
@@ -281,7 +289,13 @@ impl Server {
     fn mesh(&self, query: &[(String, String)]) -> Result<Answer, EditError> {
         let start = Instant::now();
         let (mut frame, mut format, mut digest, mut seq) = (None, "bin".to_string(), None, None);
+        let mut seen = std::collections::HashSet::new();
         for (k, v) in query {
+            if k != "token" && !seen.insert(k.as_str()) {
+                return Err(EditError::bad(format!(
+                    "`{k}` is given twice: give each query parameter once"
+                )));
+            }
             match k.as_str() {
                 "frame" => {
                     frame = Some(v.parse::<usize>().map_err(|_| {
@@ -293,11 +307,18 @@ impl Server {
                 "format" => format = v.clone(),
                 "digest" => digest = Some(v.clone()),
                 "seq" => {
-                    seq = Some(v.parse::<u64>().map_err(|_| {
-                        EditError::bad(format!(
-                            "seq={v}: give the edit's sequence number, a whole number ≥ 0"
-                        ))
-                    })?)
+                    seq = Some(
+                        v.parse::<u64>()
+                            .ok()
+                            .filter(|&s| s <= super::MAX_SEQ)
+                            .ok_or_else(|| {
+                                EditError::bad(format!(
+                                    "seq={v}: give the edit's sequence number, a whole number \
+                                     from 0 to {}",
+                                    super::MAX_SEQ
+                                ))
+                            })?,
+                    )
                 }
                 "token" => {}
                 _ => {
@@ -377,6 +398,17 @@ impl Server {
     }
 }
 
+/// The page's address on a server bound to `addr`. An unspecified address listens on
+/// loopback too; any other is reached as bound (`[::1]:PORT` for `--bind ::1`).
+fn page_url(addr: SocketAddr, token: &str) -> String {
+    let host = match addr.ip() {
+        std::net::IpAddr::V4(ip) if ip.is_unspecified() => format!("127.0.0.1:{}", addr.port()),
+        std::net::IpAddr::V6(ip) if ip.is_unspecified() => format!("[::1]:{}", addr.port()),
+        _ => addr.to_string(),
+    };
+    format!("http://{host}/?token={token}")
+}
+
 /// The response for `a`, with the headers every answer carries.
 fn finish(a: Answer) -> Response {
     let mut headers = vec![
@@ -403,6 +435,17 @@ mod tests {
         assert!(same_secret("abc", "abc"));
         assert!(!same_secret("abc", "abd"));
         assert!(!same_secret("abc", "abcd"));
+    }
+
+    #[test]
+    fn the_printed_address_is_one_that_answers() {
+        let url = |a: &str| page_url(a.parse().unwrap(), "T");
+        assert_eq!(url("127.0.0.1:80"), "http://127.0.0.1:80/?token=T");
+        assert_eq!(url("127.0.0.2:80"), "http://127.0.0.2:80/?token=T");
+        assert_eq!(url("[::1]:80"), "http://[::1]:80/?token=T");
+        assert_eq!(url("0.0.0.0:80"), "http://127.0.0.1:80/?token=T");
+        assert_eq!(url("[::]:80"), "http://[::1]:80/?token=T");
+        assert_eq!(url("192.0.2.7:80"), "http://192.0.2.7:80/?token=T");
     }
 
     #[test]
