@@ -521,15 +521,20 @@ pub fn export(c: &Common, id: &str, format: &str, out: &Path) -> Result<Vec<Path
     let i = find_node(&g, id)?;
     let node = &g.nodes[i];
     if !node.kind.export_formats().contains(&format) {
-        return Err(AppError::Usage(format!(
-            "kind `{}` exports {}; not `{format}`",
-            node.kind.name(),
-            if node.kind.export_formats().is_empty() {
-                "nothing".to_string()
-            } else {
-                node.kind.export_formats().join(", ")
-            }
-        )));
+        let formats = node.kind.export_formats();
+        return Err(AppError::Usage(if formats.is_empty() {
+            format!(
+                "kind `{}` exports nothing, so not `{format}`: its files are written into the \
+                 output directory by `wavedb run`",
+                node.kind.name()
+            )
+        } else {
+            format!(
+                "kind `{}` exports {}; not `{format}`",
+                node.kind.name(),
+                formats.join(", ")
+            )
+        }));
     }
     fits_here(&g, &to_compute(c, &g, &[i]))?;
     let store = Store::open(&c.cache_dir)?;

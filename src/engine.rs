@@ -372,8 +372,7 @@ fn check_variants(
             .map(|&a| axes[a].values.len())
             .collect::<Vec<_>>(),
     );
-    let mut checked: Vec<Params> = Vec::with_capacity(variants.len());
-    for v in &variants {
+    let check = |v: &[usize]| -> Result<Params, ConfigError> {
         let mut params = stage.params.clone();
         for (&a, &vi) in own.iter().zip(v) {
             for (path, x) in axes[a].paths.iter().zip(&axes[a].values[vi]) {
@@ -382,8 +381,7 @@ fn check_variants(
         }
         let params = toml::Value::Table(params);
         reject_non_finite(pipeline, key, &params, &mut Vec::new())?;
-        let canon = kind
-            .check(&params)
+        kind.check(&params)
             .and_then(|c| kind.check_inputs(&c, input_kinds).map(|()| c))
             .map_err(|inv| {
                 let path = if inv.path.is_empty() {
@@ -391,8 +389,22 @@ fn check_variants(
                 } else {
                     format!("{key}.{}", inv.path)
                 };
-                let mut msg = inv.message;
-                if !own.is_empty() {
+                pipeline.error(&path, inv.message)
+            })
+    };
+    let mut checked: Vec<Params> = Vec::with_capacity(variants.len());
+    for (k, v) in variants.iter().enumerate() {
+        match check(v) {
+            Ok(c) => checked.push(c),
+            Err(mut e) => {
+                // The variant is named when the fault is its own: when another variant passes
+                // (one before it did, or one of the next few does).
+                let others_pass = k > 0
+                    || variants[1..]
+                        .iter()
+                        .take(VARIANTS_TRIED)
+                        .any(|w| check(w).is_ok());
+                if others_pass {
                     let label: Vec<String> = own
                         .iter()
                         .zip(v)
@@ -400,11 +412,11 @@ fn check_variants(
                             format!("{}={}", axes[a].label, values_text(&axes[a].values[vi]))
                         })
                         .collect();
-                    msg = format!("{msg} (in the sweep variant {})", label.join(","));
+                    e.message = format!("{} (in the sweep variant {})", e.message, label.join(","));
                 }
-                pipeline.error(&path, msg)
-            })?;
-        checked.push(canon);
+                return Err(e);
+            }
+        }
     }
     Ok((variants, checked))
 }
@@ -654,6 +666,10 @@ impl JoinIndex {
 /// database with a hundred variants downstream of it stays well below), it bounds the time and
 /// memory a mistyped sweep can cost before anything runs.
 pub const MAX_NODES: usize = 100_000;
+
+/// How many further variants a refused first variant is compared with to tell whether the
+/// fault lies in its sweep values.
+const VARIANTS_TRIED: usize = 64;
 
 /// Refuses a stage whose sweeps would take the graph past [`MAX_NODES`], before any is made:
 /// `so_far` nodes exist, and each of the stage's `combos` of inputs gets one node per

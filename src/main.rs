@@ -281,7 +281,8 @@ fn main() -> ExitCode {
         .init();
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| dispatch(cli))) {
         Ok(Ok(code)) => ExitCode::from(code),
-        Ok(Err(e)) => {
+        Ok(Err(Stop::Closed)) => ExitCode::SUCCESS,
+        Ok(Err(Stop::App(e))) => {
             eprintln!("error: {e}");
             ExitCode::from(e.exit_code() as u8)
         }
@@ -292,7 +293,53 @@ fn main() -> ExitCode {
     }
 }
 
-fn dispatch(cli: Cli) -> Result<u8, AppError> {
+/// Why a command stopped early.
+enum Stop {
+    App(AppError),
+    /// Standard output was closed (`wavedb plan … | head`): the reader has what it wanted.
+    Closed,
+}
+
+impl From<AppError> for Stop {
+    fn from(e: AppError) -> Stop {
+        Stop::App(e)
+    }
+}
+
+impl From<wavedb::cache::CacheError> for Stop {
+    fn from(e: wavedb::cache::CacheError) -> Stop {
+        Stop::App(e.into())
+    }
+}
+
+impl From<std::io::Error> for Stop {
+    fn from(e: std::io::Error) -> Stop {
+        match e.kind() {
+            std::io::ErrorKind::BrokenPipe => Stop::Closed,
+            _ => Stop::App(AppError::Failed(format!(
+                "cannot write to standard output: {e}"
+            ))),
+        }
+    }
+}
+
+/// `println!` that stops the command when standard output is closed, instead of panicking.
+macro_rules! outln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout(), $($t)*).map_err(Stop::from)?
+    }};
+}
+
+/// `print!`, likewise.
+macro_rules! out {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        write!(std::io::stdout(), $($t)*).map_err(Stop::from)?
+    }};
+}
+
+fn dispatch(cli: Cli) -> Result<u8, Stop> {
     let quiet = cli.quiet;
     match cli.cmd {
         Cmd::Run {
@@ -324,7 +371,7 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
                 )
             };
             let report = match jobs {
-                Some(0) => return Err(AppError::Usage("--jobs must be at least 1".into())),
+                Some(0) => return Err(AppError::Usage("--jobs must be at least 1".into()).into()),
                 Some(n) => rayon::ThreadPoolBuilder::new()
                     .num_threads(n)
                     .build()
@@ -333,7 +380,7 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
                 None => go()?,
             };
             if json {
-                println!("{}", serde_json::to_string_pretty(&report).expect("json"));
+                outln!("{}", serde_json::to_string_pretty(&report).expect("json"));
             } else if !quiet {
                 eprintln!(
                     "{:<48} {:<7} {:>9} {:>11}",
@@ -395,7 +442,7 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
             };
             let r = wavedb::submit::submit(&common(&p), &opts, &mut wavedb::submit::Slurm)?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&r).expect("json"));
+                outln!("{}", serde_json::to_string_pretty(&r).expect("json"));
             } else if dry_run {
                 for t in &r.tasks {
                     let extra: Vec<String> = opts
@@ -403,7 +450,7 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
                         .iter()
                         .map(|a| wavedb::submit::sh_quote(a))
                         .collect();
-                    println!(
+                    outln!(
                         "# sbatch --parsable {}{}\n{}",
                         if extra.is_empty() {
                             String::new()
@@ -414,15 +461,15 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
                         t.script
                     );
                 }
-                println!(
+                outln!(
                     "# dry run: {} jobs would be submitted, {} nodes are cached",
                     r.tasks.len(),
                     r.cached.len()
                 );
             } else {
-                println!("{:<48} {:>10}  after", "node", "job");
+                outln!("{:<48} {:>10}  after", "node", "job");
                 for t in &r.tasks {
-                    println!(
+                    outln!(
                         "{:<48} {:>10}  {}{}",
                         t.node,
                         t.job.as_deref().unwrap_or("-"),
@@ -435,7 +482,7 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
                     );
                 }
                 let new = r.tasks.iter().filter(|t| !t.queued_before).count();
-                println!(
+                outln!(
                     "{}: submitted {new} jobs ({} already queued), {} nodes cached; scripts and logs in {}",
                     r.pipeline,
                     r.tasks.len() - new,
@@ -444,7 +491,7 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
                 );
                 let ids: Vec<&str> = r.tasks.iter().filter_map(|t| t.job.as_deref()).collect();
                 if !ids.is_empty() {
-                    println!("job ids: {}", ids.join(","));
+                    outln!("job ids: {}", ids.join(","));
                 }
             }
             Ok(0)
@@ -452,17 +499,17 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
         Cmd::Plan { p, target, json } => {
             let rows = app::plan(&common(&p), &target)?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&rows).expect("json"));
+                outln!("{}", serde_json::to_string_pretty(&rows).expect("json"));
             } else {
-                println!("{:<48} {:<7} reason", "node", "status");
+                outln!("{:<48} {:<7} reason", "node", "status");
                 for r in &rows {
-                    println!("{:<48} {:<7} {}", r.id, r.status, r.reason);
+                    outln!("{:<48} {:<7} {}", r.id, r.status, r.reason);
                 }
             }
             Ok(0)
         }
         Cmd::Explain { p, node } => {
-            print!("{}", app::explain(&common(&p), &node)?);
+            out!("{}", app::explain(&common(&p), &node)?);
             Ok(0)
         }
         Cmd::Export {
@@ -473,7 +520,9 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
         } => {
             let files = app::export(&common(&p), &node, &format, &out)?;
             if !quiet {
-                eprintln!("wrote {} files under {}", files.len(), out.display());
+                let n = files.len();
+                let files = if n == 1 { "file" } else { "files" };
+                eprintln!("wrote {n} {files} under {}", out.display());
             }
             Ok(0)
         }
@@ -497,8 +546,11 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
             };
             wavedb::edit::command(&common(&p), &opts, &stop, &|url| {
                 use std::io::Write;
-                println!("wavedb edit: {url}");
-                let _ = std::io::stdout().flush();
+                // The address goes to the terminal or to the script that started the editor;
+                // a closed standard output leaves the server serving.
+                let mut o = std::io::stdout();
+                let _ = writeln!(o, "wavedb edit: {url}");
+                let _ = o.flush();
                 if !no_open {
                     wavedb::edit::open_browser(url);
                 }
@@ -514,21 +566,21 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
             let r = app::clean(&common(&p), out.as_deref(), dry_run)?;
             let failed = r.removed.as_ref().is_some_and(|rm| !rm.errors.is_empty());
             if json {
-                println!("{}", serde_json::to_string_pretty(&r).expect("json"));
+                outln!("{}", serde_json::to_string_pretty(&r).expect("json"));
                 return Ok(if failed { 1 } else { 0 });
             }
             for s in &r.stale {
-                println!("{:<48} {:>6} files", s.node, s.files.len());
+                outln!("{:<48} {:>6} files", s.node, s.files.len());
             }
             let files: usize = r.stale.iter().map(|s| s.files.len()).sum();
             match &r.removed {
-                None => println!(
+                None => outln!(
                     "dry run: {files} files of {} nodes this pipeline does not have would be removed from {}",
                     r.stale.len(),
                     r.out_dir
                 ),
                 Some(rm) => {
-                    println!(
+                    outln!(
                         "removed {} files ({} bytes) and {} empty directories of {} nodes this pipeline does not have from {}",
                         rm.files,
                         rm.bytes,
@@ -547,21 +599,23 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
             CacheCmd::Stats { cache, json } => {
                 let s = wavedb::cache::Store::open_existing(&cache.cache_dir)?.stats();
                 if json {
-                    println!("{}", serde_json::to_string_pretty(&s).expect("json"));
+                    outln!("{}", serde_json::to_string_pretty(&s).expect("json"));
                 } else {
-                    println!(
+                    outln!(
                         "entries {}  blobs {}  raw {} B  stored {} B",
-                        s.entries, s.blobs, s.raw_bytes, s.stored_bytes
+                        s.entries,
+                        s.blobs,
+                        s.raw_bytes,
+                        s.stored_bytes
                     );
                     for (k, (n, raw, stored)) in &s.per_kind {
-                        println!(
-                            "  {k:<10} {n:>6} entries  raw {raw:>12} B  stored {stored:>12} B"
-                        );
+                        outln!("  {k:<10} {n:>6} entries  raw {raw:>12} B  stored {stored:>12} B");
                     }
                     if s.aux_files > 0 {
-                        println!(
+                        outln!(
                             "auxiliary files {}  stored {} B (warp registrations)",
-                            s.aux_files, s.aux_bytes
+                            s.aux_files,
+                            s.aux_bytes
                         );
                     }
                 }
@@ -569,7 +623,7 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
             }
             CacheCmd::Verify { cache } => {
                 let r = wavedb::cache::Store::open_existing(&cache.cache_dir)?.verify();
-                println!(
+                outln!(
                     "checked {} blobs, {} entries{}",
                     r.blobs_checked,
                     r.entries_checked,
@@ -579,10 +633,10 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
                     }
                 );
                 for p in &r.problems {
-                    println!("damaged: {p}");
+                    outln!("damaged: {p}");
                 }
                 if let Some(q) = &r.quarantine {
-                    println!(
+                    outln!(
                         "moved what is damaged to {}: the next run recomputes it; \
                          `wavedb cache gc` removes the quarantine",
                         q.display()
@@ -602,12 +656,16 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
                     .transpose()
                     .map_err(AppError::Usage)?;
                 let r = app::gc(&cache.cache_dir, &pipeline, &sets, max)?;
-                println!(
+                outln!(
                     "removed {} entries, {} blobs and {} temporaries ({} bytes), and {} bytes of quarantine",
-                    r.entries, r.blobs, r.temporaries, r.bytes, r.quarantined_bytes
+                    r.entries,
+                    r.blobs,
+                    r.temporaries,
+                    r.bytes,
+                    r.quarantined_bytes
                 );
                 if r.aux > 0 {
-                    println!(
+                    outln!(
                         "removed {} auxiliary files (warp registrations) unused for 7 days",
                         r.aux
                     );

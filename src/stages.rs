@@ -408,10 +408,45 @@ pub fn typed<T: DeserializeOwned + Serialize + Any + Send + Sync>(
         let path = if path == "." { String::new() } else { path };
         // serde's message may carry its own "in `key`" lines: the path says that already.
         let msg = e.into_inner().to_string();
-        Invalid::new(path, msg.lines().next().unwrap_or("").trim().to_string())
+        Invalid::new(path, plain(msg.lines().next().unwrap_or("").trim()))
     })?;
     validate(&t)?;
     Ok(Params::new(t))
+}
+
+/// serde's message in the pipeline's words: what a value must be rather than a Rust type
+/// (`invalid type: string "high", expected f64` → `must be a number, got string "high"`), and
+/// for an unknown key the known key it most resembles.
+fn plain(msg: &str) -> String {
+    if let Some(rest) = msg.strip_prefix("unknown field `")
+        && let Some((field, known)) = rest.split_once("`, expected ")
+    {
+        let names: Vec<&str> = known.split('`').skip(1).step_by(2).collect();
+        let nearest = names
+            .iter()
+            .map(|n| (strsim::jaro_winkler(field, n), *n))
+            .filter(|(score, _)| *score >= 0.8)
+            .max_by(|a, b| a.0.total_cmp(&b.0));
+        return match nearest {
+            Some((_, n)) => format!("{msg}: did you mean `{n}`?"),
+            None => msg.to_string(),
+        };
+    }
+    let Some((head, ty)) = msg.rsplit_once(", expected ") else {
+        return msg.to_string();
+    };
+    let want = match ty {
+        "f64" | "f32" => "a number",
+        "usize" | "u64" | "u32" | "u16" | "u8" => "a whole number ≥ 0",
+        "i64" | "i32" | "i16" | "i8" | "isize" => "a whole number",
+        "a boolean" => "true or false",
+        _ => return msg.to_string(),
+    };
+    let got = ["invalid type: ", "invalid value: "]
+        .iter()
+        .find_map(|p| head.strip_prefix(p))
+        .unwrap_or(head);
+    format!("must be {want}, got {got}")
 }
 
 /// A kind with no parameters accepts only an empty table.
@@ -527,5 +562,38 @@ mod export_tests {
             images.selection().unwrap_err().to_string(),
             "internal: expected output `Selection`, got `Images`"
         );
+    }
+}
+
+#[cfg(test)]
+mod plain_tests {
+    use super::plain;
+
+    #[test]
+    fn serde_messages_say_what_a_value_must_be() {
+        assert_eq!(
+            plain("invalid type: string \"high\", expected f64"),
+            "must be a number, got string \"high\""
+        );
+        assert_eq!(
+            plain("invalid type: floating point `2.5`, expected usize"),
+            "must be a whole number ≥ 0, got floating point `2.5`"
+        );
+        assert_eq!(
+            plain("invalid value: integer `-1`, expected u32"),
+            "must be a whole number ≥ 0, got integer `-1`"
+        );
+        assert_eq!(
+            plain("unknown field `alhpa`, expected one of `section`, `width`, `alpha`"),
+            "unknown field `alhpa`, expected one of `section`, `width`, `alpha`: did you mean `alpha`?"
+        );
+        // Nothing near: no guess.
+        assert_eq!(
+            plain("unknown field `zzz`, expected one of `section`, `alpha`"),
+            "unknown field `zzz`, expected one of `section`, `alpha`"
+        );
+        // Messages serde words for people already stay.
+        let v = "unknown variant `fast`, expected `greedy` or `optimal`";
+        assert_eq!(plain(v), v);
     }
 }

@@ -350,7 +350,12 @@ pub fn submit(
             )),
         })
     })?;
-    let store = Store::open(&c.cache_dir)?;
+    // A dry run writes nothing, not even an empty cache.
+    let store = if opts.dry_run {
+        Store::read_only(&c.cache_dir)
+    } else {
+        Store::open(&c.cache_dir)?
+    };
     // The queue before the cache: a job that finishes in between is then seen as cached, not
     // missed by both and submitted twice.
     let queued = if opts.dry_run {

@@ -248,6 +248,66 @@ fn plan_says_why() {
     );
 }
 
+/// A refusal names the sweep variant when the fault is that variant's values, and not when
+/// every variant has it.
+#[test]
+fn a_refusal_names_the_variant_only_when_the_fault_is_its_own() {
+    let env = Env::new(TINY);
+    let own = env.wavedb_refused(&[
+        "plan",
+        "p.toml",
+        "--set",
+        "stages.select.fixed_slice={ sweep = [1, 9] }",
+    ]);
+    assert!(
+        own.contains("got 9") && own.contains("(in the sweep variant alpha=1,fixed_slice=9)"),
+        "{own}"
+    );
+    for set in ["stages.select.method=fast", "stages.select.alhpa=0.4"] {
+        let all = env.wavedb_refused(&["plan", "p.toml", "--set", set]);
+        assert!(!all.contains("sweep variant"), "{set}: {all}");
+    }
+    let typo = env.wavedb_refused(&["plan", "p.toml", "--set", "stages.select.alhpa=0.4"]);
+    assert!(typo.contains("did you mean `alpha`?"), "{typo}");
+    let word = env.wavedb_refused(&["plan", "p.toml", "--set", "stages.select.alpha=high"]);
+    assert!(
+        word.contains("stages.select.alpha: must be a number, got string \"high\""),
+        "{word}"
+    );
+}
+
+/// `wavedb plan … | head -1`: a reader that closes the pipe early ends the command quietly
+/// with 0, not as an internal error.
+#[test]
+fn a_closed_standard_output_ends_a_command_quietly() {
+    let env = Env::new(TINY);
+    for args in [
+        &["plan", "p.toml"][..],
+        &["plan", "p.toml", "--json"],
+        &["submit", "p.toml", "--scheduler", "slurm", "--dry-run"],
+    ] {
+        // The read end is closed before the command starts, so its first write fails.
+        let (reader, writer) = std::io::pipe().unwrap();
+        drop(reader);
+        let out = env
+            .command(args)
+            .stdout(writer)
+            .stderr(std::process::Stdio::piped())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(0), "{args:?}: {err}");
+        assert!(!err.contains("internal error"), "{args:?}: {err}");
+    }
+    // Both are dry runs: not even an empty cache was made.
+    assert!(
+        std::fs::read_dir(env.dir.path())
+            .unwrap()
+            .all(|e| e.unwrap().file_name() == "p.toml"),
+        "a dry run wrote nothing"
+    );
+}
+
 #[test]
 fn reformatted_pipeline_has_the_same_keys() {
     let env = Env::new(TINY);
