@@ -537,9 +537,13 @@ fn bad_input_exits_2_and_names_the_place() {
         (
             "alpah = 0.5",
             "bad.toml:36:1",
-            &["unknown field `alpah`", "alpha"],
+            &["unknown field `alpah`", "did you mean `alpha`?"],
         ),
-        ("alpha = \"high\"", "stages.select.alpha", &["invalid type"]),
+        (
+            "alpha = \"high\"",
+            "stages.select.alpha",
+            &["must be a number, got string \"high\""],
+        ),
         ("alpha = 1.5", "stages.select.alpha", &["[0, 1]"]),
         (
             "alpha = { sweep = [] }",

@@ -97,12 +97,12 @@ fn node_task_refuses_another_recipe_or_key() {
         "{err}"
     );
     assert!(
-        !env.dir
+        env.dir
             .path()
             .join("cache/blobs")
             .read_dir()
-            .unwrap()
-            .any(|_| true)
+            .map_or(true, |mut d| d.next().is_none()),
+        "nothing stored"
     );
     // So is a wrong key.
     assert!(

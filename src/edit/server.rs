@@ -24,6 +24,41 @@ pub struct Server {
     token: String,
     addr: SocketAddr,
     hosts: Vec<String>,
+    meshing: Gate,
+}
+
+/// At most `n` holders at once; the others wait their turn.
+struct Gate {
+    free: std::sync::Mutex<usize>,
+    freed: std::sync::Condvar,
+}
+
+/// A place in a [`Gate`], given back when dropped.
+struct Pass<'a>(&'a Gate);
+
+impl Gate {
+    fn new(n: usize) -> Gate {
+        Gate {
+            free: std::sync::Mutex::new(n.max(1)),
+            freed: std::sync::Condvar::new(),
+        }
+    }
+
+    fn enter(&self) -> Pass<'_> {
+        let mut free = self.free.lock().unwrap_or_else(|e| e.into_inner());
+        while *free == 0 {
+            free = self.freed.wait(free).unwrap_or_else(|e| e.into_inner());
+        }
+        *free -= 1;
+        Pass(self)
+    }
+}
+
+impl Drop for Pass<'_> {
+    fn drop(&mut self) {
+        *self.0.free.lock().unwrap_or_else(|e| e.into_inner()) += 1;
+        self.0.freed.notify_one();
+    }
 }
 
 /// `n` random bytes as hex, from the operating system's generator.
@@ -132,6 +167,9 @@ impl Server {
             token: random_hex(24),
             addr,
             hosts,
+            // Meshing uses every core already; more frames at once would only add their
+            // memory (a frame of many slices is hundreds of MB).
+            meshing: Gate::new(std::thread::available_parallelism().map_or(1, |n| n.get())),
         }
     }
 
@@ -360,6 +398,9 @@ impl Server {
             })?,
             None => self.session.current(),
         };
+        let pass = self.meshing.enter();
+        // An edit that arrived while this request waited makes it stale.
+        superseded(seq)?;
         let mesh = self.session.mesh(&edit, frame)?;
         // An edit that arrived while this frame was meshed makes it stale: drop it.
         superseded(seq)?;
@@ -374,12 +415,14 @@ impl Server {
         } else {
             "application/octet-stream"
         };
+        let body = match file_format {
+            None => super::mesh_bin(frame, &mesh),
+            Some(f) => f.encode(&mesh, self.session.up_axis()),
+        };
+        drop((mesh, pass));
         Ok(Answer {
             status: 200,
-            body: match file_format {
-                None => super::mesh_bin(frame, &mesh),
-                Some(f) => f.encode(&mesh, self.session.up_axis()),
-            },
+            body,
             content_type,
             headers: Vec::new(),
         }
@@ -435,6 +478,26 @@ mod tests {
         assert!(same_secret("abc", "abc"));
         assert!(!same_secret("abc", "abd"));
         assert!(!same_secret("abc", "abcd"));
+    }
+
+    #[test]
+    fn a_gate_lets_n_through_at_once() {
+        let gate = Gate::new(2);
+        let inside = std::sync::atomic::AtomicUsize::new(0);
+        let most = std::sync::atomic::AtomicUsize::new(0);
+        std::thread::scope(|s| {
+            for _ in 0..8 {
+                s.spawn(|| {
+                    let _pass = gate.enter();
+                    let now = inside.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+                    most.fetch_max(now, std::sync::atomic::Ordering::SeqCst);
+                    std::thread::sleep(std::time::Duration::from_millis(5));
+                    inside.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
+                });
+            }
+        });
+        assert!(most.into_inner() <= 2);
+        assert_eq!(*gate.free.lock().unwrap(), 2, "every pass given back");
     }
 
     #[test]
