@@ -398,12 +398,20 @@ fn check_variants(
             Ok(c) => checked.push(c),
             Err(mut e) => {
                 // The variant is named when the fault is its own: when another variant passes
-                // (one before it did, or one of the next few does).
+                // (one before it did, or one that differs from it in one sweep's value).
                 let others_pass = k > 0
-                    || variants[1..]
-                        .iter()
+                    || (0..v.len())
+                        .flat_map(|p| {
+                            (0..axes[own[p]].values.len())
+                                .filter(move |&j| j != v[p])
+                                .map(move |j| {
+                                    let mut w = v.clone();
+                                    w[p] = j;
+                                    w
+                                })
+                        })
                         .take(VARIANTS_TRIED)
-                        .any(|w| check(w).is_ok());
+                        .any(|w| check(&w).is_ok());
                 if others_pass {
                     let label: Vec<String> = own
                         .iter()
@@ -667,8 +675,8 @@ impl JoinIndex {
 /// memory a mistyped sweep can cost before anything runs.
 pub const MAX_NODES: usize = 100_000;
 
-/// How many further variants a refused first variant is compared with to tell whether the
-/// fault lies in its sweep values.
+/// How many other variants (each differing from it in one sweep's value) a refused first
+/// variant is compared with to tell whether the fault lies in its sweep values.
 const VARIANTS_TRIED: usize = 64;
 
 /// Refuses a stage whose sweeps would take the graph past [`MAX_NODES`], before any is made:

@@ -281,8 +281,7 @@ fn main() -> ExitCode {
         .init();
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| dispatch(cli))) {
         Ok(Ok(code)) => ExitCode::from(code),
-        Ok(Err(Stop::Closed)) => ExitCode::SUCCESS,
-        Ok(Err(Stop::App(e))) => {
+        Ok(Err(e)) => {
             eprintln!("error: {e}");
             ExitCode::from(e.exit_code() as u8)
         }
@@ -293,53 +292,45 @@ fn main() -> ExitCode {
     }
 }
 
-/// Why a command stopped early.
-enum Stop {
-    App(AppError),
-    /// Standard output was closed (`wavedb plan … | head`): the reader has what it wanted.
-    Closed,
-}
+/// Set once standard output has been closed by its reader (`wavedb plan … | head`): what
+/// is left to print is dropped, and the command ends with its own exit code.
+static STDOUT_CLOSED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
-impl From<AppError> for Stop {
-    fn from(e: AppError) -> Stop {
-        Stop::App(e)
+/// Writes to standard output; a closed one is noted and the output dropped, any other
+/// failure to write fails the command.
+fn stdout_write(args: std::fmt::Arguments) -> Result<(), AppError> {
+    use std::io::Write as _;
+    use std::sync::atomic::Ordering;
+    if STDOUT_CLOSED.load(Ordering::Relaxed) {
+        return Ok(());
     }
-}
-
-impl From<wavedb::cache::CacheError> for Stop {
-    fn from(e: wavedb::cache::CacheError) -> Stop {
-        Stop::App(e.into())
-    }
-}
-
-impl From<std::io::Error> for Stop {
-    fn from(e: std::io::Error) -> Stop {
-        match e.kind() {
-            std::io::ErrorKind::BrokenPipe => Stop::Closed,
-            _ => Stop::App(AppError::Failed(format!(
-                "cannot write to standard output: {e}"
-            ))),
+    match std::io::stdout().write_fmt(args) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {
+            STDOUT_CLOSED.store(true, Ordering::Relaxed);
+            Ok(())
         }
+        Err(e) => Err(AppError::Failed(format!(
+            "cannot write to standard output: {e}"
+        ))),
     }
 }
 
-/// `println!` that stops the command when standard output is closed, instead of panicking.
+/// `println!` that neither panics on a closed standard output nor ignores another failure.
 macro_rules! outln {
-    ($($t:tt)*) => {{
-        use std::io::Write as _;
-        writeln!(std::io::stdout(), $($t)*).map_err(Stop::from)?
-    }};
+    ($($t:tt)*) => {
+        stdout_write(format_args!("{}\n", format_args!($($t)*)))?
+    };
 }
 
 /// `print!`, likewise.
 macro_rules! out {
-    ($($t:tt)*) => {{
-        use std::io::Write as _;
-        write!(std::io::stdout(), $($t)*).map_err(Stop::from)?
-    }};
+    ($($t:tt)*) => {
+        stdout_write(format_args!($($t)*))?
+    };
 }
 
-fn dispatch(cli: Cli) -> Result<u8, Stop> {
+fn dispatch(cli: Cli) -> Result<u8, AppError> {
     let quiet = cli.quiet;
     match cli.cmd {
         Cmd::Run {
@@ -371,7 +362,7 @@ fn dispatch(cli: Cli) -> Result<u8, Stop> {
                 )
             };
             let report = match jobs {
-                Some(0) => return Err(AppError::Usage("--jobs must be at least 1".into()).into()),
+                Some(0) => return Err(AppError::Usage("--jobs must be at least 1".into())),
                 Some(n) => rayon::ThreadPoolBuilder::new()
                     .num_threads(n)
                     .build()

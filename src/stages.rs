@@ -435,11 +435,19 @@ fn plain(msg: &str) -> String {
     let Some((head, ty)) = msg.rsplit_once(", expected ") else {
         return msg.to_string();
     };
+    let whole = |lo: i128, hi: i128| format!("a whole number from {lo} to {hi}");
     let want = match ty {
-        "f64" | "f32" => "a number",
-        "usize" | "u64" | "u32" | "u16" | "u8" => "a whole number ≥ 0",
-        "i64" | "i32" | "i16" | "i8" | "isize" => "a whole number",
-        "a boolean" => "true or false",
+        "f64" | "f32" => "a number".to_string(),
+        // Past these, a count or an index is not a typo of a small value anyway.
+        "usize" | "u64" => "a whole number ≥ 0".to_string(),
+        "u32" => whole(0, u32::MAX.into()),
+        "u16" => whole(0, u16::MAX.into()),
+        "u8" => whole(0, u8::MAX.into()),
+        "i64" | "isize" => "a whole number".to_string(),
+        "i32" => whole(i32::MIN.into(), i32::MAX.into()),
+        "i16" => whole(i16::MIN.into(), i16::MAX.into()),
+        "i8" => whole(i8::MIN.into(), i8::MAX.into()),
+        "a boolean" => "true or false".to_string(),
         _ => return msg.to_string(),
     };
     let got = ["invalid type: ", "invalid value: "]
@@ -580,8 +588,13 @@ mod plain_tests {
             "must be a whole number ≥ 0, got floating point `2.5`"
         );
         assert_eq!(
-            plain("invalid value: integer `-1`, expected u32"),
+            plain("invalid value: integer `-1`, expected usize"),
             "must be a whole number ≥ 0, got integer `-1`"
+        );
+        // Too large for its type: the message gives the range, not only the sign.
+        assert_eq!(
+            plain("invalid value: integer `5000000000`, expected u32"),
+            "must be a whole number from 0 to 4294967295, got integer `5000000000`"
         );
         assert_eq!(
             plain("unknown field `alhpa`, expected one of `section`, `width`, `alpha`"),

@@ -263,6 +263,16 @@ fn a_refusal_names_the_variant_only_when_the_fault_is_its_own() {
         own.contains("got 9") && own.contains("(in the sweep variant alpha=1,fixed_slice=9)"),
         "{own}"
     );
+    // The first variant refused, with another sweep's values between it and one that passes.
+    let first = env.wavedb_refused(&[
+        "plan",
+        "p.toml",
+        "--set",
+        "stages.select.fixed_slice={ sweep = [9, 1] }",
+        "--set",
+        "stages.select.slices={ sweep = [4, 5, 6, 7] }",
+    ]);
+    assert!(first.contains("(in the sweep variant"), "{first}");
     for set in ["stages.select.method=fast", "stages.select.alhpa=0.4"] {
         let all = env.wavedb_refused(&["plan", "p.toml", "--set", set]);
         assert!(!all.contains("sweep variant"), "{set}: {all}");
@@ -276,8 +286,8 @@ fn a_refusal_names_the_variant_only_when_the_fault_is_its_own() {
     );
 }
 
-/// `wavedb plan … | head -1`: a reader that closes the pipe early ends the command quietly
-/// with 0, not as an internal error.
+/// `wavedb plan … | head -1`: a reader that closes the pipe early leaves the command to end
+/// with its own exit code (here 0), not as an internal error.
 #[test]
 fn a_closed_standard_output_ends_a_command_quietly() {
     let env = Env::new(TINY);
@@ -355,12 +365,19 @@ fn damaged_blob_is_detected_and_recomputed() {
     }
     // Without the output directory every output has to be read back (to write its files).
     std::fs::remove_dir_all(env.dir.path().join("out")).unwrap();
-    let v = env.wavedb(&["cache", "verify"]);
+    // Its report's reader gone (`cache verify | head -1`), verify still fails.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let v = env
+        .command(&["cache", "verify"])
+        .stdout(writer)
+        .output()
+        .unwrap();
     assert_eq!(
         v.status.code(),
         Some(1),
         "verify must fail: {}",
-        String::from_utf8_lossy(&v.stdout)
+        String::from_utf8_lossy(&v.stderr)
     );
     let out = env.wavedb_ok(&["run", "p.toml", "--json"]);
     let again = common::parse_nodes(&out.stdout);

@@ -19,7 +19,8 @@ const MAX_HEAD: usize = 16 << 10;
 const MAX_HEADERS: usize = 64;
 /// Most connections served at once; more are answered 503 at once.
 const MAX_CONNECTIONS: usize = 64;
-/// How long a client may take to send its whole request, or to read the answer.
+/// How long a client may take to send its whole request, and to take each part of the answer
+/// (an answer of hundreds of MB may take longer in all).
 pub const TIMEOUT: Duration = Duration::from_secs(10);
 
 /// Headers a request may carry once: a second `Host` or `Origin` could name another server

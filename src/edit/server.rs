@@ -27,6 +27,9 @@ pub struct Server {
     meshing: Gate,
 }
 
+/// Frames meshed at once by `/api/mesh`.
+const MESHING_AT_ONCE: usize = 2;
+
 /// At most `n` holders at once; the others wait their turn.
 struct Gate {
     free: std::sync::Mutex<usize>,
@@ -167,9 +170,10 @@ impl Server {
             token: random_hex(24),
             addr,
             hosts,
-            // Meshing uses every core already; more frames at once would only add their
-            // memory (a frame of many slices is hundreds of MB).
-            meshing: Gate::new(std::thread::available_parallelism().map_or(1, |n| n.get())),
+            // Meshing a frame uses every core already, so a second frame at once only keeps
+            // the cores busy while the first is encoded and sent; more would only add their
+            // memory (a frame of thousands of slices is hundreds of MB).
+            meshing: Gate::new(MESHING_AT_ONCE),
         }
     }
 
@@ -399,6 +403,8 @@ impl Server {
             None => self.session.current(),
         };
         let pass = self.meshing.enter();
+        let queued = millis(start);
+        let start = Instant::now();
         // An edit that arrived while this request waited makes it stale.
         superseded(seq)?;
         let mesh = self.session.mesh(&edit, frame)?;
@@ -429,7 +435,10 @@ impl Server {
         .with("X-Wavedb-Frame", frame.to_string())
         .with("X-Wavedb-Time", time.to_string())
         .with("X-Wavedb-Digest", edit.digest.clone())
-        .with("Server-Timing", format!("mesh;dur={}", millis(start))))
+        .with(
+            "Server-Timing",
+            format!("mesh;dur={}, queue;dur={queued}", millis(start)),
+        ))
     }
 
     fn save(&self) -> Result<Answer, EditError> {
@@ -480,23 +489,38 @@ mod tests {
         assert!(!same_secret("abc", "abcd"));
     }
 
+    /// Two may be inside at once, a third waits until one leaves. A gate too strict fails
+    /// the first wait (5 s); one too lax lets the third in during the 100 ms it must wait.
     #[test]
     fn a_gate_lets_n_through_at_once() {
+        use std::sync::mpsc::{RecvTimeoutError, channel};
+        use std::time::Duration;
         let gate = Gate::new(2);
-        let inside = std::sync::atomic::AtomicUsize::new(0);
-        let most = std::sync::atomic::AtomicUsize::new(0);
+        let first = gate.enter();
         std::thread::scope(|s| {
-            for _ in 0..8 {
-                s.spawn(|| {
-                    let _pass = gate.enter();
-                    let now = inside.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
-                    most.fetch_max(now, std::sync::atomic::Ordering::SeqCst);
-                    std::thread::sleep(std::time::Duration::from_millis(5));
-                    inside.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
-                });
-            }
+            let (tx, rx) = channel();
+            let (release, released) = channel::<()>();
+            let tx2 = tx.clone();
+            let g = &gate;
+            s.spawn(move || {
+                let _second = g.enter();
+                tx2.send("second").unwrap();
+                released.recv().unwrap();
+            });
+            assert_eq!(rx.recv_timeout(Duration::from_secs(5)), Ok("second"));
+            s.spawn(move || {
+                let _third = g.enter();
+                tx.send("third").unwrap();
+            });
+            assert_eq!(
+                rx.recv_timeout(Duration::from_millis(100)),
+                Err(RecvTimeoutError::Timeout),
+                "a third is let in while two are inside"
+            );
+            release.send(()).unwrap();
+            assert_eq!(rx.recv_timeout(Duration::from_secs(5)), Ok("third"));
         });
-        assert!(most.into_inner() <= 2);
+        drop(first);
         assert_eq!(*gate.free.lock().unwrap(), 2, "every pass given back");
     }
 
