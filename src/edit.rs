@@ -325,14 +325,22 @@ fn pins(stage: &str, params: &Map<String, Value>) -> Result<Vec<String>, EditErr
     params
         .iter()
         .map(|(k, v)| {
-            toml_text(v)
-                .map(|t| format!("stages.{stage}.{k}={t}"))
-                .ok_or_else(|| {
-                    EditError::bad(format!(
-                        "stages.{stage}.{k}: null is not a value: give a number, a string, an \
-                         array or an object, or leave the key out"
-                    ))
-                })
+            let t = toml_text(v).ok_or_else(|| {
+                EditError::bad(format!(
+                    "stages.{stage}.{k}: null is not a value: give a number, a string, an \
+                     array or an object, or leave the key out"
+                ))
+            })?;
+            // A value TOML cannot read back (nested past its parser's depth) is refused here,
+            // in the editor's words rather than the command line's.
+            if let Err(e) = toml::from_str::<toml::Table>(&format!("v = {t}")) {
+                return Err(EditError::bad(format!(
+                    "stages.{stage}.{k}: the value cannot be read back from a pipeline file \
+                     ({}): give it as the pipeline file would hold it",
+                    e.message().trim()
+                )));
+            }
+            Ok(format!("stages.{stage}.{k}={t}"))
         })
         .collect()
 }

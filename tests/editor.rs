@@ -370,6 +370,15 @@ fn bad_values_get_the_command_lines_message_and_change_nothing() {
             "stages.select.target: an edit sets one value, not a sweep",
         ),
         (
+            format!(
+                r#"{{"target": {{"points": {}1{}}}}}"#,
+                "[".repeat(100),
+                "]".repeat(100)
+            ),
+            400,
+            "stages.select.target: the value cannot be read back from a pipeline file",
+        ),
+        (
             r#"{"target": {"points": [[0.0, 1e308], [0.1, 0.2]]}}"#.into(),
             400,
             "heights are in metres, within ±1000 m",
