@@ -331,15 +331,6 @@ fn pins(stage: &str, params: &Map<String, Value>) -> Result<Vec<String>, EditErr
                      array or an object, or leave the key out"
                 ))
             })?;
-            // A value TOML cannot read back (nested past its parser's depth) is refused here,
-            // in the editor's words rather than the command line's.
-            if let Err(e) = toml::from_str::<toml::Table>(&format!("v = {t}")) {
-                return Err(EditError::bad(format!(
-                    "stages.{stage}.{k}: the value cannot be read back from a pipeline file \
-                     ({}): give it as the pipeline file would hold it",
-                    e.message().trim()
-                )));
-            }
             Ok(format!("stages.{stage}.{k}={t}"))
         })
         .collect()
@@ -709,6 +700,21 @@ impl Session {
                 return Err(EditError::bad(format!(
                     "unknown key `{k}`: an edit sets any of {}, and seq",
                     EDITABLE.join(", ")
+                )));
+            }
+        }
+        // A value TOML cannot read back (nested past its parser's depth) is refused in the
+        // editor's words rather than the command line's; the values kept from earlier edits
+        // were read back then.
+        for (k, v) in &changes {
+            if let Some(t) = toml_text(v)
+                && let Err(e) = toml::from_str::<toml::Table>(&format!("v = {t}"))
+            {
+                return Err(EditError::bad(format!(
+                    "stages.{}.{k}: the value cannot be read back from a pipeline file ({}): \
+                     give it as the pipeline file would hold it",
+                    self.stage,
+                    e.message().trim()
                 )));
             }
         }

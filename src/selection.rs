@@ -188,23 +188,16 @@ impl SelectParams {
                 "must be > 0 (0 would place the arrival at the first frame): use a value in (0, 1]",
             ));
         }
-        if let Some((i, t)) = self
-            .targets()
-            .into_iter()
-            .enumerate()
-            .find(|(_, t)| !t.is_finite())
-        {
+        let targets = self.targets();
+        let first =
+            |bad: fn(f64) -> bool| targets.iter().copied().enumerate().find(|&(_, t)| bad(t));
+        if let Some((i, t)) = first(|t| !t.is_finite()) {
             return Err(Invalid::new(
                 "target",
                 format!("gives a non-finite height {t} at slice {i}: use finite heights"),
             ));
         }
-        if let Some((i, t)) = self
-            .targets()
-            .into_iter()
-            .enumerate()
-            .find(|(_, t)| t.abs() > MAX_TARGET_HEIGHT)
-        {
+        if let Some((i, t)) = first(|t| t.abs() > MAX_TARGET_HEIGHT) {
             return Err(Invalid::new(
                 "target",
                 format!(
