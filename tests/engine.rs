@@ -197,6 +197,45 @@ fn vtk_and_usd_files_can_be_left_out() {
     );
 }
 
+#[test]
+fn files_follow_the_output_they_were_written_from() {
+    let env = Env::new(TINY);
+    let first = env.run_ok(&[]);
+    let out = env.dir.path().join("out/tiny");
+    let manifest = |id: &str| {
+        let p = out.join(format!(".wavedb/{id}.json"));
+        let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+        (p, v)
+    };
+    // Every manifest names the digest of the output its files came from, the streamed meshes
+    // too (known only once they are done).
+    for n in first.iter().filter(|n| n.kind != "simulate") {
+        let file = wavedb::node::sanitize(&n.id);
+        if let Ok(bytes) = std::fs::read(out.join(format!(".wavedb/{file}.json"))) {
+            let v: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+            assert_eq!(v["digest"].as_str(), n.digest.as_deref(), "{}", n.id);
+        }
+    }
+    // A manifest that names another output (as after a recompute that came out different)
+    // has its files written again; the same one with its own digest keeps them as they are.
+    for (id, file) in [
+        ("mesh_alpha=1_", "alpha-1/meshes/frame_0003.ply"),
+        ("select_alpha=1_", "alpha-1/selection.csv"),
+    ] {
+        let good = std::fs::read(out.join(file)).unwrap();
+        std::fs::write(out.join(file), b"left over").unwrap();
+        assert!(env.run_ok(&[]).iter().all(|n| n.status == "hit"));
+        assert_eq!(std::fs::read(out.join(file)).unwrap(), b"left over", "{id}");
+        let (path, mut v) = manifest(id);
+        let own = v["digest"].clone();
+        v["digest"] = serde_json::json!("0".repeat(64));
+        std::fs::write(&path, serde_json::to_vec(&v).unwrap()).unwrap();
+        assert!(env.run_ok(&[]).iter().all(|n| n.status == "hit"));
+        assert_eq!(std::fs::read(out.join(file)).unwrap(), good, "{id}");
+        assert_eq!(manifest(id).1["digest"], own, "{id}");
+    }
+}
+
 /// Every file under `dir`.
 fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
     let mut out = Vec::new();

@@ -544,9 +544,9 @@ impl<'a> Runner<'a> {
         let stream = files
             && node.kind.writes_files()
             && node.kind.streams_files()
-            && self.current_files(i, key).is_none();
+            && self.current_files(i, key, None).is_none();
         let out = if stream {
-            self.write_files(i, key, |sink| {
+            self.write_files(i, key, None, |sink| {
                 guarded(&|| node.kind.run_streaming(&ctx, &node.params, &ins, sink))
             })?
         } else {
@@ -558,6 +558,9 @@ impl<'a> Runner<'a> {
         }
         let bytes = out.encode();
         let digest = blake3::hash(&bytes).to_hex().to_string();
+        if stream {
+            self.record_files_digest(i, key, &digest)?;
+        }
         let mut entry = ActionEntry {
             key: key.to_string(),
             digest: digest.clone(),
@@ -644,14 +647,16 @@ impl<'a> Runner<'a> {
     }
 
     /// Writes the node's artifacts unless the output directory already holds them for this
-    /// key. Artifacts depend on the parameters as well as the output (a file format, say), so
-    /// the manifest records the node key, which covers both.
+    /// key and output. Artifacts depend on the parameters as well as the output (a file
+    /// format, say), so the manifest records the node key, and the output's digest in case a
+    /// recomputed output differs from the one the files were written from.
     fn materialize(&self, i: usize, key: &str) -> Result<(), String> {
         let node = &self.graph.nodes[i];
         if !node.kind.writes_files() || self.state.lock().expect("state").files_written[i] {
             return Ok(());
         }
-        if let Some((files, notices)) = self.current_files(i, key) {
+        let digest = self.state.lock().expect("state").digest[i].clone();
+        if let Some((files, notices)) = self.current_files(i, key, digest.as_deref()) {
             for n in &notices {
                 tracing::warn!(node = %node.meta.id, "{n}");
             }
@@ -676,7 +681,7 @@ impl<'a> Runner<'a> {
             aux: self.store,
             upstream: &NodeInputs { runner: self, i },
         };
-        self.write_files(i, key, |sink| {
+        self.write_files(i, key, digest.as_deref(), |sink| {
             std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 node.kind
                     .stream_artifacts(&ctx, &node.params, &out, &ins, sink)
@@ -700,13 +705,48 @@ impl<'a> Runner<'a> {
         Manifest::read(&self.manifest_path(i))
     }
 
+    /// Writes node `i`'s manifest, naming its node and pipeline (for `stale`).
+    fn save_manifest(&self, i: usize, m: Manifest) -> Result<(), String> {
+        let path = self.manifest_path(i);
+        let m = Manifest {
+            node: self.graph.nodes[i].meta.id.clone(),
+            pipeline: self.graph.pipeline.name.clone(),
+            ..m
+        };
+        crate::durable::write(&path, &serde_json::to_vec(&m).expect("json"), DirSync::Now)
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))
+    }
+
+    /// Records in the manifest the digest of the output whose files a streaming kind has just
+    /// written for `key` (known only once it has finished).
+    fn record_files_digest(&self, i: usize, key: &str, digest: &str) -> Result<(), String> {
+        match self.read_manifest(i) {
+            Some(m) if m.key == key => self.save_manifest(
+                i,
+                Manifest {
+                    digest: digest.to_string(),
+                    ..m
+                },
+            ),
+            _ => Ok(()),
+        }
+    }
+
     /// The node's files, and the notices of the programs they were written without, when the
     /// output directory holds all of them for this key and none of those programs has been
     /// installed since.
-    fn current_files(&self, i: usize, key: &str) -> Option<(Vec<PathBuf>, Vec<String>)> {
+    /// With `digest` (unknown while the node computes), the files must also have been written
+    /// from that output.
+    fn current_files(
+        &self,
+        i: usize,
+        key: &str,
+        digest: Option<&str>,
+    ) -> Option<(Vec<PathBuf>, Vec<String>)> {
         let m = self.read_manifest(i)?;
         let files: Vec<PathBuf> = m.files.iter().map(|f| self.opts.out_dir.join(f)).collect();
         let current = m.key == key
+            && digest.is_none_or(|d| m.digest == d)
             && m.files_version == self.graph.nodes[i].kind.files_version()
             && files.iter().all(|f| f.is_file())
             && !m.missing.iter().any(|p| on_path(&p.program));
@@ -721,24 +761,11 @@ impl<'a> Runner<'a> {
         &self,
         i: usize,
         key: &str,
+        digest: Option<&str>,
         f: impl FnOnce(&dyn ArtifactSink) -> Result<T, String>,
     ) -> Result<T, String> {
-        let manifest = self.manifest_path(i);
         let old = self.read_manifest(i);
-        // Every manifest names its node and pipeline (for `stale`).
-        let save = |m: Manifest| {
-            let m = Manifest {
-                node: self.graph.nodes[i].meta.id.clone(),
-                pipeline: self.graph.pipeline.name.clone(),
-                ..m
-            };
-            crate::durable::write(
-                &manifest,
-                &serde_json::to_vec(&m).expect("json"),
-                DirSync::Now,
-            )
-            .map_err(|e| format!("cannot write {}: {e}", manifest.display()))
-        };
+        let save = |m: Manifest| self.save_manifest(i, m);
         if let Some(m) = &old
             && !m.key.is_empty()
         {
@@ -763,6 +790,7 @@ impl<'a> Runner<'a> {
                 }
                 save(Manifest {
                     key: key.to_string(),
+                    digest: digest.unwrap_or_default().to_string(),
                     files_version: self.graph.nodes[i].kind.files_version(),
                     files: rel.clone(),
                     missing,

@@ -138,8 +138,9 @@ impl ArtifactSink for FileSink<'_> {
     }
 }
 
-/// What the output directory holds for one node: the key its files were written for, the
-/// files, and the optional programs that were missing then, with their notices.
+/// What the output directory holds for one node: the key and the output digest its files
+/// were written for, the files, and the optional programs that were missing then, with their
+/// notices.
 #[derive(serde::Serialize, serde::Deserialize, Default)]
 pub(super) struct Manifest {
     /// The node's id (absent from manifests written before it was recorded).
@@ -150,6 +151,12 @@ pub(super) struct Manifest {
     #[serde(default, skip_serializing_if = "String::is_empty")]
     pub(super) pipeline: String,
     pub(super) key: String,
+    /// The digest of the output the files were written from. A key names one output for a
+    /// correct build, but an output recomputed after its cache entry went can differ (a kind
+    /// changed without a version bump), and its files must follow it. Empty in manifests
+    /// written before it was recorded, and while a streaming kind is still computing.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub(super) digest: String,
     /// [`crate::stages::Kind::files_version`] of the code that wrote the files.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub(super) files_version: u32,
