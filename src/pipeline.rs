@@ -153,14 +153,31 @@ impl Pipeline {
     pub fn parse(file: &Path, source: &str, overrides: &[String]) -> Result<Pipeline, ConfigError> {
         let fname = file.display().to_string();
         let mut doc: toml::Table = toml::from_str(source).map_err(|e| {
-            let location = match e.span() {
-                Some(span) => format!("{fname}:{}", line_col(source, span.start)),
-                None => fname.clone(),
+            let why = e.message().trim();
+            let Some(span) = e.span() else {
+                return ConfigError {
+                    location: fname.clone(),
+                    key: String::new(),
+                    message: format!("not valid TOML: {why}"),
+                };
+            };
+            let at = line_col(source, span.start);
+            // The parser notices an unclosed bracket only where the next key or table begins.
+            let (location, message) = match unclosed_before(source, span.start) {
+                Some((open, offset)) => (
+                    format!("{fname}:{}", line_col(source, offset)),
+                    format!(
+                        "not valid TOML: this `{open}` is not closed (at {at}: {why}); add \
+                         the `{}` that closes it",
+                        if open == '{' { '}' } else { ']' }
+                    ),
+                ),
+                None => (format!("{fname}:{at}"), format!("not valid TOML: {why}")),
             };
             ConfigError {
                 location,
                 key: String::new(),
-                message: format!("not valid TOML: {}", e.message().trim()),
+                message,
             }
         })?;
         let mut spans = Spans {
@@ -538,6 +555,80 @@ pub fn safe_relative_path(s: &str) -> Result<PathBuf, String> {
         }
     }
     Ok(p)
+}
+
+/// The innermost `{` or `[` still open at byte `offset` of `source` (outside strings and
+/// comments) with its offset, when it lies on an earlier line and the line of `offset`
+/// begins a new key or table. That is how an unclosed inline table or array shows: the
+/// parser reports the next line, where it expected a comma.
+fn unclosed_before(source: &str, offset: usize) -> Option<(char, usize)> {
+    let offset = offset.min(source.len());
+    let line_start = source[..offset].rfind('\n').map_or(0, |i| i + 1);
+    let rest = source[line_start..].lines().next().unwrap_or("");
+    if !begins_key_or_table(rest.trim_start()) {
+        return None;
+    }
+    let bytes = source.as_bytes();
+    let mut open: Vec<(char, usize)> = Vec::new();
+    let mut i = 0;
+    while i < line_start {
+        match bytes[i] {
+            b'#' => {
+                while i < line_start && bytes[i] != b'\n' {
+                    i += 1;
+                }
+            }
+            q @ (b'"' | b'\'') => {
+                let delim = &bytes[i..i + if bytes[i..].starts_with(&[q; 3]) {
+                    3
+                } else {
+                    1
+                }];
+                i += delim.len();
+                while i < line_start && !bytes[i..].starts_with(delim) {
+                    if delim.len() == 1 && bytes[i] == b'\n' {
+                        break;
+                    }
+                    if q == b'"' && bytes[i] == b'\\' {
+                        i += 1;
+                    }
+                    i += 1;
+                }
+                i += delim.len() - 1;
+            }
+            b'{' | b'[' => open.push((bytes[i] as char, i)),
+            b'}' | b']' => {
+                open.pop();
+            }
+            _ => {}
+        }
+        i += 1;
+    }
+    open.pop()
+}
+
+/// True when a line (its leading blanks gone) begins `key =` or a `[table]` header.
+fn begins_key_or_table(line: &str) -> bool {
+    let line = line.split('#').next().unwrap_or("").trim_end();
+    if let Some(inner) = line.strip_prefix('[') {
+        let inner = inner.trim_start_matches('[');
+        let name = inner.trim_end_matches(']');
+        return inner.ends_with(']')
+            && !name.is_empty()
+            && name
+                .chars()
+                .all(|c| c.is_alphanumeric() || "_-.\"' ".contains(c));
+    }
+    match line.split_once('=') {
+        Some((key, _)) => {
+            let key = key.trim();
+            !key.is_empty()
+                && key
+                    .chars()
+                    .all(|c| c.is_alphanumeric() || "_-.\"' ".contains(c))
+        }
+        None => false,
+    }
 }
 
 /// 1-based `line:column` of a byte offset.
@@ -1189,6 +1280,58 @@ column = { height = { from = 0.2, to = 0.4, count = 3 } }
             p.stages[1].params["method"],
             Value::String("opt[imal".into())
         );
+    }
+
+    #[test]
+    fn an_unclosed_bracket_is_reported_where_it_opens() {
+        // (source, where the error is reported, the bracket blamed if any)
+        let cases = [
+            // The parser stops at the next key or table; the error names the bracket.
+            ("[a]\nx = { y = 1\nz = 2\n", "p.toml:2:5", Some('{')),
+            ("x = [1.0, 0.5\n\n[stages]\n", "p.toml:1:5", Some('[')),
+            ("x = [1,\n  [2, 3\n]\ny = 1\n", "p.toml:1:5", Some('[')),
+            // Brackets in strings and comments do not count.
+            (
+                "s = \"a[{\" # ]{\nt = '''\n[\n'''\nx = [1,\ny = 2\n",
+                "p.toml:5:5",
+                Some('['),
+            ),
+            (
+                "s = \"é\\\"[\"\nx = [\"ü\",\ny = 2\n",
+                "p.toml:2:5",
+                Some('['),
+            ),
+            // A comma missing inside an array spread over lines is the parser's to report.
+            ("x = [\n  1\n  2\n]\n", "p.toml:3:3", None),
+            ("x = \"open\ny = 1\n", "p.toml:1:10", None),
+        ];
+        for (src, location, blamed) in cases {
+            let e = parse(src, &[]).unwrap_err();
+            assert_eq!(e.location, location, "{src:?}: {}", e.message);
+            match blamed {
+                Some(c) => assert!(
+                    e.message.contains(&format!("this `{c}` is not closed")),
+                    "{src:?}: {}",
+                    e.message
+                ),
+                None => assert!(!e.message.contains("is not closed"), "{}", e.message),
+            }
+        }
+    }
+
+    #[test]
+    fn a_pipeline_cut_anywhere_is_refused_without_a_panic() {
+        for src in [
+            include_str!("../pipelines/paper.toml"),
+            include_str!("../pipelines/quick.toml"),
+        ] {
+            for (cut, _) in src.char_indices() {
+                if let Err(e) = parse(&src[..cut], &[]) {
+                    assert!(e.location.starts_with("p.toml"), "{}", e.location);
+                    assert!(!e.message.is_empty());
+                }
+            }
+        }
     }
 
     #[test]
