@@ -411,12 +411,19 @@ fn check_node(g: &Graph, store: &Store, i: usize, check: &NodeCheck) -> Result<(
     Ok(())
 }
 
-/// `wavedb plan`.
-pub fn plan(c: &Common, stages: &[String]) -> Result<Vec<crate::engine::plan::PlanRow>, AppError> {
+/// `wavedb plan`: with each node that writes files, whether a run would write them in the
+/// output directory `out` (default: the pipeline's).
+pub fn plan(
+    c: &Common,
+    stages: &[String],
+    out: Option<&Path>,
+) -> Result<Vec<crate::engine::plan::PlanRow>, AppError> {
     let g = load(c)?;
     let tg = targets(&g, stages)?;
-    let rows = planned(c, &g, &tg);
+    let mut rows = planned(c, &g, &tg);
     fits_here(&g, &computed_of(&g, &rows))?;
+    let out_dir = out.map_or_else(|| g.pipeline.output.clone(), Path::to_path_buf);
+    crate::engine::plan::files(&g, &mut rows, &out_dir);
     Ok(rows)
 }
 

@@ -113,6 +113,9 @@ enum Cmd {
         /// Print JSON on stdout.
         #[arg(long)]
         json: bool,
+        /// Output directory whose files are checked (default: the pipeline's `output`).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Show a node's lineage: parameters, inputs with digests, and what changed.
     Explain {
@@ -487,14 +490,25 @@ fn dispatch(cli: Cli) -> Result<u8, AppError> {
             }
             Ok(0)
         }
-        Cmd::Plan { p, target, json } => {
-            let rows = app::plan(&common(&p), &target)?;
+        Cmd::Plan {
+            p,
+            target,
+            json,
+            out,
+        } => {
+            let rows = app::plan(&common(&p), &target, out.as_deref())?;
             if json {
                 outln!("{}", serde_json::to_string_pretty(&rows).expect("json"));
             } else {
-                outln!("{:<48} {:<7} reason", "node", "status");
+                outln!("{:<48} {:<7} {:<7} reason", "node", "status", "files");
                 for r in &rows {
-                    outln!("{:<48} {:<7} {}", r.id, r.status, r.reason);
+                    let files = r.files.as_deref().unwrap_or("-");
+                    let reason = match (r.reason.as_str(), r.files_reason.as_str()) {
+                        (why, "") => why.to_string(),
+                        ("", files) => format!("files: {files}"),
+                        (why, files) => format!("{why}; files: {files}"),
+                    };
+                    outln!("{:<48} {:<7} {:<7} {reason}", r.id, r.status, files);
                 }
             }
             Ok(0)

@@ -236,6 +236,56 @@ fn files_follow_the_output_they_were_written_from() {
     }
 }
 
+#[test]
+fn plan_says_which_files_a_run_would_write() {
+    let env = Env::new(TINY);
+    env.run_ok(&[]);
+    let plan = |extra: &[&str]| {
+        let mut args = vec!["plan", "p.toml", "--json"];
+        args.extend_from_slice(extra);
+        let v: serde_json::Value = serde_json::from_slice(&env.wavedb_ok(&args).stdout).unwrap();
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|r| {
+                let s = |k: &str| r[k].as_str().unwrap_or("").to_string();
+                (s("id"), s("status"), s("files"), s("files_reason"))
+            })
+            .collect::<Vec<_>>()
+    };
+    let rows = plan(&[]);
+    assert!(
+        rows.iter().all(|r| r.1 == "cached" && r.2 == "current"),
+        "{rows:?}"
+    );
+    std::fs::remove_file(env.dir.path().join("out/tiny/alpha-1/selection.svg")).unwrap();
+    for r in plan(&[]) {
+        let want = if r.0 == "select[alpha=1]" {
+            ("write", "1 of 3 missing")
+        } else {
+            ("current", "")
+        };
+        assert_eq!((r.2.as_str(), r.3.as_str()), want, "{}", r.0);
+    }
+    // Another output directory: every file to write, and nothing made by planning.
+    let rows = plan(&["--out", "elsewhere"]);
+    assert!(
+        rows.iter()
+            .all(|r| (r.2.as_str(), r.3.as_str()) == ("write", "none written yet")),
+        "{rows:?}"
+    );
+    assert!(!env.dir.path().join("elsewhere").exists());
+    // A node that must run writes its files, with no reason of their own.
+    let rows = plan(&["--set", "stages.select.alpha=0.3"]);
+    let select = rows.iter().find(|r| r.0 == "select").unwrap();
+    assert_eq!(
+        (select.1.as_str(), select.2.as_str(), select.3.as_str()),
+        ("run", "write", "")
+    );
+    env.run_ok(&[]);
+    assert!(plan(&[]).iter().all(|r| r.2 == "current"));
+}
+
 /// Every file under `dir`.
 fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
     let mut out = Vec::new();

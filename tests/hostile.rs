@@ -46,7 +46,7 @@ fn every_shipped_pipeline_is_mutated_and_plans() {
             sets: vec![],
             cache_dir: dir.path().join("cache"),
         };
-        let rows = plan(&common, &[]).unwrap_or_else(|e| panic!("{e}\n{text}"));
+        let rows = plan(&common, &[], None).unwrap_or_else(|e| panic!("{e}\n{text}"));
         assert!(!rows.is_empty());
     }
 }
@@ -73,10 +73,11 @@ fn every_shipped_pipeline_with_a_mesh_plans_warped() {
                 "stages.mesh.z_blend=\"cubic\"",
             ],
         ] {
-            let rows = plan(&with(sets), &[]).unwrap_or_else(|e| panic!("{sets:?}: {e}\n{text}"));
+            let rows =
+                plan(&with(sets), &[], None).unwrap_or_else(|e| panic!("{sets:?}: {e}\n{text}"));
             assert!(rows.iter().any(|r| r.kind == "mesh"));
         }
-        let err = plan(&with(&["stages.mesh.interpolation=\"warpx\""]), &[])
+        let err = plan(&with(&["stages.mesh.interpolation=\"warpx\""]), &[], None)
             .expect_err("a misspelt interpolation is refused")
             .to_string();
         assert!(err.contains("interpolation"), "{err}");
@@ -244,7 +245,7 @@ fn plan_text(text: &str) -> (Result<usize, String>, Vec<PathBuf>) {
     };
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
-        let r = std::panic::catch_unwind(|| plan(&common, &[]));
+        let r = std::panic::catch_unwind(|| plan(&common, &[], None));
         let _ = tx.send(r);
     });
     let outcome = match rx.recv_timeout(BOUND) {
@@ -334,7 +335,7 @@ fn sweeps_past_the_node_limit_are_refused_with_the_count() {
             sets: vec![],
             cache_dir: dir.path().join("cache"),
         };
-        match plan(&c, &[]) {
+        match plan(&c, &[], None) {
             Ok(rows) => panic!("planned {} nodes", rows.len()),
             Err(e) => {
                 assert_eq!(e.exit_code(), 2);

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use super::outdir::{Manifest, on_path, write_through_pool};
+use super::outdir::{FilesState, Manifest, files_state, write_through_pool};
 use super::{Graph, key::node_key};
 use crate::cache::{ActionEntry, Store, now_secs};
 use crate::durable::DirSync;
@@ -733,24 +733,25 @@ impl<'a> Runner<'a> {
     }
 
     /// The node's files, and the notices of the programs they were written without, when the
-    /// output directory holds all of them for this key and none of those programs has been
-    /// installed since.
-    /// With `digest` (unknown while the node computes), the files must also have been written
-    /// from that output.
+    /// output directory holds all of them for this key (and output, given its `digest`) and
+    /// none of those programs has been installed since.
     fn current_files(
         &self,
         i: usize,
         key: &str,
         digest: Option<&str>,
     ) -> Option<(Vec<PathBuf>, Vec<String>)> {
-        let m = self.read_manifest(i)?;
-        let files: Vec<PathBuf> = m.files.iter().map(|f| self.opts.out_dir.join(f)).collect();
-        let current = m.key == key
-            && digest.is_none_or(|d| m.digest == d)
-            && m.files_version == self.graph.nodes[i].kind.files_version()
-            && files.iter().all(|f| f.is_file())
-            && !m.missing.iter().any(|p| on_path(&p.program));
-        current.then(|| (files, m.missing.into_iter().map(|p| p.notice).collect()))
+        let node = &self.graph.nodes[i];
+        match files_state(
+            &self.opts.out_dir,
+            &node.meta.id,
+            key,
+            digest,
+            node.kind.files_version(),
+        ) {
+            FilesState::Current { files, notices } => Some((files, notices)),
+            FilesState::Stale(_) => None,
+        }
     }
 
     /// Runs `f` with a sink that writes each artifact atomically as it comes, then records the

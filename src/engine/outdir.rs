@@ -196,6 +196,60 @@ impl Manifest {
     }
 }
 
+/// Whether the output directory holds a node's files as a run would write them.
+pub(super) enum FilesState {
+    /// All of them, with the notices of the programs they were written without.
+    Current {
+        files: Vec<PathBuf>,
+        notices: Vec<String>,
+    },
+    /// They must be written (again), and why.
+    Stale(String),
+}
+
+/// The state of node `id`'s files in `out_dir` for its `key`, the `digest` of its output
+/// (unknown while it computes) and its kind's `files_version`.
+pub(super) fn files_state(
+    out_dir: &Path,
+    id: &str,
+    key: &str,
+    digest: Option<&str>,
+    files_version: u32,
+) -> FilesState {
+    let stale = |why: &str| FilesState::Stale(why.to_string());
+    let Some(m) = Manifest::read(&Manifest::path(out_dir, id)) else {
+        return stale("none written yet");
+    };
+    if m.key.is_empty() {
+        return stale("an earlier write did not finish");
+    }
+    if m.key != key {
+        return stale("written for other parameters or inputs");
+    }
+    if digest.is_some_and(|d| m.digest != d) {
+        return stale(if m.digest.is_empty() {
+            "written before manifests recorded the output"
+        } else {
+            "written from another output of this node"
+        });
+    }
+    if m.files_version != files_version {
+        return stale("drawn by another version");
+    }
+    let files: Vec<PathBuf> = m.files.iter().map(|f| out_dir.join(f)).collect();
+    let missing = files.iter().filter(|f| !f.is_file()).count();
+    if missing > 0 {
+        return FilesState::Stale(format!("{missing} of {} missing", files.len()));
+    }
+    if let Some(p) = m.missing.iter().find(|p| on_path(&p.program)) {
+        return FilesState::Stale(format!("`{}` is installed now", p.program));
+    }
+    FilesState::Current {
+        files,
+        notices: m.missing.into_iter().map(|p| p.notice).collect(),
+    }
+}
+
 /// The directory of the output directory that holds the nodes' manifests.
 pub(super) const MANIFESTS: &str = ".wavedb";
 

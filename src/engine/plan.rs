@@ -4,6 +4,7 @@
 use serde::Serialize;
 
 use super::exec::input_digests;
+use super::outdir::{FilesState, files_state};
 use super::{Graph, key::node_key};
 use crate::cache::{ActionEntry, Store};
 
@@ -22,6 +23,16 @@ pub struct PlanRow {
     pub status: String,
     /// Why it must run.
     pub reason: String,
+    /// For a node that writes files, after [`files`]: `current` when the output directory
+    /// holds them as a run would write them, else `write`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub files: Option<String>,
+    /// Why a cached node's files must be written.
+    #[serde(skip_serializing_if = "String::is_empty")]
+    pub files_reason: String,
+    /// The output's digest, for a cached node.
+    #[serde(skip)]
+    digest: Option<String>,
 }
 
 /// A dry run: which needed nodes are cached and why the others must run.
@@ -40,6 +51,9 @@ pub fn plan(graph: &Graph, store: &Store, targets: &[usize]) -> Vec<PlanRow> {
             key,
             status: status.into(),
             reason,
+            files: None,
+            files_reason: String::new(),
+            digest: None,
         };
         let inputs = match found {
             Ok(inputs) => inputs,
@@ -64,8 +78,11 @@ pub fn plan(graph: &Graph, store: &Store, targets: &[usize]) -> Vec<PlanRow> {
         );
         match store.lookup(&key) {
             Some(e) if store.holds_output(&e) => {
+                rows.push(PlanRow {
+                    digest: Some(e.digest.clone()),
+                    ..row(Some(key), "cached", String::new())
+                });
                 digest[i] = Some(e.digest);
-                rows.push(row(Some(key), "cached", String::new()));
             }
             Some(e) => {
                 // Recomputing gives the recorded output again (outputs are deterministic), so
@@ -87,6 +104,33 @@ pub fn plan(graph: &Graph, store: &Store, targets: &[usize]) -> Vec<PlanRow> {
         }
     }
     rows
+}
+
+/// Fills in [`PlanRow::files`] for the rows of `plan` against the output directory
+/// `out_dir`: a node that runs writes its files, a cached one only when they are not there as
+/// a run would write them (see [`files_state`]).
+pub fn files(graph: &Graph, rows: &mut [PlanRow], out_dir: &std::path::Path) {
+    for r in rows {
+        let Some(i) = graph.find(&r.id) else { continue };
+        let node = &graph.nodes[i];
+        if !node.kind.writes_files() {
+            continue;
+        }
+        let state = match (&r.key, &r.digest) {
+            (Some(key), Some(digest)) if r.status == "cached" => files_state(
+                out_dir,
+                &node.meta.id,
+                key,
+                Some(digest),
+                node.kind.files_version(),
+            ),
+            _ => FilesState::Stale(String::new()),
+        };
+        (r.files, r.files_reason) = match state {
+            FilesState::Current { .. } => (Some("current".into()), String::new()),
+            FilesState::Stale(why) => (Some("write".into()), why),
+        };
+    }
 }
 
 /// Explains a cache miss against the newest stored entry of the same node id (or stage).
