@@ -433,7 +433,7 @@ fn short(v: f32) -> f64 {
 }
 
 /// The database as JSON for viewers and reports:
-/// `{"members": [{"id": ...}], "x": [column x], "H": [[H_n(a)]] (N × columns),
+/// `{"members": [{"id": ..., "name": ...}], "x": [column x], "H": [[H_n(a)]] (N × columns),
 /// "D": [[D_ij]] (N × N), "frames": T}`. Non-finite numbers become `null`.
 pub fn to_json(db: &Database) -> serde_json::Value {
     let nx = db.grid.nx;
@@ -441,7 +441,7 @@ pub fn to_json(db: &Database) -> serde_json::Value {
     let members: Vec<serde_json::Value> = db
         .members
         .iter()
-        .map(|id| serde_json::json!({ "id": id }))
+        .map(|id| serde_json::json!({ "id": id, "name": member_label(id) }))
         .collect();
     let x: Vec<f64> = (0..nx).map(|i| db.grid.x(i)).collect();
     let h: Vec<Vec<f64>> = (0..n)
@@ -473,6 +473,16 @@ fn csv_field(s: &str) -> String {
     }
 }
 
+/// How outputs name a member to their readers: the sweep values of its node id
+/// (`grid[column_height=0.3]` → `column_height=0.3`), as `selection.csv` and `max_heights.csv`
+/// both do, so the two join on it. An id without values is its own name.
+pub fn member_label(id: &str) -> &str {
+    match id.split_once('[') {
+        Some((_, values)) => values.strip_suffix(']').unwrap_or(values),
+        None => id,
+    }
+}
+
 /// The maximum heights `H_n(a)` as CSV: a header `x,<id 1>,<id 2>,...`, then one line per
 /// column with its x and each member's `H_n(a)` (metres, shortest round-trip decimals).
 pub fn heights_csv(db: &Database) -> String {
@@ -480,7 +490,7 @@ pub fn heights_csv(db: &Database) -> String {
     let mut out = String::from("x");
     for id in &db.members {
         out.push(',');
-        out.push_str(&csv_field(id));
+        out.push_str(&csv_field(member_label(id)));
     }
     out.push('\n');
     for i in 0..nx {

@@ -1521,6 +1521,10 @@ fn a_database_over_two_parameters_gathers_every_pair() {
         assert!(s["member"].as_u64().unwrap() < 4, "{s}");
     }
     let csv = std::fs::read_to_string(out.join("database/default/max_heights.csv")).unwrap();
-    let header = csv.lines().next().unwrap();
-    assert_eq!(header.matches("column_width=").count(), 4, "{header}");
+    // Its columns name the members as the selection does, so the two files join.
+    let quoted: Vec<String> = ids.iter().map(|id| format!("\"{id}\"")).collect();
+    assert_eq!(
+        csv.lines().next().unwrap(),
+        format!("x,{}", quoted.join(","))
+    );
 }

@@ -60,7 +60,7 @@ pub fn database_plots(db: &Database) -> (Vec<u8>, Vec<u8>) {
             };
             let color = [(40.0 + 180.0 * t) as u8, 80, (220.0 - 180.0 * t) as u8];
             Series {
-                name: db.members[m].clone(),
+                name: crate::features::member_label(&db.members[m]).to_string(),
                 color,
                 points: (0..nx)
                     .map(|a| (db.grid.x(a), db.max_heights[m * nx + a] as f64))

@@ -338,6 +338,12 @@ impl Kind for Features {
             db.map_err(|e| StageError(e.to_string()))?,
         )))
     }
+    /// The pictures follow the shared drawing's version; the thousands count the files' own.
+    /// 1: members named by their sweep values (`column_height=0.3`) in `max_heights.csv` and
+    /// the legend of `max_heights.svg`, as in `selection.csv`.
+    fn files_version(&self) -> u32 {
+        crate::render::DRAWING_VERSION + 1000
+    }
     fn artifacts(
         &self,
         ctx: &Ctx,

@@ -112,14 +112,10 @@ impl Kind for Select {
             nx: g.nx,
         };
         let mut sel = selection::select(p, &inputs).map_err(|e| StageError(e.to_string()))?;
-        // `grid[column_height=0.3]` → `column_height=0.3`: the member's sweep values.
         sel.member_ids = db
             .members
             .iter()
-            .map(|id| match id.split_once('[') {
-                Some((_, values)) => values.strip_suffix(']').unwrap_or(values).to_string(),
-                None => id.clone(),
-            })
+            .map(|id| crate::features::member_label(id).to_string())
             .collect();
         Ok(Output::Selection(Box::new(sel)))
     }
