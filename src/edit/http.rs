@@ -4,7 +4,8 @@
 //! larger than the limit is refused unread, never buffered (test
 //! `thousands_of_random_and_malformed_requests_leave_it_answering_and_the_cache_sound`), and a
 //! request not received whole within [`TIMEOUT`] of its connection is dropped, however slowly
-//! its bytes trickle in (test `a_client_sending_slowly_is_cut_off_at_the_deadline`). The
+//! its bytes trickle in (test `a_client_sending_slowly_is_cut_off_at_the_deadline`), nor an
+//! answer not taken at a least rate (test `a_client_reading_slowly_is_cut_off`). The
 //! editor needs neither keep-alive nor chunked bodies, so it has neither.
 
 use std::io::{BufRead, BufReader, Read, Write};
@@ -19,9 +20,12 @@ const MAX_HEAD: usize = 16 << 10;
 const MAX_HEADERS: usize = 64;
 /// Most connections served at once; more are answered 503 at once.
 const MAX_CONNECTIONS: usize = 64;
-/// How long a client may take to send its whole request, and to take each part of the answer
-/// (an answer of hundreds of MB may take longer in all).
+/// How long a client may take to send its whole request, and to take an answer beyond the
+/// time it needs at [`MIN_RATE`].
 pub const TIMEOUT: Duration = Duration::from_secs(10);
+/// The slowest rate, in bytes a second, at which a client may take an answer: a frame of a
+/// few hundred MB may take minutes, but a reader that stops does not hold its thread.
+const MIN_RATE: f64 = (256 << 10) as f64;
 
 /// Headers a request may carry once: a second `Host` or `Origin` could name another server
 /// than the one checked, and a second token another client.
@@ -45,6 +49,29 @@ impl Read for Deadline {
             std::io::ErrorKind::WouldBlock => std::io::ErrorKind::TimedOut.into(),
             _ => e,
         })
+    }
+}
+
+/// A stream whose writes fail once `deadline` has passed (see [`Deadline`]).
+struct WriteDeadline {
+    stream: TcpStream,
+    deadline: Instant,
+}
+
+impl Write for WriteDeadline {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let left = self.deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Err(std::io::ErrorKind::TimedOut.into());
+        }
+        self.stream.set_write_timeout(Some(left))?;
+        self.stream.write(buf).map_err(|e| match e.kind() {
+            std::io::ErrorKind::WouldBlock => std::io::ErrorKind::TimedOut.into(),
+            _ => e,
+        })
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.stream.flush()
     }
 }
 
@@ -241,6 +268,7 @@ pub struct Listener {
     addr: SocketAddr,
     active: Arc<AtomicUsize>,
     timeout: Duration,
+    min_rate: f64,
 }
 
 impl Listener {
@@ -253,12 +281,23 @@ impl Listener {
             addr,
             active: Arc::new(AtomicUsize::new(0)),
             timeout: TIMEOUT,
+            min_rate: MIN_RATE,
         })
     }
 
-    /// Gives each request `t` instead of [`TIMEOUT`] to arrive whole.
+    /// Gives each request `t` instead of [`TIMEOUT`] to arrive whole, and each answer `t`
+    /// more than it takes at the slowest rate allowed.
     pub fn with_timeout(self, t: Duration) -> Listener {
         Listener { timeout: t, ..self }
+    }
+
+    /// Lets a client take answers no slower than `bytes_per_second` instead of [`MIN_RATE`].
+    #[cfg(test)]
+    fn with_min_rate(self, bytes_per_second: f64) -> Listener {
+        Listener {
+            min_rate: bytes_per_second,
+            ..self
+        }
     }
 
     /// The bound address.
@@ -302,9 +341,9 @@ impl Listener {
                     continue;
                 }
                 let (handle, refusal, active) = (&handle, &refusal, &self.active);
-                let timeout = self.timeout;
+                let limits = (self.timeout, self.min_rate);
                 s.spawn(move || {
-                    serve_one(stream, max_body, timeout, handle, refusal);
+                    serve_one(stream, max_body, limits, handle, refusal);
                     active.fetch_sub(1, Ordering::SeqCst);
                 });
             }
@@ -312,14 +351,15 @@ impl Listener {
     }
 }
 
+/// Serves one connection: the request must arrive within `timeout`, and the answer be taken
+/// within `timeout` more than it takes at `min_rate` bytes a second.
 fn serve_one(
     stream: TcpStream,
     max_body: usize,
-    timeout: Duration,
+    (timeout, min_rate): (Duration, f64),
     handle: &(dyn Fn(&Request) -> Response + Sync),
     refusal: &(dyn Fn(Refused) -> Response + Sync),
 ) {
-    let _ = stream.set_write_timeout(Some(TIMEOUT));
     let _ = stream.set_nodelay(true);
     let Ok(read_half) = stream.try_clone() else {
         return;
@@ -332,8 +372,13 @@ fn serve_one(
         Ok(req) => handle(&req),
         Err(r) => refusal(r),
     };
-    let mut w = stream;
+    let answer_time = Duration::from_secs_f64(resp.body.len() as f64 / min_rate);
+    let mut w = WriteDeadline {
+        deadline: Instant::now() + timeout + answer_time,
+        stream,
+    };
     let _ = write_response(&mut w, &resp);
+    let w = w.stream;
     // A lingering close: a socket closed with unread input resets the connection, which can
     // destroy the answer before the client reads it (a refused body, say). So the rest of the
     // client's input is read and dropped, a bounded amount for a bounded time.
@@ -465,6 +510,55 @@ mod tests {
                 answer.starts_with("HTTP/1.1 408") && answer.contains("in time"),
                 "{answer:?}"
             );
+        });
+    }
+
+    #[test]
+    fn a_client_reading_slowly_is_cut_off() {
+        const BODY: usize = 32 << 20;
+        // 0.3 s plus 0.5 s at 64 MiB/s for the answer; the slow reader would need 10 s.
+        let l = Listener::bind("127.0.0.1:0".parse().unwrap())
+            .unwrap()
+            .with_timeout(Duration::from_millis(300))
+            .with_min_rate((64 << 20) as f64);
+        let addr = l.addr();
+        let stop = AtomicBool::new(false);
+        let body = vec![b'x'; BODY];
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                l.serve(
+                    &stop,
+                    100,
+                    |_| Response {
+                        status: 200,
+                        headers: vec![],
+                        body: body.clone(),
+                    },
+                    |Refused(status, m)| Response {
+                        status,
+                        headers: vec![],
+                        body: m.into_bytes(),
+                    },
+                )
+            });
+            let get = |pause: Duration| {
+                let mut c = TcpStream::connect(addr).unwrap();
+                c.write_all(b"GET / HTTP/1.1\r\nHost: a\r\n\r\n").unwrap();
+                let (mut got, mut buf) = (0usize, vec![0u8; 64 << 10]);
+                let t0 = Instant::now();
+                while let Ok(n @ 1..) = c.read(&mut buf) {
+                    got += n;
+                    std::thread::sleep(pause);
+                }
+                (got, t0.elapsed())
+            };
+            // A reader that keeps up takes the whole answer: the limit is not too strict.
+            let (whole, _) = get(Duration::ZERO);
+            let (cut, took) = get(Duration::from_millis(20));
+            stop.store(true, Ordering::SeqCst);
+            assert!(whole > BODY, "{whole}");
+            assert!(cut < BODY / 2, "{cut} of {BODY} bytes");
+            assert!(took < Duration::from_secs(8), "{took:?}");
         });
     }
 
