@@ -406,12 +406,19 @@ pub fn typed<T: DeserializeOwned + Serialize + Any + Send + Sync>(
     let t: T = serde_path_to_error::deserialize(params.clone()).map_err(|e| {
         let path = e.path().to_string();
         let path = if path == "." { String::new() } else { path };
-        // serde's message may carry its own "in `key`" lines: the path says that already.
-        let msg = e.into_inner().to_string();
-        Invalid::new(path, plain(msg.lines().next().unwrap_or("").trim()))
+        Invalid::new(path, plain(&one_line(&e.into_inner().to_string())))
     })?;
     validate(&t)?;
     Ok(Params::new(t))
+}
+
+/// serde's message on one line: without the "in `key`" lines it may end with (the path says
+/// that already), and with a quoted value's line breaks written `\n`, as a pipeline file
+/// writes them, so that a value with a line break is shown whole.
+fn one_line(msg: &str) -> String {
+    let msg = msg.trim();
+    let msg = msg.find("\nin `").map_or(msg, |at| &msg[..at]);
+    msg.trim().replace('\r', "\\r").replace('\n', "\\n")
 }
 
 /// serde's message in the pipeline's words: what a value must be rather than a Rust type
@@ -575,7 +582,7 @@ mod export_tests {
 
 #[cfg(test)]
 mod plain_tests {
-    use super::plain;
+    use super::{one_line, plain, typed};
 
     #[test]
     fn serde_messages_say_what_a_value_must_be() {
@@ -608,5 +615,31 @@ mod plain_tests {
         // Messages serde words for people already stay.
         let v = "unknown variant `fast`, expected `greedy` or `optimal`";
         assert_eq!(plain(v), v);
+    }
+
+    #[test]
+    fn a_value_with_a_line_break_is_shown_whole() {
+        #[derive(serde::Deserialize, serde::Serialize)]
+        #[serde(rename_all = "lowercase")]
+        enum Method {
+            Greedy,
+            Optimal,
+        }
+        #[derive(serde::Deserialize, serde::Serialize)]
+        struct P {
+            #[allow(dead_code)]
+            method: Method,
+        }
+        let v: toml::Value = toml::from_str("method = \"opt\\nimal\"").unwrap();
+        let e = typed::<P>(&v, |_| Ok(())).expect_err("refused");
+        assert_eq!(e.path, "method");
+        assert_eq!(
+            e.message,
+            "unknown variant `opt\\nimal`, expected `greedy` or `optimal`"
+        );
+        assert_eq!(
+            one_line("invalid type: string \"a\", expected f64\nin `select.alpha`\n"),
+            "invalid type: string \"a\", expected f64"
+        );
     }
 }
