@@ -889,10 +889,7 @@ impl Session {
                 json!({"available": false, "reason": why}),
             ),
         };
-        let variant = c
-            .node
-            .split_once('[')
-            .map_or("", |(_, v)| v.strip_suffix(']').unwrap_or(v));
+        let variant = crate::node::id_values(&c.node).unwrap_or("");
         json!({
             "pipeline": self.file.display().to_string(),
             "save_to": self.save_to.display().to_string(),

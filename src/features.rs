@@ -477,10 +477,7 @@ fn csv_field(s: &str) -> String {
 /// (`grid[column_height=0.3]` → `column_height=0.3`), as `selection.csv` and `max_heights.csv`
 /// both do, so the two join on it. An id without values is its own name.
 pub fn member_label(id: &str) -> &str {
-    match id.split_once('[') {
-        Some((_, values)) => values.strip_suffix(']').unwrap_or(values),
-        None => id,
-    }
+    crate::node::id_values(id).unwrap_or(id)
 }
 
 /// The maximum heights `H_n(a)` as CSV: a header `x,<id 1>,<id 2>,...`, then one line per

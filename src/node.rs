@@ -50,6 +50,13 @@ impl AuxStore for NoAux {
     fn put(&self, _key: &[u8; 32], _raw: &[u8]) {}
 }
 
+/// The sweep values of a node id, `grid[column_height=0.3]` → `column_height=0.3`; `None`
+/// for a node of no sweep.
+pub fn id_values(id: &str) -> Option<&str> {
+    id.split_once('[')
+        .map(|(_, values)| values.strip_suffix(']').unwrap_or(values))
+}
+
 /// Keeps letters, digits, `.`, `=`, `-` and `_`; anything else becomes `_`. Never yields `..`
 /// or an empty name.
 pub fn sanitize(s: &str) -> String {

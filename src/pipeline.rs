@@ -557,9 +557,9 @@ pub fn safe_relative_path(s: &str) -> Result<PathBuf, String> {
     Ok(p)
 }
 
-/// The innermost `{` or `[` still open at byte `offset` of `source` (outside strings and
-/// comments) with its offset, when it lies on an earlier line and the line of `offset`
-/// begins a new key or table. That is how an unclosed inline table or array shows: the
+/// The innermost `{` or `[` of `source` never closed (outside strings and comments), with
+/// its offset, when it lies on a line before that of `offset` and that line begins a new
+/// key or table. That is how an unclosed inline table or array shows: the
 /// parser reports the next line, where it expected a comma.
 fn unclosed_before(source: &str, offset: usize) -> Option<(char, usize)> {
     let offset = offset.min(source.len());
@@ -571,28 +571,30 @@ fn unclosed_before(source: &str, offset: usize) -> Option<(char, usize)> {
     let bytes = source.as_bytes();
     let mut open: Vec<(char, usize)> = Vec::new();
     let mut i = 0;
-    while i < line_start {
+    while i < bytes.len() {
         match bytes[i] {
             b'#' => {
-                while i < line_start && bytes[i] != b'\n' {
+                while i < bytes.len() && bytes[i] != b'\n' {
                     i += 1;
                 }
             }
             q @ (b'"' | b'\'') => {
-                let delim = &bytes[i..i + if bytes[i..].starts_with(&[q; 3]) {
-                    3
-                } else {
-                    1
-                }];
+                let start = i;
+                let triple = bytes[i..].starts_with(&[q; 3]);
+                let delim = &bytes[i..i + if triple { 3 } else { 1 }];
                 i += delim.len();
-                while i < line_start && !bytes[i..].starts_with(delim) {
-                    if delim.len() == 1 && bytes[i] == b'\n' {
+                while i < bytes.len() && !bytes[i..].starts_with(delim) {
+                    if !triple && bytes[i] == b'\n' {
                         break;
                     }
                     if q == b'"' && bytes[i] == b'\\' {
                         i += 1;
                     }
                     i += 1;
+                }
+                // The line reported lies inside a string: nothing to say about brackets.
+                if start < line_start && line_start <= i {
+                    return None;
                 }
                 i += delim.len() - 1;
             }
@@ -604,7 +606,8 @@ fn unclosed_before(source: &str, offset: usize) -> Option<(char, usize)> {
         }
         i += 1;
     }
-    open.pop()
+    // Brackets still open at the end of the file are the unclosed ones.
+    open.into_iter().rev().find(|&(_, at)| at < line_start)
 }
 
 /// True when a line (its leading blanks gone) begins `key =` or a `[table]` header.
@@ -1284,7 +1287,7 @@ column = { height = { from = 0.2, to = 0.4, count = 3 } }
 
     #[test]
     fn an_unclosed_bracket_is_reported_where_it_opens() {
-        // (source, where the error is reported, the bracket blamed if any)
+        // (source, where the error is reported (when it is the point), the bracket blamed)
         let cases = [
             // The parser stops at the next key or table; the error names the bracket.
             ("[a]\nx = { y = 1\nz = 2\n", "p.toml:2:5", Some('{')),
@@ -1301,13 +1304,21 @@ column = { height = { from = 0.2, to = 0.4, count = 3 } }
                 "p.toml:2:5",
                 Some('['),
             ),
+            // Brackets closed later are not blamed, whatever the parser found inside them.
+            ("x = {\n  a = 1\n  b = 2\n}\n", "", None),
+            ("x = {\n  a = 1,\n  a = 2,\n}\n", "", None),
+            ("x = [\n  [1]\n  [2]\n]\n", "", None),
+            ("x = [\n  \"a=1\"\n  \"b=2\",\n]\n", "", None),
+            ("x = [1,\n \"\"\"\na = \\q\n\"\"\"]\n", "", None),
             // A comma missing inside an array spread over lines is the parser's to report.
             ("x = [\n  1\n  2\n]\n", "p.toml:3:3", None),
             ("x = \"open\ny = 1\n", "p.toml:1:10", None),
         ];
         for (src, location, blamed) in cases {
             let e = parse(src, &[]).unwrap_err();
-            assert_eq!(e.location, location, "{src:?}: {}", e.message);
+            if !location.is_empty() {
+                assert_eq!(e.location, location, "{src:?}: {}", e.message);
+            }
             match blamed {
                 Some(c) => assert!(
                     e.message.contains(&format!("this `{c}` is not closed")),

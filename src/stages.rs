@@ -412,12 +412,15 @@ pub fn typed<T: DeserializeOwned + Serialize + Any + Send + Sync>(
     Ok(Params::new(t))
 }
 
-/// serde's message on one line: without the "in `key`" lines it may end with (the path says
+/// serde's message on one line: without the "in `key`" line it may end with (the path says
 /// that already), and with a quoted value's line breaks written `\n`, as a pipeline file
 /// writes them, so that a value with a line break is shown whole.
 fn one_line(msg: &str) -> String {
     let msg = msg.trim();
-    let msg = msg.find("\nin `").map_or(msg, |at| &msg[..at]);
+    let msg = match msg.rsplit_once('\n') {
+        Some((head, last)) if last.starts_with("in `") && last.ends_with('`') => head,
+        _ => msg,
+    };
     msg.trim().replace('\r', "\\r").replace('\n', "\\n")
 }
 

@@ -275,14 +275,40 @@ fn plan_says_which_files_a_run_would_write() {
         "{rows:?}"
     );
     assert!(!env.dir.path().join("elsewhere").exists());
-    // A node that must run writes its files, with no reason of their own.
+    // A node that must run for a new key writes its files.
     let rows = plan(&["--set", "stages.select.alpha=0.3"]);
     let select = rows.iter().find(|r| r.0 == "select").unwrap();
     assert_eq!(
         (select.1.as_str(), select.2.as_str(), select.3.as_str()),
-        ("run", "write", "")
+        ("run", "write", "none written yet")
     );
     env.run_ok(&[]);
+    assert!(plan(&[]).iter().all(|r| r.2 == "current"));
+    // With an empty cache every node runs, but to the outputs its files were written from:
+    // the simulations' keys are known, and they keep their files; the others' keys wait on
+    // their inputs.
+    for r in plan(&["--cache-dir", "empty"]) {
+        let want = if r.0.starts_with("simulate") {
+            ("current", "")
+        } else {
+            ("unknown", "known once its inputs are computed")
+        };
+        assert_eq!(
+            (r.1.as_str(), r.2.as_str(), r.3.as_str()),
+            ("run", want.0, want.1),
+            "{}",
+            r.0
+        );
+    }
+    let out = env.dir.path().join("out/tiny/alpha-1/selection.csv");
+    let before = std::fs::metadata(&out).unwrap().modified().unwrap();
+    let ran = env.run_ok(&["--cache-dir", "empty"]);
+    assert!(ran.iter().all(|n| n.status == "ran"));
+    assert_eq!(
+        std::fs::metadata(&out).unwrap().modified().unwrap(),
+        before,
+        "rewritten"
+    );
     assert!(plan(&[]).iter().all(|r| r.2 == "current"));
 }
 

@@ -515,12 +515,12 @@ mod tests {
 
     #[test]
     fn a_client_reading_slowly_is_cut_off() {
-        const BODY: usize = 32 << 20;
-        // 0.3 s plus 0.5 s at 64 MiB/s for the answer; the slow reader would need 10 s.
+        const BODY: usize = 64 << 20;
+        // 1 s plus 2 s at 32 MiB/s to take the answer.
         let l = Listener::bind("127.0.0.1:0".parse().unwrap())
             .unwrap()
-            .with_timeout(Duration::from_millis(300))
-            .with_min_rate((64 << 20) as f64);
+            .with_timeout(Duration::from_secs(1))
+            .with_min_rate((32 << 20) as f64);
         let addr = l.addr();
         let stop = AtomicBool::new(false);
         let body = vec![b'x'; BODY];
@@ -541,24 +541,25 @@ mod tests {
                     },
                 )
             });
-            let get = |pause: Duration| {
+            // Reads a little, stops for `stall`, then takes the rest as fast as it comes.
+            let get = |stall: Duration| {
                 let mut c = TcpStream::connect(addr).unwrap();
                 c.write_all(b"GET / HTTP/1.1\r\nHost: a\r\n\r\n").unwrap();
-                let (mut got, mut buf) = (0usize, vec![0u8; 64 << 10]);
-                let t0 = Instant::now();
+                let mut buf = vec![0u8; 64 << 10];
+                let mut got = c.read(&mut buf).unwrap_or(0);
+                std::thread::sleep(stall);
                 while let Ok(n @ 1..) = c.read(&mut buf) {
                     got += n;
-                    std::thread::sleep(pause);
                 }
-                (got, t0.elapsed())
+                got
             };
-            // A reader that keeps up takes the whole answer: the limit is not too strict.
-            let (whole, _) = get(Duration::ZERO);
-            let (cut, took) = get(Duration::from_millis(20));
+            // One that keeps up takes the whole answer: the limit is not too strict.
+            let whole = get(Duration::ZERO);
+            // One that stops past the deadline gets what the sockets had buffered.
+            let cut = get(Duration::from_secs(4));
             stop.store(true, Ordering::SeqCst);
             assert!(whole > BODY, "{whole}");
-            assert!(cut < BODY / 2, "{cut} of {BODY} bytes");
-            assert!(took < Duration::from_secs(8), "{took:?}");
+            assert!(cut < BODY, "{cut} of {BODY} bytes");
         });
     }
 

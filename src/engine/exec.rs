@@ -545,21 +545,30 @@ impl<'a> Runner<'a> {
             && node.kind.writes_files()
             && node.kind.streams_files()
             && self.current_files(i, key, None).is_none();
-        let out = if stream {
-            self.write_files(i, key, None, |sink| {
-                guarded(&|| node.kind.run_streaming(&ctx, &node.params, &ins, sink))
-            })?
-        } else {
-            guarded(&|| node.kind.run(&ctx, &node.params, &ins))?
+        let mut seconds = 0.0;
+        let mut encoded = |out: Output| {
+            seconds = t0.elapsed().as_secs_f64();
+            let bytes = out.encode();
+            let digest = blake3::hash(&bytes).to_hex().to_string();
+            (out, bytes, digest)
         };
-        let seconds = t0.elapsed().as_secs_f64();
+        // A key whose files stand is not streamed again: for a correct build the output
+        // comes out the same; should it not, `materialize` writes the files from it.
+        let (out, bytes, digest) = if stream {
+            self.write_files(
+                i,
+                key,
+                |(_, _, digest): &(Output, Vec<u8>, String)| digest.clone(),
+                |sink| {
+                    guarded(&|| node.kind.run_streaming(&ctx, &node.params, &ins, sink))
+                        .map(&mut encoded)
+                },
+            )?
+        } else {
+            encoded(guarded(&|| node.kind.run(&ctx, &node.params, &ins))?)
+        };
         if let Some(b) = bar.get() {
             b.finish_and_clear();
-        }
-        let bytes = out.encode();
-        let digest = blake3::hash(&bytes).to_hex().to_string();
-        if stream {
-            self.record_files_digest(i, key, &digest)?;
         }
         let mut entry = ActionEntry {
             key: key.to_string(),
@@ -588,20 +597,27 @@ impl<'a> Runner<'a> {
     /// outputs, damaged blobs). With `keep`, a decoded output stays in memory while a
     /// dependent that takes it decoded is left; a streamed input is not kept.
     fn output(&self, u: usize, keep: bool) -> Result<Arc<Output>, String> {
+        self.output_and_digest(u, keep).map(|(o, _)| o)
+    }
+
+    /// [`Self::output`] with the digest of the output returned, which differs from the
+    /// recorded one only when a recomputed output came out different.
+    fn output_and_digest(&self, u: usize, keep: bool) -> Result<(Arc<Output>, String), String> {
         let _one_loader = self.load_locks[u].lock().expect("load lock");
         let (digest, key) = {
             let st = self.state.lock().expect("state");
-            if let Some(o) = st.outputs.get(&u) {
-                return Ok(o.clone());
+            let (digest, key) = (st.digest[u].clone(), st.key[u].clone());
+            if let (Some(o), Some(d)) = (st.outputs.get(&u), &digest) {
+                return Ok((o.clone(), d.clone()));
             }
-            (st.digest[u].clone(), st.key[u].clone())
+            (digest, key)
         };
         let node = &self.graph.nodes[u];
         let (Some(digest), Some(key)) = (digest, key) else {
             return Err(format!("internal: {} has no output", node.meta.id));
         };
         if let Some(o) = self.opts.memo.as_ref().and_then(|m| m.0.get(&digest)) {
-            return Ok(o.clone());
+            return Ok((o.clone(), digest));
         }
         let decoded = if node.ephemeral {
             None
@@ -610,8 +626,8 @@ impl<'a> Runner<'a> {
                 .read_blob(&digest)
                 .and_then(|raw| Output::decode(&raw).ok())
         };
-        let out = match decoded {
-            Some(o) => Arc::new(o),
+        let (out, digest) = match decoded {
+            Some(o) => (Arc::new(o), digest),
             None => {
                 tracing::info!(node = %node.meta.id, "recomputing an output that is not stored");
                 let found = input_digests(node, &self.state.lock().expect("state").digest);
@@ -624,14 +640,16 @@ impl<'a> Runner<'a> {
                 if d != digest {
                     tracing::warn!(node = %node.meta.id, "recomputed output differs from the recorded one (non-deterministic kind?)");
                 }
-                out
+                (out, d)
             }
         };
         let mut st = self.state.lock().expect("state");
-        if keep && st.users_left[u] > 0 {
+        // Memory holds outputs under their recorded digest: one that came out different is
+        // not kept, so whoever asks next gets its true digest.
+        if keep && st.users_left[u] > 0 && st.digest[u].as_deref() == Some(&digest) {
             st.outputs.insert(u, out.clone());
         }
-        Ok(out)
+        Ok((out, digest))
     }
 
     /// Recorded compute seconds of node `id` and everything upstream of it; `None` when one
@@ -665,7 +683,7 @@ impl<'a> Runner<'a> {
             st.notices[i].extend(notices);
             return Ok(());
         }
-        let out = self.output(i, true)?;
+        let (out, made_from) = self.output_and_digest(i, true)?;
         let seconds = |id: &str| self.upstream_seconds(id);
         // A streaming kind rebuilds its files from the node's inputs.
         let ins = if node.kind.streams_files() {
@@ -681,20 +699,25 @@ impl<'a> Runner<'a> {
             aux: self.store,
             upstream: &NodeInputs { runner: self, i },
         };
-        self.write_files(i, key, digest.as_deref(), |sink| {
-            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                node.kind
-                    .stream_artifacts(&ctx, &node.params, &out, &ins, sink)
-            }))
-            .map_err(|p| {
-                format!(
-                    "{}: internal error writing outputs: {}",
-                    node.meta.id,
-                    panic_text(&*p)
-                )
-            })?
-            .map_err(|e| format!("{}: {e}", node.meta.id))
-        })
+        self.write_files(
+            i,
+            key,
+            |_| made_from,
+            |sink| {
+                std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    node.kind
+                        .stream_artifacts(&ctx, &node.params, &out, &ins, sink)
+                }))
+                .map_err(|p| {
+                    format!(
+                        "{}: internal error writing outputs: {}",
+                        node.meta.id,
+                        panic_text(&*p)
+                    )
+                })?
+                .map_err(|e| format!("{}: {e}", node.meta.id))
+            },
+        )
     }
 
     fn manifest_path(&self, i: usize) -> PathBuf {
@@ -715,21 +738,6 @@ impl<'a> Runner<'a> {
         };
         crate::durable::write(&path, &serde_json::to_vec(&m).expect("json"), DirSync::Now)
             .map_err(|e| format!("cannot write {}: {e}", path.display()))
-    }
-
-    /// Records in the manifest the digest of the output whose files a streaming kind has just
-    /// written for `key` (known only once it has finished).
-    fn record_files_digest(&self, i: usize, key: &str, digest: &str) -> Result<(), String> {
-        match self.read_manifest(i) {
-            Some(m) if m.key == key => self.save_manifest(
-                i,
-                Manifest {
-                    digest: digest.to_string(),
-                    ..m
-                },
-            ),
-            _ => Ok(()),
-        }
     }
 
     /// The node's files, and the notices of the programs they were written without, when the
@@ -762,7 +770,7 @@ impl<'a> Runner<'a> {
         &self,
         i: usize,
         key: &str,
-        digest: Option<&str>,
+        digest: impl FnOnce(&T) -> String,
         f: impl FnOnce(&dyn ArtifactSink) -> Result<T, String>,
     ) -> Result<T, String> {
         let old = self.read_manifest(i);
@@ -791,7 +799,7 @@ impl<'a> Runner<'a> {
                 }
                 save(Manifest {
                     key: key.to_string(),
-                    digest: digest.unwrap_or_default().to_string(),
+                    digest: digest(&v),
                     files_version: self.graph.nodes[i].kind.files_version(),
                     files: rel.clone(),
                     missing,

@@ -24,13 +24,14 @@ pub struct PlanRow {
     /// Why it must run.
     pub reason: String,
     /// For a node that writes files, after [`files`]: `current` when the output directory
-    /// holds them as a run would write them, else `write`.
+    /// holds them as a run would write them, `write` when the run writes them, `unknown`
+    /// while the node's key waits on inputs that must be computed.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub files: Option<String>,
-    /// Why a cached node's files must be written.
+    /// Why its files must be written.
     #[serde(skip_serializing_if = "String::is_empty")]
     pub files_reason: String,
-    /// The output's digest, for a cached node.
+    /// The output's digest, when the store records it.
     #[serde(skip)]
     digest: Option<String>,
 }
@@ -87,14 +88,17 @@ pub fn plan(graph: &Graph, store: &Store, targets: &[usize]) -> Vec<PlanRow> {
             Some(e) => {
                 // Recomputing gives the recorded output again (outputs are deterministic), so
                 // the dependents are looked up with its digest, as the run will.
+                rows.push(PlanRow {
+                    digest: Some(e.digest.clone()),
+                    ..row(
+                        Some(key),
+                        "run",
+                        "corrupt entry: its output blob is missing; recomputed to the digest it \
+                         recorded"
+                            .into(),
+                    )
+                });
                 digest[i] = Some(e.digest);
-                rows.push(row(
-                    Some(key),
-                    "run",
-                    "corrupt entry: its output blob is missing; recomputed to the digest it \
-                     recorded"
-                        .into(),
-                ))
             }
             None => {
                 let hist = history.get_or_insert_with(|| store.entries());
@@ -107,8 +111,9 @@ pub fn plan(graph: &Graph, store: &Store, targets: &[usize]) -> Vec<PlanRow> {
 }
 
 /// Fills in [`PlanRow::files`] for the rows of `plan` against the output directory
-/// `out_dir`: a node that runs writes its files, a cached one only when they are not there as
-/// a run would write them (see [`files_state`]).
+/// `out_dir`, as the run decides (see [`files_state`]): files stand when they were written
+/// for the node's key and from its output. A node that must compute is taken to give the
+/// output its key gave before, as it does for a correct build.
 pub fn files(graph: &Graph, rows: &mut [PlanRow], out_dir: &std::path::Path) {
     for r in rows {
         let Some(i) = graph.find(&r.id) else { continue };
@@ -116,16 +121,18 @@ pub fn files(graph: &Graph, rows: &mut [PlanRow], out_dir: &std::path::Path) {
         if !node.kind.writes_files() {
             continue;
         }
-        let state = match (&r.key, &r.digest) {
-            (Some(key), Some(digest)) if r.status == "cached" => files_state(
-                out_dir,
-                &node.meta.id,
-                key,
-                Some(digest),
-                node.kind.files_version(),
-            ),
-            _ => FilesState::Stale(String::new()),
+        let Some(key) = &r.key else {
+            r.files = Some("unknown".into());
+            r.files_reason = "known once its inputs are computed".into();
+            continue;
         };
+        let state = files_state(
+            out_dir,
+            &node.meta.id,
+            key,
+            r.digest.as_deref(),
+            node.kind.files_version(),
+        );
         (r.files, r.files_reason) = match state {
             FilesState::Current { .. } => (Some("current".into()), String::new()),
             FilesState::Stale(why) => (Some("write".into()), why),

@@ -245,10 +245,8 @@ fn member_axis(db: &Database) -> (String, Vec<f64>) {
         .members
         .iter()
         .map(|m| {
-            let inner = m
-                .split_once('[')
-                .map_or("", |(_, r)| r.strip_suffix(']').unwrap_or(r));
-            inner
+            crate::node::id_values(m)
+                .unwrap_or("")
                 .split(',')
                 .filter_map(|kv| kv.split_once('='))
                 .map(|(k, v)| (k.to_string(), v.to_string()))
