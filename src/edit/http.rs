@@ -21,7 +21,7 @@ const MAX_HEADERS: usize = 64;
 /// Most connections served at once; more are answered 503 at once.
 const MAX_CONNECTIONS: usize = 64;
 /// How long a client may take to send its whole request, and to take an answer beyond the
-/// time it needs at [`MIN_RATE`].
+/// time it needs at the slowest rate allowed (`MIN_RATE`).
 pub const TIMEOUT: Duration = Duration::from_secs(10);
 /// The slowest rate, in bytes a second, at which a client may take an answer: a frame of a
 /// few hundred MB may take minutes, but a reader that stops does not hold its thread.
@@ -31,44 +31,43 @@ const MIN_RATE: f64 = (256 << 10) as f64;
 /// than the one checked, and a second token another client.
 const SINGLE: [&str; 4] = ["Host", "Origin", "Authorization", "Content-Length"];
 
-/// A stream whose reads fail once `deadline` has passed: the socket's own timeout bounds
-/// one read, this bounds them all.
+/// A stream whose reads and writes fail once `deadline` has passed: the socket's own
+/// timeout bounds one of them, this bounds them all.
 struct Deadline {
     stream: TcpStream,
     deadline: Instant,
 }
 
-impl Read for Deadline {
-    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+impl Deadline {
+    /// The time left, or the error of having none.
+    fn left(&self) -> std::io::Result<Duration> {
         let left = self.deadline.saturating_duration_since(Instant::now());
         if left.is_zero() {
             return Err(std::io::ErrorKind::TimedOut.into());
         }
-        self.stream.set_read_timeout(Some(left))?;
-        self.stream.read(buf).map_err(|e| match e.kind() {
-            std::io::ErrorKind::WouldBlock => std::io::ErrorKind::TimedOut.into(),
-            _ => e,
-        })
+        Ok(left)
     }
 }
 
-/// A stream whose writes fail once `deadline` has passed (see [`Deadline`]).
-struct WriteDeadline {
-    stream: TcpStream,
-    deadline: Instant,
+/// A socket timeout's error as the deadline's.
+fn timed_out(e: std::io::Error) -> std::io::Error {
+    match e.kind() {
+        std::io::ErrorKind::WouldBlock => std::io::ErrorKind::TimedOut.into(),
+        _ => e,
+    }
 }
 
-impl Write for WriteDeadline {
+impl Read for Deadline {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        self.stream.set_read_timeout(Some(self.left()?))?;
+        self.stream.read(buf).map_err(timed_out)
+    }
+}
+
+impl Write for Deadline {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        let left = self.deadline.saturating_duration_since(Instant::now());
-        if left.is_zero() {
-            return Err(std::io::ErrorKind::TimedOut.into());
-        }
-        self.stream.set_write_timeout(Some(left))?;
-        self.stream.write(buf).map_err(|e| match e.kind() {
-            std::io::ErrorKind::WouldBlock => std::io::ErrorKind::TimedOut.into(),
-            _ => e,
-        })
+        self.stream.set_write_timeout(Some(self.left()?))?;
+        self.stream.write(buf).map_err(timed_out)
     }
     fn flush(&mut self) -> std::io::Result<()> {
         self.stream.flush()
@@ -373,7 +372,7 @@ fn serve_one(
         Err(r) => refusal(r),
     };
     let answer_time = Duration::from_secs_f64(resp.body.len() as f64 / min_rate);
-    let mut w = WriteDeadline {
+    let mut w = Deadline {
         deadline: Instant::now() + timeout + answer_time,
         stream,
     };

@@ -111,8 +111,8 @@ pub fn plan(graph: &Graph, store: &Store, targets: &[usize]) -> Vec<PlanRow> {
 }
 
 /// Fills in [`PlanRow::files`] for the rows of `plan` against the output directory
-/// `out_dir`, as the run decides (see [`files_state`]): files stand when they were written
-/// for the node's key and from its output. A node that must compute is taken to give the
+/// `out_dir`, as the run decides (see `outdir::files_state`): files stand when they were
+/// written for the node's key and from its output. A node that must compute is taken to give the
 /// output its key gave before, as it does for a correct build.
 pub fn files(graph: &Graph, rows: &mut [PlanRow], out_dir: &std::path::Path) {
     for r in rows {
