@@ -4,21 +4,25 @@
 //! larger than the limit is refused unread, never buffered (test
 //! `thousands_of_random_and_malformed_requests_leave_it_answering_and_the_cache_sound`), and a
 //! request not received whole within [`TIMEOUT`] of its connection is dropped, however slowly
-//! its bytes trickle in (test `a_client_sending_slowly_is_cut_off_at_the_deadline`), nor an
-//! answer not taken at a least rate (test `a_client_reading_slowly_is_cut_off`). The
-//! editor needs neither keep-alive nor chunked bodies, so it has neither.
+//! its bytes trickle in (test `a_client_sending_slowly_is_cut_off_at_the_deadline`), as is
+//! an answer not taken at a least rate (test `a_client_reading_slowly_is_cut_off`). Slow
+//! senders holding every connection make room for a new one (test
+//! `slow_senders_holding_every_slot_make_room_for_a_whole_request`). The editor needs
+//! neither keep-alive nor chunked bodies, so it has neither.
 
+use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Largest request head (request line and headers).
 const MAX_HEAD: usize = 16 << 10;
 /// Most headers in a request.
 const MAX_HEADERS: usize = 64;
-/// Most connections served at once; more are answered 503 at once.
+/// Most connections served at once. One more closes the oldest still sending its request,
+/// or when there is none is answered 503 at once.
 const MAX_CONNECTIONS: usize = 64;
 /// How long a client may take to send its whole request, and to take an answer beyond the
 /// time it needs at the slowest rate allowed (`MIN_RATE`).
@@ -266,6 +270,8 @@ pub struct Listener {
     socket: TcpListener,
     addr: SocketAddr,
     active: Arc<AtomicUsize>,
+    /// The connections still sending their request, oldest first, by a serial number.
+    sending: Mutex<VecDeque<(u64, TcpStream)>>,
     timeout: Duration,
     min_rate: f64,
 }
@@ -279,6 +285,7 @@ impl Listener {
             socket,
             addr,
             active: Arc::new(AtomicUsize::new(0)),
+            sending: Mutex::new(VecDeque::new()),
             timeout: TIMEOUT,
             min_rate: MIN_RATE,
         })
@@ -324,25 +331,33 @@ impl Listener {
                 };
                 let _ = TcpStream::connect_timeout(&wake, Duration::from_secs(1));
             });
-            for conn in self.socket.incoming() {
+            for (serial, conn) in (0u64..).zip(self.socket.incoming()) {
                 if stop.load(Ordering::SeqCst) {
                     break;
                 }
                 let Ok(stream) = conn else { continue };
                 if self.active.fetch_add(1, Ordering::SeqCst) >= MAX_CONNECTIONS {
-                    self.active.fetch_sub(1, Ordering::SeqCst);
-                    let mut stream = stream;
-                    let _ = stream.set_write_timeout(Some(TIMEOUT));
-                    let _ = write_response(
-                        &mut stream,
-                        &refusal(Refused(503, "too many connections at once: retry".into())),
-                    );
-                    continue;
+                    // Slow senders must not lock out a request that arrives whole: the one
+                    // that has been sending longest makes room (its thread ends at once).
+                    let oldest = self.sending.lock().expect("sending").pop_front();
+                    if let Some((_, slow)) = oldest {
+                        let _ = slow.shutdown(std::net::Shutdown::Both);
+                    } else {
+                        self.active.fetch_sub(1, Ordering::SeqCst);
+                        let mut stream = stream;
+                        let _ = stream.set_write_timeout(Some(TIMEOUT));
+                        let _ = write_response(
+                            &mut stream,
+                            &refusal(Refused(503, "too many connections at once: retry".into())),
+                        );
+                        continue;
+                    }
                 }
                 let (handle, refusal, active) = (&handle, &refusal, &self.active);
                 let limits = (self.timeout, self.min_rate);
+                let sending = &self.sending;
                 s.spawn(move || {
-                    serve_one(stream, max_body, limits, handle, refusal);
+                    serve_one(stream, serial, sending, max_body, limits, handle, refusal);
                     active.fetch_sub(1, Ordering::SeqCst);
                 });
             }
@@ -350,24 +365,33 @@ impl Listener {
     }
 }
 
-/// Serves one connection: the request must arrive within `timeout`, and the answer be taken
-/// within `timeout` more than it takes at `min_rate` bytes a second.
+/// Serves connection number `serial`, listed in `sending` while its request comes: the
+/// request must arrive within `timeout`, and the answer be taken within `timeout` more than
+/// it takes at `min_rate` bytes a second.
 fn serve_one(
     stream: TcpStream,
+    serial: u64,
+    sending: &Mutex<VecDeque<(u64, TcpStream)>>,
     max_body: usize,
     (timeout, min_rate): (Duration, f64),
     handle: &(dyn Fn(&Request) -> Response + Sync),
     refusal: &(dyn Fn(Refused) -> Response + Sync),
 ) {
     let _ = stream.set_nodelay(true);
-    let Ok(read_half) = stream.try_clone() else {
+    let (Ok(read_half), Ok(listed)) = (stream.try_clone(), stream.try_clone()) else {
         return;
     };
+    sending.lock().expect("sending").push_back((serial, listed));
     let mut reader = BufReader::new(Deadline {
         stream: read_half,
         deadline: Instant::now() + timeout,
     });
-    let resp = match read_request(&mut reader, max_body) {
+    let request = read_request(&mut reader, max_body);
+    sending
+        .lock()
+        .expect("sending")
+        .retain(|(other, _)| *other != serial);
+    let resp = match request {
         Ok(req) => handle(&req),
         Err(r) => refusal(r),
     };
@@ -559,6 +583,58 @@ mod tests {
             stop.store(true, Ordering::SeqCst);
             assert!(whole > BODY, "{whole}");
             assert!(cut < BODY, "{cut} of {BODY} bytes");
+        });
+    }
+
+    #[test]
+    fn slow_senders_holding_every_slot_make_room_for_a_whole_request() {
+        let l = Listener::bind("127.0.0.1:0".parse().unwrap())
+            .unwrap()
+            .with_timeout(Duration::from_secs(5));
+        let addr = l.addr();
+        let stop = AtomicBool::new(false);
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                l.serve(
+                    &stop,
+                    100,
+                    |_| Response {
+                        status: 200,
+                        headers: vec![],
+                        body: b"ok".to_vec(),
+                    },
+                    |Refused(status, m)| Response {
+                        status,
+                        headers: vec![],
+                        body: m.into_bytes(),
+                    },
+                )
+            });
+            // Every slot taken by a request that has begun and not ended.
+            let mut slow: Vec<TcpStream> = (0..MAX_CONNECTIONS)
+                .map(|_| {
+                    let mut c = TcpStream::connect(addr).unwrap();
+                    c.write_all(b"GET / HTTP/1.1\r\nHost: a\r\n").unwrap();
+                    c
+                })
+                .collect();
+            while l.sending.lock().unwrap().len() < MAX_CONNECTIONS {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            let mut c = TcpStream::connect(addr).unwrap();
+            c.write_all(b"GET / HTTP/1.1\r\nHost: a\r\n\r\n").unwrap();
+            let mut answer = String::new();
+            let _ = c.read_to_string(&mut answer);
+            // The oldest was closed without an answer (its deadline would have given 408).
+            slow[0]
+                .set_read_timeout(Some(Duration::from_secs(4)))
+                .unwrap();
+            let mut first = Vec::new();
+            let closed = slow[0].read_to_end(&mut first);
+            stop.store(true, Ordering::SeqCst);
+            slow.clear();
+            assert!(answer.starts_with("HTTP/1.1 200"), "{answer:?}");
+            assert!(closed.is_ok() && first.is_empty(), "{closed:?} {first:?}");
         });
     }
 
