@@ -353,6 +353,13 @@ impl Listener {
                         continue;
                     }
                 }
+                // Listed here, in the order accepted, so the oldest is first.
+                if let Ok(listed) = stream.try_clone() {
+                    self.sending
+                        .lock()
+                        .expect("sending")
+                        .push_back((serial, listed));
+                }
                 let (handle, refusal, active) = (&handle, &refusal, &self.active);
                 let limits = (self.timeout, self.min_rate);
                 let sending = &self.sending;
@@ -365,7 +372,7 @@ impl Listener {
     }
 }
 
-/// Serves connection number `serial`, listed in `sending` while its request comes: the
+/// Serves connection number `serial`, taking it off `sending` once its request came: the
 /// request must arrive within `timeout`, and the answer be taken within `timeout` more than
 /// it takes at `min_rate` bytes a second.
 fn serve_one(
@@ -378,19 +385,22 @@ fn serve_one(
     refusal: &(dyn Fn(Refused) -> Response + Sync),
 ) {
     let _ = stream.set_nodelay(true);
-    let (Ok(read_half), Ok(listed)) = (stream.try_clone(), stream.try_clone()) else {
+    let unlist = || {
+        sending
+            .lock()
+            .expect("sending")
+            .retain(|(other, _)| *other != serial)
+    };
+    let Ok(read_half) = stream.try_clone() else {
+        unlist();
         return;
     };
-    sending.lock().expect("sending").push_back((serial, listed));
     let mut reader = BufReader::new(Deadline {
         stream: read_half,
         deadline: Instant::now() + timeout,
     });
     let request = read_request(&mut reader, max_body);
-    sending
-        .lock()
-        .expect("sending")
-        .retain(|(other, _)| *other != serial);
+    unlist();
     let resp = match request {
         Ok(req) => handle(&req),
         Err(r) => refusal(r),
@@ -625,16 +635,32 @@ mod tests {
             c.write_all(b"GET / HTTP/1.1\r\nHost: a\r\n\r\n").unwrap();
             let mut answer = String::new();
             let _ = c.read_to_string(&mut answer);
-            // The oldest was closed without an answer (its deadline would have given 408).
+            // The oldest was closed without an answer (its deadline would have given 408);
+            // the others are still open.
             slow[0]
                 .set_read_timeout(Some(Duration::from_secs(4)))
                 .unwrap();
             let mut first = Vec::new();
             let closed = slow[0].read_to_end(&mut first);
+            slow[1]
+                .set_read_timeout(Some(Duration::from_millis(100)))
+                .unwrap();
+            let open = slow[1].read(&mut [0u8; 16]);
             stop.store(true, Ordering::SeqCst);
             slow.clear();
             assert!(answer.starts_with("HTTP/1.1 200"), "{answer:?}");
-            assert!(closed.is_ok() && first.is_empty(), "{closed:?} {first:?}");
+            let reset = |e: &std::io::Error| e.kind() == std::io::ErrorKind::ConnectionReset;
+            assert!(
+                closed.as_ref().map_or_else(reset, |_| true) && first.is_empty(),
+                "{closed:?} {first:?}"
+            );
+            let waiting = |e: &std::io::Error| {
+                matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                )
+            };
+            assert!(open.as_ref().is_err_and(waiting), "{open:?}");
         });
     }
 
