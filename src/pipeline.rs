@@ -612,26 +612,19 @@ fn unclosed_before(source: &str, offset: usize) -> Option<(char, usize)> {
 
 /// True when a line (its leading blanks gone) begins `key =` or a `[table]` header.
 fn begins_key_or_table(line: &str) -> bool {
+    // A dotted key of bare or quoted parts, loosely.
+    let is_key = |k: &str| {
+        !k.is_empty()
+            && k.chars()
+                .all(|c| c.is_alphanumeric() || "_-.\"' ".contains(c))
+    };
     let line = line.split('#').next().unwrap_or("").trim_end();
     if let Some(inner) = line.strip_prefix('[') {
         let inner = inner.trim_start_matches('[');
-        let name = inner.trim_end_matches(']');
-        return inner.ends_with(']')
-            && !name.is_empty()
-            && name
-                .chars()
-                .all(|c| c.is_alphanumeric() || "_-.\"' ".contains(c));
+        return inner.ends_with(']') && is_key(inner.trim_end_matches(']'));
     }
-    match line.split_once('=') {
-        Some((key, _)) => {
-            let key = key.trim();
-            !key.is_empty()
-                && key
-                    .chars()
-                    .all(|c| c.is_alphanumeric() || "_-.\"' ".contains(c))
-        }
-        None => false,
-    }
+    line.split_once('=')
+        .is_some_and(|(key, _)| is_key(key.trim()))
 }
 
 /// 1-based `line:column` of a byte offset.

@@ -500,15 +500,9 @@ mod tests {
         assert_eq!(status(&format!("GET / HTTP/1.1\r\n{many}\r\n")), 431);
     }
 
-    /// A request whose bytes come one at a time, each well within a read's timeout, is cut
-    /// off when the whole request's time is up: without the deadline it would arrive whole
-    /// and be answered 200.
-    #[test]
-    fn a_client_sending_slowly_is_cut_off_at_the_deadline() {
-        let l = Listener::bind("127.0.0.1:0".parse().unwrap())
-            .unwrap()
-            .with_timeout(Duration::from_millis(300));
-        let addr = l.addr();
+    /// Runs `client` against `l` serving `body` to every request (and its refusals as
+    /// they are), then stops the server; returns what `client` returned.
+    fn serving<T>(l: &Listener, body: &[u8], client: impl FnOnce(SocketAddr) -> T) -> T {
         let stop = AtomicBool::new(false);
         std::thread::scope(|s| {
             s.spawn(|| {
@@ -518,7 +512,7 @@ mod tests {
                     |_| Response {
                         status: 200,
                         headers: vec![],
-                        body: b"ok".to_vec(),
+                        body: body.to_vec(),
                     },
                     |Refused(status, m)| Response {
                         status,
@@ -527,6 +521,21 @@ mod tests {
                     },
                 )
             });
+            let out = client(l.addr());
+            stop.store(true, Ordering::SeqCst);
+            out
+        })
+    }
+
+    /// A request whose bytes come one at a time, each well within a read's timeout, is cut
+    /// off when the whole request's time is up: without the deadline it would arrive whole
+    /// and be answered 200.
+    #[test]
+    fn a_client_sending_slowly_is_cut_off_at_the_deadline() {
+        let l = Listener::bind("127.0.0.1:0".parse().unwrap())
+            .unwrap()
+            .with_timeout(Duration::from_millis(300));
+        let answer = serving(&l, b"ok", |addr| {
             let mut c = TcpStream::connect(addr).unwrap();
             let request = b"GET / HTTP/1.1\r\nHost: a\r\nX-Padding: 0123456789\r\n\r\n";
             for b in request {
@@ -538,12 +547,12 @@ mod tests {
             }
             let mut answer = String::new();
             let _ = c.read_to_string(&mut answer);
-            stop.store(true, Ordering::SeqCst);
-            assert!(
-                answer.starts_with("HTTP/1.1 408") && answer.contains("in time"),
-                "{answer:?}"
-            );
+            answer
         });
+        assert!(
+            answer.starts_with("HTTP/1.1 408") && answer.contains("in time"),
+            "{answer:?}"
+        );
     }
 
     #[test]
@@ -554,26 +563,7 @@ mod tests {
             .unwrap()
             .with_timeout(Duration::from_secs(1))
             .with_min_rate((32 << 20) as f64);
-        let addr = l.addr();
-        let stop = AtomicBool::new(false);
-        let body = vec![b'x'; BODY];
-        std::thread::scope(|s| {
-            s.spawn(|| {
-                l.serve(
-                    &stop,
-                    100,
-                    |_| Response {
-                        status: 200,
-                        headers: vec![],
-                        body: body.clone(),
-                    },
-                    |Refused(status, m)| Response {
-                        status,
-                        headers: vec![],
-                        body: m.into_bytes(),
-                    },
-                )
-            });
+        let (whole, cut) = serving(&l, &vec![b'x'; BODY], |addr| {
             // Reads a little, stops for `stall`, then takes the rest as fast as it comes.
             let get = |stall: Duration| {
                 let mut c = TcpStream::connect(addr).unwrap();
@@ -589,11 +579,10 @@ mod tests {
             // One that keeps up takes the whole answer: the limit is not too strict.
             let whole = get(Duration::ZERO);
             // One that stops past the deadline gets what the sockets had buffered.
-            let cut = get(Duration::from_secs(4));
-            stop.store(true, Ordering::SeqCst);
-            assert!(whole > BODY, "{whole}");
-            assert!(cut < BODY, "{cut} of {BODY} bytes");
+            (whole, get(Duration::from_secs(4)))
         });
+        assert!(whole > BODY, "{whole}");
+        assert!(cut < BODY, "{cut} of {BODY} bytes");
     }
 
     #[test]
@@ -601,25 +590,7 @@ mod tests {
         let l = Listener::bind("127.0.0.1:0".parse().unwrap())
             .unwrap()
             .with_timeout(Duration::from_secs(5));
-        let addr = l.addr();
-        let stop = AtomicBool::new(false);
-        std::thread::scope(|s| {
-            s.spawn(|| {
-                l.serve(
-                    &stop,
-                    100,
-                    |_| Response {
-                        status: 200,
-                        headers: vec![],
-                        body: b"ok".to_vec(),
-                    },
-                    |Refused(status, m)| Response {
-                        status,
-                        headers: vec![],
-                        body: m.into_bytes(),
-                    },
-                )
-            });
+        let (answer, closed, first, open) = serving(&l, b"ok", |addr| {
             // Every slot taken by a request that has begun and not ended.
             let mut slow: Vec<TcpStream> = (0..MAX_CONNECTIONS)
                 .map(|_| {
@@ -646,22 +617,23 @@ mod tests {
                 .set_read_timeout(Some(Duration::from_millis(100)))
                 .unwrap();
             let open = slow[1].read(&mut [0u8; 16]);
-            stop.store(true, Ordering::SeqCst);
+            // Closed before the server waits for them to end.
             slow.clear();
-            assert!(answer.starts_with("HTTP/1.1 200"), "{answer:?}");
-            let reset = |e: &std::io::Error| e.kind() == std::io::ErrorKind::ConnectionReset;
-            assert!(
-                closed.as_ref().map_or_else(reset, |_| true) && first.is_empty(),
-                "{closed:?} {first:?}"
-            );
-            let waiting = |e: &std::io::Error| {
-                matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                )
-            };
-            assert!(open.as_ref().is_err_and(waiting), "{open:?}");
+            (answer, closed, first, open)
         });
+        assert!(answer.starts_with("HTTP/1.1 200"), "{answer:?}");
+        let reset = |e: &std::io::Error| e.kind() == std::io::ErrorKind::ConnectionReset;
+        assert!(
+            closed.as_ref().map_or_else(reset, |_| true) && first.is_empty(),
+            "{closed:?} {first:?}"
+        );
+        let waiting = |e: &std::io::Error| {
+            matches!(
+                e.kind(),
+                std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+            )
+        };
+        assert!(open.as_ref().is_err_and(waiting), "{open:?}");
     }
 
     #[test]

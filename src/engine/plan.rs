@@ -34,6 +34,9 @@ pub struct PlanRow {
     /// The output's digest, when the store records it.
     #[serde(skip)]
     digest: Option<String>,
+    /// The node's index in the graph planned.
+    #[serde(skip)]
+    node: usize,
 }
 
 /// A dry run: which needed nodes are cached and why the others must run.
@@ -55,6 +58,7 @@ pub fn plan(graph: &Graph, store: &Store, targets: &[usize]) -> Vec<PlanRow> {
             files: None,
             files_reason: String::new(),
             digest: None,
+            node: i,
         };
         let inputs = match found {
             Ok(inputs) => inputs,
@@ -116,8 +120,7 @@ pub fn plan(graph: &Graph, store: &Store, targets: &[usize]) -> Vec<PlanRow> {
 /// output its key gave before, as it does for a correct build.
 pub fn files(graph: &Graph, rows: &mut [PlanRow], out_dir: &std::path::Path) {
     for r in rows {
-        let Some(i) = graph.find(&r.id) else { continue };
-        let node = &graph.nodes[i];
+        let node = &graph.nodes[r.node];
         if !node.kind.writes_files() {
             continue;
         }
