@@ -166,7 +166,8 @@ fn reedit(c: &mut Criterion) {
 /// The warped interpolation on the paper's grid (1.6 × 0.6 m at 10 mm: 161 × 61 samples,
 /// distance fields clamped to ± 4 cells as `sdf` stores them): one registration of two
 /// adjacent slices, and one frame of 10 slices meshed linearly and warped (z_cells 4; the
-/// warped frame registers its 9 pairs afresh, without [`wavedb::mesh::warp::register_memo`]).
+/// warped frame registers its 9 pairs afresh, without [`wavedb::mesh::warp::register_memo`]),
+/// and linearly through a member between each two slices.
 fn warp(c: &mut Criterion) {
     use wavedb::mesh::warp::{WarpParams, register};
     let grid = Grid2 {
@@ -206,6 +207,32 @@ fn warp(c: &mut Criterion) {
                 .collect();
             black_box(flows);
             wavedb::mesh::extract_warped(black_box(&stack), true, &p, &wavedb::node::NoAux, false)
+        })
+    });
+    // One member passed through half way between each two slices (`through = "members"`,
+    // a plane of its own at every second sample of the interval): the planes made in full
+    // and meshed, linearly; the same with the warp takes twice the registrations.
+    let members: Vec<Vec<f32>> = (0..9)
+        .map(|s| {
+            let u = (s as f64 + 0.5) / 9.0;
+            wave_slice(&grid, 0.1, 0.12 + 0.1 * (3.0 * u).sin(), 0.7 + 0.25 * u)
+                .into_iter()
+                .map(|v| v.clamp(-band, band))
+                .collect()
+        })
+        .collect();
+    let knots: Vec<Vec<(f64, &[f32])>> =
+        members.iter().map(|m| vec![(0.5, m.as_slice())]).collect();
+    group.bench_function("frame_through_linear", |b| {
+        b.iter(|| {
+            wavedb::mesh::extract_through(
+                black_box(&stack),
+                &knots,
+                wavedb::mesh::Blend::Linear,
+                &p,
+                &wavedb::node::NoAux,
+                true,
+            )
         })
     });
     group.finish();

@@ -30,7 +30,9 @@
 //! With `SVG=<file> FRAME=<k>` it writes instead the cross-section of frame k: the outer
 //! members' surfaces, the middle member's, and the linear and warped blends of the outer two
 //! at w = 1/2. With `TIME_SVG=<file>` it writes the 95th-percentile distance of both blends
-//! and of the nearer member against time.
+//! and of the nearer member against time; with `INNER=<id>,<id>,…` as well, that of the
+//! field warped through those members (between the outer two, not the middle one), as
+//! `mesh` makes it with `through = "members"`. It prints each line's largest value.
 
 use wavedb::cache::Store;
 use wavedb::field::Fields;
@@ -69,7 +71,36 @@ fn main() {
     );
     let far = 4.0 * mid.grid.cell;
     if let Ok(path) = std::env::var("TIME_SVG") {
-        std::fs::write(&path, over_time(&lo, &mid, &hi, far, &a[1..4])).expect("writes the SVG");
+        // INNER=<id>,<id>: members between the outer two (not the middle one), placed by the
+        // values in their ids as `mesh` places them with `through = "members"`.
+        let inner: Vec<(String, Fields)> = std::env::var("INNER")
+            .ok()
+            .into_iter()
+            .flat_map(|v| v.split(',').map(str::to_string).collect::<Vec<_>>())
+            .map(|id| {
+                let f = load(&store, &id, Some(&mid));
+                (id, f)
+            })
+            .collect();
+        let names: Vec<String> = [&a[1], &a[3]]
+            .into_iter()
+            .chain(inner.iter().map(|(id, _)| id))
+            .map(|id| wavedb::features::member_label(id).to_string())
+            .collect();
+        let placed: Vec<(f64, &Fields)> = match wavedb::mesh::through::positions(&names) {
+            Some(p) => wavedb::mesh::through::between(&p, 0, 1)
+                .into_iter()
+                .map(|(t, i)| (t, &inner[i - 2].1))
+                .collect(),
+            None => panic!("INNER: the ids give no values to place the members by"),
+        };
+        assert_eq!(
+            placed.len(),
+            inner.len(),
+            "INNER: a member is not between the outer two"
+        );
+        std::fs::write(&path, over_time(&lo, &mid, &hi, far, &a[1..4], &placed))
+            .expect("writes the SVG");
         return;
     }
     if let (Ok(path), Ok(k)) = (std::env::var("SVG"), std::env::var("FRAME")) {
@@ -485,7 +516,14 @@ fn svg(title: String, x_label: &str, y_label: &str, series: Vec<Series>) -> Vec<
         .into_bytes()
 }
 
-fn over_time(lo: &Fields, mid: &Fields, hi: &Fields, far: f64, names: &[String]) -> Vec<u8> {
+fn over_time(
+    lo: &Fields,
+    mid: &Fields,
+    hi: &Fields,
+    far: f64,
+    names: &[String],
+    inner: &[(f64, &Fields)],
+) -> Vec<u8> {
     let e: Vec<_> = (0..mid.frames())
         .map(|t| {
             let f = wavedb::study::interp::frame_errors(
@@ -495,16 +533,48 @@ fn over_time(lo: &Fields, mid: &Fields, hi: &Fields, far: f64, names: &[String])
                 hi.frame(t),
                 far,
             );
-            (mid.times[t], f)
+            let at: Vec<(f64, &[f32])> = inner.iter().map(|(w, f)| (*w, f.frame(t))).collect();
+            let through = wavedb::study::interp::through_half(
+                &mid.grid,
+                lo.frame(t),
+                hi.frame(t),
+                &at,
+                wavedb::mesh::Blend::Warp,
+            );
+            let th = wavedb::study::interp::compare_frame(&mid.grid, &through, mid.frame(t), far);
+            (mid.times[t], f, th.p95)
         })
         .collect();
     let series =
         |name: &str, color, pick: &dyn Fn(&wavedb::study::interp::TripleFrame) -> f64| Series {
             name: name.into(),
             color,
-            points: e.iter().map(|(t, f)| (*t, 1e3 * pick(f))).collect(),
+            points: e.iter().map(|(t, f, _)| (*t, 1e3 * pick(f))).collect(),
             style: Style::LineMarkers,
         };
+    let mut lines = vec![
+        series("the nearer outer member", [150, 150, 150], &|f| {
+            f.nearest.p95
+        }),
+        series("linear blend", [31, 119, 180], &|f| f.linear.p95),
+        series("warped blend", [214, 39, 40], &|f| f.warp.p95),
+    ];
+    if !inner.is_empty() {
+        lines.push(Series {
+            name: format!("through {} members between, warped", inner.len()),
+            color: [44, 160, 44],
+            points: e.iter().map(|(t, _, p)| (*t, 1e3 * p)).collect(),
+            style: Style::LineMarkers,
+        });
+    }
+    for l in &lines {
+        let (t, max) =
+            l.points.iter().fold(
+                (0.0, f64::NEG_INFINITY),
+                |m, p| if p.1 > m.1 { *p } else { m },
+            );
+        println!("{}: largest {max:.1} mm at t = {t:.3} s", l.name);
+    }
     svg(
         format!(
             "{} and {} blended half way, against {}",
@@ -512,12 +582,6 @@ fn over_time(lo: &Fields, mid: &Fields, hi: &Fields, far: f64, names: &[String])
         ),
         "time (s)",
         "95th-percentile surface distance (mm)",
-        vec![
-            series("the nearer outer member", [150, 150, 150], &|f| {
-                f.nearest.p95
-            }),
-            series("linear blend", [31, 119, 180], &|f| f.linear.p95),
-            series("warped blend", [214, 39, 40], &|f| f.warp.p95),
-        ],
+        lines,
     )
 }

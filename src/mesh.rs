@@ -13,13 +13,18 @@ pub mod ply;
 pub mod pov;
 pub mod stack;
 mod table;
+pub mod through;
 pub mod usd;
 pub mod vtp;
 pub mod warp;
 
 pub use frames::{FrameSelection, spread};
 pub use marching_cubes::marching_cubes;
-pub use stack::{SliceStack, StackError, extract, extract_cubic, extract_dense, extract_warped};
+pub use stack::{
+    Blend, SliceStack, StackError, extract, extract_cubic, extract_dense, extract_through,
+    extract_warped,
+};
+pub use through::Through;
 
 use crate::params::Invalid;
 use serde::{Deserialize, Serialize};
@@ -297,6 +302,9 @@ pub const MAX_Z_CELLS: usize = 256;
 /// ```toml
 /// # the mesh stage's parameter table
 /// z_cells = 4          # cells along z between adjacent slices
+/// interpolation = "linear"  # or "warp": register the two fields, move each part way
+/// z_blend = "linear"   # or "cubic": C1 across the slices
+/// through = "members"  # or "none": blend the two slices' fields alone (the paper's)
 /// close = true         # outside the domain is air: closed, watertight pieces of water
 /// format = "ply"       # or "obj"
 /// frames = "0..120:4"  # or "all", or [0, 30, 60]
@@ -327,6 +335,13 @@ pub struct MeshParams {
     /// canonical form at its default.
     #[serde(skip_serializing_if = "ZBlend::is_linear")]
     pub z_blend: ZBlend,
+    /// What the field between two slices passes through: `"members"` (default: the
+    /// database members whose swept values lie between the two slices' members, each a slice
+    /// of its own where its values lie, [`through`]) or `"none"` (the two slices' fields
+    /// are blended, the paper's). `"none"` is left out of the canonical form, so a node that
+    /// asks for it keeps the key it had before the parameter existed.
+    #[serde(skip_serializing_if = "Through::is_none")]
+    pub through: Through,
     /// Default true: everything outside the domain (beyond the grid and beyond the outer slices)
     /// counts as air, so every piece of water is closed and watertight; the cap lies within one
     /// cell outside the domain. False leaves the surface open where it meets the domain boundary.
@@ -376,6 +391,7 @@ impl Default for MeshParams {
             z_cells: 4,
             interpolation: Interpolation::Linear,
             z_blend: ZBlend::Linear,
+            through: Through::Members,
             close: true,
             format: MeshFormat::Ply,
             frames: FrameSelection::All,

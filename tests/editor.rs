@@ -693,18 +693,22 @@ fn a_variant_it_does_not_have_and_a_pipeline_without_select_are_refused() {
     );
 }
 
-/// A database of 13 members edited with 2 slices: the session decodes only the distance
-/// fields its frames use (member 0 and the slices' members; at most four selections' worth,
+/// A database of 13 members edited with 2 slices, without passing through the members between
+/// them: the session decodes only the distance fields its frames use (member 0 and the
+/// slices' members; at most four selections' worth,
 /// unit test `recent_keeps_the_most_recently_used`), and a field whose blob another process
 /// removed is made again, giving the same mesh.
 #[test]
 fn the_editor_holds_only_the_distance_fields_its_frames_use() {
     let heights = "height = { from = 0.1, to = 0.16, count = 13 }";
+    // The slices' members only: passing through the members between them would decode
+    // those too (which, is the unit test `the_members_between_two_slices_play_at_interpolated_shifts`).
     let src = TINY
         .replace("height = { sweep = [0.1, 0.14] }", heights)
-        .replace("slices = 4", "slices = 2");
+        .replace("slices = 4", "slices = 2")
+        .replace("z_cells = 2", "z_cells = 2\nthrough = \"none\"");
     assert!(
-        src.contains(heights) && src.contains("slices = 2"),
+        src.contains(heights) && src.contains("slices = 2") && src.contains("through"),
         "tests/data/tiny.toml changed"
     );
     let env = Env::new(&src);

@@ -52,8 +52,8 @@ fn every_shipped_pipeline_is_mutated_and_plans() {
 }
 
 /// Every shipped pipeline with a `mesh` stage plans with the warped interpolation, alone and
-/// with the C1 blend in z, and refuses a misspelt interpolation there (so the override
-/// reaches that stage).
+/// with the C1 blend in z, and passing through the members in between or not, and refuses a
+/// misspelt interpolation or `through` there (so the override reaches that stage).
 #[test]
 fn every_shipped_pipeline_with_a_mesh_plans_warped() {
     let mut meshed = 0;
@@ -72,6 +72,8 @@ fn every_shipped_pipeline_with_a_mesh_plans_warped() {
                 "stages.mesh.interpolation=\"warp\"",
                 "stages.mesh.z_blend=\"cubic\"",
             ],
+            &["stages.mesh.through=\"members\""],
+            &["stages.mesh.through=\"none\""],
         ] {
             let rows =
                 plan(&with(sets), &[], None).unwrap_or_else(|e| panic!("{sets:?}: {e}\n{text}"));
@@ -81,6 +83,10 @@ fn every_shipped_pipeline_with_a_mesh_plans_warped() {
             .expect_err("a misspelt interpolation is refused")
             .to_string();
         assert!(err.contains("interpolation"), "{err}");
+        let err = plan(&with(&["stages.mesh.through=\"member\""]), &[], None)
+            .expect_err("a misspelt `through` is refused")
+            .to_string();
+        assert!(err.contains("through"), "{err}");
         meshed += 1;
     }
     assert_eq!(

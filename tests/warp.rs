@@ -125,6 +125,147 @@ fn a_cubic_blend_in_z_makes_closed_meshes_alone_and_with_a_warp() {
     assert!(warped.iter().any(|(name, bytes)| one[name] != *bytes));
 }
 
+/// `tests/data/tiny.toml` with three members (column heights 0.1, 0.12, 0.14 m) and a ramp
+/// of a target that the selection meets with members 0, 1, 2 on three slices and 0, 2 on
+/// two.
+fn three_members() -> String {
+    let src = TINY
+        .replace(
+            "height = { sweep = [0.1, 0.14] }",
+            "height = { sweep = [0.1, 0.12, 0.14] }",
+        )
+        .replace("alpha = { sweep = [1.0, 0.4] }", "alpha = 1.0")
+        .replace(
+            "target = { points = [[0.0, 0.06], [0.3, 0.1]] }",
+            "target = { points = [[0.0, 0.05], [0.3, 0.095]] }",
+        );
+    assert!(
+        src.contains("0.12, 0.14") && src.contains("0.095"),
+        "tests/data/tiny.toml changed"
+    );
+    src
+}
+
+/// The members each slice holds, from `selection.csv`.
+fn slice_members(env: &Env) -> Vec<String> {
+    let csv =
+        std::fs::read_to_string(env.dir.path().join("out/tiny/default/selection.csv")).unwrap();
+    csv.lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(3).unwrap().to_string())
+        .collect()
+}
+
+/// A database swept in text cannot place members between each other: `through = "members"`
+/// over it is refused at plan time, at the key, naming the sweep.
+#[test]
+fn passing_through_members_swept_in_text_is_refused() {
+    let src = three_members().replace(
+        "[stages.simulate]",
+        "[stages.simulate]\nsolver = { source = { sweep = [\"mixed\", \"standard\"] } }",
+    );
+    let env = Env::new(&src);
+    let err = env.wavedb_refused(&["plan", "p.toml", "--set", "stages.mesh.through=\"members\""]);
+    assert!(
+        err.contains("stages.mesh.through") && err.contains("numbers"),
+        "{err}"
+    );
+}
+
+/// `through = "members"` meshes the member between two slices as a slice of its own: two
+/// slices holding members 0 and 2, with member 1 passed through half way and twice the cells
+/// along z, give the meshes of three slices holding 0, 1 and 2 (to rounding of the planes'
+/// z), for each blend. On one thread and two alike, and not the meshes without it.
+#[test]
+fn passing_through_the_member_between_is_meshing_it_as_a_slice() {
+    let meshes =
+        |env: &Env, slices: &str, z_cells: &str, through: &str, blend: &[&str], jobs: &str| {
+            let mut args = vec![
+                "--target", "mesh", "--jobs", jobs, "--set", slices, "--set", z_cells, "--set",
+                through,
+            ];
+            for b in blend {
+                args.extend(["--set", b]);
+            }
+            env.run_ok(&args);
+            plys(&env.dir.path().join("out/tiny/default/meshes"))
+        };
+    let src = three_members();
+    let (three, two) = (Env::new(&src), Env::new(&src));
+    let blends: [&[&str]; 4] = [
+        &[],
+        &["stages.mesh.z_blend=\"cubic\""],
+        &["stages.mesh.interpolation=\"warp\""],
+        &[
+            "stages.mesh.interpolation=\"warp\"",
+            "stages.mesh.z_blend=\"cubic\"",
+        ],
+    ];
+    for blend in blends {
+        let want = meshes(
+            &three,
+            "stages.select.slices=3",
+            "stages.mesh.z_cells=2",
+            "stages.mesh.through=\"none\"",
+            blend,
+            "2",
+        );
+        assert_eq!(slice_members(&three), ["0", "1", "2"]);
+        let through = "stages.mesh.through=\"members\"";
+        let got = meshes(
+            &two,
+            "stages.select.slices=2",
+            "stages.mesh.z_cells=4",
+            through,
+            blend,
+            "1",
+        );
+        assert_eq!(slice_members(&two), ["0", "2"]);
+        assert_closed_and_outward(&got);
+        assert_eq!(
+            got.keys().collect::<Vec<_>>(),
+            want.keys().collect::<Vec<_>>()
+        );
+        for (name, bytes) in &got {
+            let (a, b) = (
+                wavedb::mesh::ply::read(bytes).unwrap(),
+                wavedb::mesh::ply::read(&want[name]).unwrap(),
+            );
+            assert_eq!(a.indices, b.indices, "{blend:?} {name}");
+            let off = a
+                .positions
+                .iter()
+                .zip(&b.positions)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0f32, f32::max);
+            assert!(off < 1e-6, "{blend:?} {name}: {off}");
+        }
+        assert_eq!(
+            meshes(
+                &two,
+                "stages.select.slices=2",
+                "stages.mesh.z_cells=4",
+                through,
+                blend,
+                "2"
+            ),
+            got
+        );
+        let without = meshes(
+            &two,
+            "stages.select.slices=2",
+            "stages.mesh.z_cells=4",
+            "stages.mesh.through=\"none\"",
+            blend,
+            "2",
+        );
+        assert!(
+            without.iter().any(|(name, bytes)| got[name] != *bytes),
+            "{blend:?}"
+        );
+    }
+}
+
 /// Every frame of `pipelines/quick.toml`, warped, for every α: closed and outward. Heavy (the
 /// quick pipeline's simulations, about a minute on 2 cores); run with
 /// `cargo test --release --test warp -- --ignored`.
@@ -294,5 +435,45 @@ fn the_editor_keeps_and_reads_registrations_in_the_cache() {
     assert!(
         batch == first,
         "the editor's warped frame differs from the run's file"
+    );
+}
+
+/// The editor passes through the member between two slices as a run does: its frame is the
+/// run's file byte for byte, and not the file made without `through`.
+#[test]
+fn the_editor_passes_through_the_members_as_a_run_does() {
+    let env = Env::new(&three_members());
+    let set = |through: &str| {
+        [
+            "--set".to_string(),
+            "stages.select.slices=2".to_string(),
+            "--set".to_string(),
+            format!("stages.mesh.through=\"{through}\""),
+        ]
+    };
+    let args = set("members");
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let ed = Editor::start(&env, &args);
+    let m = ed.get("/api/mesh?frame=3&format=ply");
+    assert_eq!(m.status, 200, "{}", m.error());
+    assert_eq!(ed.terminate(), Some(0));
+    let file = |through: &str| {
+        let mut run = vec!["run".to_string(), "p.toml".to_string()];
+        run.extend(set(through));
+        env.wavedb_ok(&run.iter().map(String::as_str).collect::<Vec<_>>());
+        std::fs::read(
+            env.dir
+                .path()
+                .join("out/tiny/default/meshes/frame_0003.ply"),
+        )
+        .unwrap()
+    };
+    assert!(
+        file("members") == m.body,
+        "the editor's frame differs from the run's file"
+    );
+    assert!(
+        file("none") != m.body,
+        "the editor's frame did not pass through the member"
     );
 }

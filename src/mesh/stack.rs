@@ -419,6 +419,11 @@ pub fn extract(stack: &SliceStack, close: bool) -> Mesh {
 /// that neither slice has. With two slices it is the linear blend. One plane per z sample,
 /// at [`SliceStack::z_at`].
 pub fn cubic_planes(stack: &SliceStack) -> Vec<Vec<f32>> {
+    cubic_planes_at(stack, &sample_locs(stack))
+}
+
+/// [`cubic_planes`] through `stack`'s slices, at the places `locs` among them.
+fn cubic_planes_at(stack: &SliceStack, locs: &[Loc]) -> Vec<Vec<f32>> {
     let l = stack.slices.len();
     let n = stack.grid.len();
     let z = stack.z;
@@ -452,7 +457,7 @@ pub fn cubic_planes(stack: &SliceStack) -> Vec<Vec<f32>> {
                 .collect()
         })
         .collect();
-    planes(stack, |s, t, out| {
+    planes_at(stack, locs, |s, t, out| {
         let h = z[s + 1] - z[s];
         let (t2, t3) = (t * t, t * t * t);
         let (h00, h10) = (2.0 * t3 - 3.0 * t2 + 1.0, t3 - 2.0 * t2 + t);
@@ -468,11 +473,20 @@ pub fn cubic_planes(stack: &SliceStack) -> Vec<Vec<f32>> {
     })
 }
 
-/// One plane per z sample of `stack`: a slice's own field at its sample, and what
-/// `between(s, t, plane)` writes for a sample at fraction t between slices s and s + 1.
-fn planes(stack: &SliceStack, between: impl Fn(usize, f64, &mut [f32])) -> Vec<Vec<f32>> {
-    (0..stack.nz())
-        .map(|k| match stack.locate(k) {
+/// Where each z sample of `stack` lies among its slices.
+fn sample_locs(stack: &SliceStack) -> Vec<Loc> {
+    (0..stack.nz()).map(|k| stack.locate(k)).collect()
+}
+
+/// One plane per place in `locs` among `stack`'s slices: a slice's own field on a slice, and
+/// what `between(s, t, plane)` writes for a place at fraction t between slices s and s + 1.
+fn planes_at(
+    stack: &SliceStack,
+    locs: &[Loc],
+    between: impl Fn(usize, f64, &mut [f32]),
+) -> Vec<Vec<f32>> {
+    locs.iter()
+        .map(|&loc| match loc {
             Loc::Slice(s) => stack.slices[s].to_vec(),
             Loc::Between(s, t) => {
                 let mut out = vec![0.0; stack.grid.len()];
@@ -581,37 +595,186 @@ pub fn warped_planes(
     aux: &dyn crate::node::AuxStore,
     c1: bool,
 ) -> Vec<Vec<f32>> {
-    let l = stack.slices.len();
-    if l < 2 {
+    if stack.slices.len() < 2 {
         return linear_planes(stack);
     }
-    let flows: Vec<std::sync::Arc<super::warp::Flow>> = (0..l - 1)
+    warped_planes_at(stack, None, &sample_locs(stack), params, aux, c1)
+}
+
+/// [`warped_planes`] at the places `locs` among `stack`'s slices. `lengths`, one per slice
+/// interval, are the intervals' lengths in z relative to each other (for the C1 path's
+/// tangents, [`super::warp::blend_c1`]); `None` for evenly spaced slices. Only the intervals
+/// a place lies in, and with `c1` their neighbours, are registered.
+fn warped_planes_at(
+    stack: &SliceStack,
+    lengths: Option<&[f64]>,
+    locs: &[Loc],
+    params: &super::warp::WarpParams,
+    aux: &dyn crate::node::AuxStore,
+    c1: bool,
+) -> Vec<Vec<f32>> {
+    let intervals = stack.slices.len().saturating_sub(1);
+    let mut needed = vec![false; intervals];
+    for loc in locs {
+        if let Loc::Between(s, _) = *loc {
+            let reach = if c1 { 1 } else { 0 };
+            for n in s.saturating_sub(reach)..(s + reach + 1).min(intervals) {
+                needed[n] = true;
+            }
+        }
+    }
+    let flows: Vec<Option<std::sync::Arc<super::warp::Flow>>> = (0..intervals)
         .map(|s| {
-            super::warp::register_memo(
-                &stack.grid,
-                stack.slices[s],
-                stack.slices[s + 1],
-                params,
-                aux,
-            )
+            needed[s].then(|| {
+                super::warp::register_memo(
+                    &stack.grid,
+                    stack.slices[s],
+                    stack.slices[s + 1],
+                    params,
+                    aux,
+                )
+            })
         })
         .collect();
-    planes(stack, |s, t, out| {
+    let ratio = |s: usize, n: usize| lengths.map_or(1.0, |l| l[s] / l[n]);
+    let flow = |n: usize| {
+        flows[n]
+            .as_deref()
+            .expect("a needed interval is registered")
+    };
+    planes_at(stack, locs, |s, t, out| {
         let (a, b) = (stack.slices[s], stack.slices[s + 1]);
         match c1 {
-            false => super::warp::blend(&stack.grid, a, b, &flows[s], t, out),
+            false => super::warp::blend(&stack.grid, a, b, flow(s), t, out),
             true => super::warp::blend_c1(
                 &stack.grid,
                 a,
                 b,
-                &flows[s],
-                s.checked_sub(1).map(|p| &*flows[p]),
-                flows.get(s + 1).map(|f| &**f),
+                flow(s),
+                s.checked_sub(1).map(|p| (flow(p), ratio(s, p))),
+                (s + 1 < intervals).then(|| (flow(s + 1), ratio(s, s + 1))),
                 t,
                 out,
             ),
         }
     })
+}
+
+/// The field between two slices: how [`through_planes`] fills a sample plane from the two
+/// fields around it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Blend {
+    /// [`extract`]'s linear blend.
+    Linear,
+    /// [`cubic_planes`]' monotone cubic.
+    Cubic,
+    /// [`super::warp::blend`].
+    Warp,
+    /// [`super::warp::blend_c1`].
+    WarpC1,
+}
+
+/// Per slice interval of a stack, the members passed through inside it
+/// (`mesh.through = "members"`): their fractions t in (0, 1) from the interval's first slice,
+/// increasing and at least [`MIN_KNOT_GAP`] apart and from the ends, with their fields.
+pub type Knots<'a> = [Vec<(f64, &'a [f32])>];
+
+/// Closest two fractions of [`Knots`] may lie.
+pub const MIN_KNOT_GAP: f64 = 1e-6;
+
+/// Meshes φ = 0 of the stack whose field passes through `knots` between its slices: a
+/// member at fraction t of an interval is a slice of its own at z_s + t (z_{s+1} − z_s), and
+/// `blend` fills the field between each two neighbours of the slices and members together,
+/// at the stack's own sample planes (so a member shows its own field only where a sample
+/// plane falls on it). Without knots it is the stack's mesh with that blend, the same bytes.
+pub fn extract_through(
+    stack: &SliceStack,
+    knots: &Knots,
+    blend: Blend,
+    params: &super::warp::WarpParams,
+    aux: &dyn crate::node::AuxStore,
+    close: bool,
+) -> Mesh {
+    if knots.iter().all(Vec::is_empty) || stack.slices.len() < 2 || stack.grid.is_empty() {
+        return match blend {
+            Blend::Linear => extract(stack, close),
+            Blend::Cubic => extract_cubic(stack, close),
+            Blend::Warp => extract_warped(stack, close, params, aux, false),
+            Blend::WarpC1 => extract_warped(stack, close, params, aux, true),
+        };
+    }
+    extract_planes(
+        stack,
+        &through_planes(stack, knots, blend, params, aux),
+        close,
+    )
+}
+
+/// The planes of [`extract_through`]'s field, one per z sample of `stack`. `knots` holds one
+/// list per slice interval.
+pub fn through_planes(
+    stack: &SliceStack,
+    knots: &Knots,
+    blend: Blend,
+    params: &super::warp::WarpParams,
+    aux: &dyn crate::node::AuxStore,
+) -> Vec<Vec<f32>> {
+    let l = stack.slices.len();
+    assert_eq!(
+        knots.len(),
+        l.saturating_sub(1),
+        "one list of knots per slice interval"
+    );
+    // The slices and members in order along z, with each interval's length in units of the
+    // slice spacing, and where each slice went.
+    let (mut z, mut slices, mut lengths, mut first) = (vec![], vec![], vec![], vec![]);
+    for s in 0..l {
+        first.push(z.len());
+        z.push(stack.z[s]);
+        slices.push(stack.slices[s]);
+        if s + 1 < l {
+            let mut prev = 0.0;
+            for &(t, f) in &knots[s] {
+                z.push(stack.z[s] + t * (stack.z[s + 1] - stack.z[s]));
+                slices.push(f);
+                lengths.push(t - prev);
+                prev = t;
+            }
+            lengths.push(1.0 - prev);
+        }
+    }
+    let locs: Vec<Loc> = sample_locs(stack)
+        .into_iter()
+        .map(|loc| match loc {
+            Loc::Slice(s) => Loc::Slice(first[s]),
+            Loc::Between(s, t) => {
+                let ks = &knots[s];
+                let j = ks.partition_point(|&(kt, _)| kt < t);
+                if ks.get(j).is_some_and(|&(kt, _)| kt == t) {
+                    return Loc::Slice(first[s] + j + 1);
+                }
+                let lo = if j == 0 { 0.0 } else { ks[j - 1].0 };
+                let hi = ks.get(j).map_or(1.0, |&(kt, _)| kt);
+                Loc::Between(first[s] + j, (t - lo) / (hi - lo))
+            }
+        })
+        .collect();
+    let all = SliceStack {
+        grid: stack.grid,
+        z: &z,
+        slices,
+        z_cells: 1,
+    };
+    match blend {
+        Blend::Linear => planes_at(&all, &locs, |s, t, out| {
+            for ((o, &a), &b) in out.iter_mut().zip(all.slices[s]).zip(all.slices[s + 1]) {
+                *o = lerp(a, b, t);
+            }
+        }),
+        Blend::Cubic => cubic_planes_at(&all, &locs),
+        Blend::Warp => warped_planes_at(&all, Some(&lengths), &locs, params, aux, false),
+        Blend::WarpC1 => warped_planes_at(&all, Some(&lengths), &locs, params, aux, true),
+    }
 }
 
 /// Meshes φ = 0 of the stack visiting every cube (the reference for [`extract`] and its
@@ -874,6 +1037,174 @@ mod tests {
             crease(&st, &cubic_planes(&st)).unwrap(),
         );
         assert!(cub < lin, "cubic {cub}, linear {lin}");
+    }
+
+    /// A plane front, water for x < `front` (positive inside), exact.
+    fn front(g: &Grid2, front: f64) -> Vec<f32> {
+        (0..g.len())
+            .map(|k| (front - g.x(k % g.nx)) as f32)
+            .collect()
+    }
+
+    /// Where the zero crossing of `phi` lies along the grid's middle row (linear between the
+    /// two samples around it).
+    fn crossing(g: &Grid2, phi: &[f32]) -> f64 {
+        let j = g.ny / 2;
+        for i in 0..g.nx - 1 {
+            let (a, b) = (phi[g.index(i, j)] as f64, phi[g.index(i + 1, j)] as f64);
+            if a > 0.0 && b <= 0.0 {
+                return g.x(i) + g.cell * a / (a - b);
+            }
+        }
+        panic!("no crossing");
+    }
+
+    /// Members in between, on an analytic family: a front at x(p) = 0.2 + 0.3 p², p from 0
+    /// (first slice) to 1 (second), with members at p = 1/4, 1/2, 3/4. The field passes
+    /// through each member exactly at its plane, and between two members it is their blend:
+    /// the warped one puts the front half way between theirs, within a tenth of a cell, where
+    /// blending the two slices alone would put it at 0.35 for every p.
+    #[test]
+    fn the_field_passes_through_the_members_in_between() {
+        let g = grid(80, 8, 0.01);
+        let x = |p: f64| 0.2 + 0.3 * p * p;
+        let slices = [front(&g, x(0.0)), front(&g, x(1.0))];
+        let members: Vec<(f64, Vec<f32>)> = [0.25, 0.5, 0.75]
+            .iter()
+            .map(|&p| (p, front(&g, x(p))))
+            .collect();
+        let knots = vec![
+            members
+                .iter()
+                .map(|(t, f)| (*t, f.as_slice()))
+                .collect::<Vec<_>>(),
+        ];
+        let z = [0.0, 1.0];
+        let st = SliceStack::new(g, &z, slices.iter().map(|f| f.as_slice()).collect(), 8).unwrap();
+        let params = super::super::warp::WarpParams::default();
+        for blend in [Blend::Linear, Blend::Cubic, Blend::Warp, Blend::WarpC1] {
+            let planes = through_planes(&st, &knots, blend, &params, &crate::node::NoAux);
+            assert_eq!(planes.len(), 9);
+            assert_eq!(planes[0], slices[0], "{blend:?}");
+            assert_eq!(planes[8], slices[1], "{blend:?}");
+            for (k, (_, f)) in [2, 4, 6].iter().zip(&members) {
+                assert_eq!(planes[*k], *f, "{blend:?}: plane {k}");
+            }
+        }
+        let planes = through_planes(&st, &knots, Blend::Warp, &params, &crate::node::NoAux);
+        for k in [1, 3, 5, 7] {
+            let (lo, hi) = (x((k - 1) as f64 / 8.0), x((k + 1) as f64 / 8.0));
+            let got = crossing(&g, &planes[k]);
+            assert!(
+                (got - 0.5 * (lo + hi)).abs() < 0.1 * g.cell,
+                "plane {k}: {got}"
+            );
+        }
+        // The two slices alone: half way, the front half way between theirs (0.35), 7.5
+        // cells from the member simulated there (0.275).
+        let plain = warped_planes(&st, &params, &crate::node::NoAux, false);
+        let half = crossing(&g, &plain[4]);
+        assert!((half - 0.35).abs() < 0.1 * g.cell, "{half}");
+        assert!((crossing(&g, &planes[4]) - x(0.5)).abs() < 1e-6);
+    }
+
+    /// Without members in between, every blend makes the mesh it makes without `through`,
+    /// byte for byte; with one, the mesh stays closed and is the same on one thread and two.
+    #[test]
+    fn through_without_members_is_the_plain_mesh() {
+        let g = grid(48, 24, 0.025);
+        let fields = wave_slices(&g, 3);
+        let z = [0.0, 0.2, 0.4];
+        let st = SliceStack::new(g, &z, fields.iter().map(|f| f.as_slice()).collect(), 4).unwrap();
+        let params = super::super::warp::WarpParams::default();
+        let aux = crate::node::NoAux;
+        let none: Vec<Vec<(f64, &[f32])>> = vec![Vec::new(), Vec::new()];
+        let cases = [
+            (Blend::Linear, extract(&st, true)),
+            (Blend::Cubic, extract_cubic(&st, true)),
+            (Blend::Warp, extract_warped(&st, true, &params, &aux, false)),
+            (
+                Blend::WarpC1,
+                extract_warped(&st, true, &params, &aux, true),
+            ),
+        ];
+        let extra = wave_slice(&g, 0.1, 0.17, 0.57);
+        let one = vec![vec![(0.4, extra.as_slice())], Vec::new()];
+        for (blend, plain) in cases {
+            assert_eq!(
+                extract_through(&st, &none, blend, &params, &aux, true),
+                plain
+            );
+            let on = |threads: usize| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap()
+                    .install(|| extract_through(&st, &one, blend, &params, &aux, true))
+            };
+            let m = on(1);
+            assert!(m.is_watertight() && m.signed_volume() > 0.0, "{blend:?}");
+            assert_eq!(on(2), m, "{blend:?}");
+            assert_ne!(m, plain, "{blend:?}");
+        }
+    }
+
+    /// Members that reach no sample plane change no plane: leaving out those
+    /// [`super::super::through::used`] leaves out gives the same planes for every blend.
+    #[test]
+    fn members_off_the_sample_planes_change_nothing() {
+        let g = grid(48, 24, 0.025);
+        let fields = wave_slices(&g, 3);
+        let z = [0.0, 0.2, 0.4];
+        let st = SliceStack::new(g, &z, fields.iter().map(|f| f.as_slice()).collect(), 4).unwrap();
+        // Twelve members in the first interval, three in the second.
+        let ts = [
+            vec![
+                0.05, 0.1, 0.2, 0.24, 0.3, 0.45, 0.5, 0.52, 0.6, 0.8, 0.9, 0.97,
+            ],
+            vec![0.1, 0.5, 0.6],
+        ];
+        let fs: Vec<Vec<Vec<f32>>> = ts
+            .iter()
+            .enumerate()
+            .map(|(s, ts)| {
+                ts.iter()
+                    .map(|&t| {
+                        let u = (s as f64 + t) / 2.0;
+                        wave_slice(
+                            &g,
+                            0.1,
+                            0.12 + 0.08 * u,
+                            0.5 + 0.2 * u * u + 0.03 * t * (1.0 - t),
+                        )
+                    })
+                    .collect()
+            })
+            .collect();
+        let params = super::super::warp::WarpParams::default();
+        for blend in [Blend::Linear, Blend::Cubic, Blend::Warp, Blend::WarpC1] {
+            let wide = matches!(blend, Blend::Cubic | Blend::WarpC1);
+            let knots = |prune: bool| -> Vec<Vec<(f64, &[f32])>> {
+                ts.iter()
+                    .zip(&fs)
+                    .map(|(ts, fs)| {
+                        let keep = super::super::through::used(ts, 4, wide);
+                        ts.iter()
+                            .zip(fs)
+                            .zip(keep)
+                            .filter(|(_, k)| !prune || *k)
+                            .map(|((t, f), _)| (*t, f.as_slice()))
+                            .collect()
+                    })
+                    .collect()
+            };
+            let (all, some) = (knots(false), knots(true));
+            assert!(some[0].len() < all[0].len(), "{blend:?}");
+            let planes = |k: &[Vec<(f64, &[f32])>]| {
+                through_planes(&st, k, blend, &params, &crate::node::NoAux)
+            };
+            assert_eq!(planes(&some), planes(&all), "{blend:?}");
+        }
     }
 
     #[test]

@@ -587,17 +587,20 @@ pub fn blend(grid: &Grid2, a: &[f32], b: &[f32], flow: &Flow, w: f64, out: &mut 
 /// At a slice both neighbouring intervals give the slice's field, and the derivative in t
 /// is −∇φ · m there from both sides (s′ = 0 at the ends, and both paths have the slice's
 /// tangent m), so the field is C1 across slice planes where [`blend`] is only C0. `before`
-/// is the flow of the interval before (into `a`), `after` of the one after (out of `b`).
-/// At t = 0 this is `a` and at t = 1 `b`, exactly; with every flow zero it is the
-/// smoothstep blend of the two fields.
+/// is the flow of the interval before (into `a`), `after` of the one after (out of `b`),
+/// each with the ratio of this interval's length in z to its own: a flow is a displacement
+/// per interval, so a neighbour half as long moves twice as fast per unit of z, and its flow
+/// counts twice in the tangent (Catmull–Rom on a non-uniform grid; a ratio of 1 on evenly
+/// spaced slices). At t = 0 this is `a` and at t = 1 `b`, exactly; with every flow zero it
+/// is the smoothstep blend of the two fields.
 #[allow(clippy::too_many_arguments)]
 pub fn blend_c1(
     grid: &Grid2,
     a: &[f32],
     b: &[f32],
     flow: &Flow,
-    before: Option<&Flow>,
-    after: Option<&Flow>,
+    before: Option<(&Flow, f64)>,
+    after: Option<(&Flow, f64)>,
     t: f64,
     out: &mut [f32],
 ) {
@@ -617,8 +620,11 @@ pub fn blend_c1(
         t * t * (t - 1.0),
     );
     let s = h01;
-    let mean = |f: Option<&Flow>, k: usize, own: (f64, f64)| match f {
-        Some(f) => (0.5 * (f.u[k] as f64 + own.0), 0.5 * (f.v[k] as f64 + own.1)),
+    let mean = |f: Option<(&Flow, f64)>, k: usize, own: (f64, f64)| match f {
+        Some((f, r)) => (
+            0.5 * (f.u[k] as f64 * r + own.0),
+            0.5 * (f.v[k] as f64 * r + own.1),
+        ),
         None => own,
     };
     for (k, o) in out.iter_mut().enumerate() {
@@ -771,23 +777,31 @@ mod tests {
         assert!(out.iter().zip(&a).all(|(x, y)| (x - y).abs() < 1e-6));
     }
 
+    /// Water behind plane fronts at these x (positive inside), exact.
+    fn plane_fronts(g: &Grid2, fronts: &[f64]) -> Vec<Vec<f32>> {
+        fronts
+            .iter()
+            .map(|&f| (0..g.len()).map(|k| (f - g.x(k % g.nx)) as f32).collect())
+            .collect()
+    }
+
+    /// A flow of `cells` along x everywhere.
+    fn uniform_flow(g: &Grid2, cells: f32) -> Flow {
+        Flow {
+            u: vec![cells; g.len()],
+            v: vec![0.0; g.len()],
+            ..Flow::zero(g.nx, g.ny)
+        }
+    }
+
     /// A plane front moving 6 cells, then 10: the warped blend's slope in z jumps at the
     /// middle slice by the change of flow, the C1 blend's does not; both give the slices at
     /// their ends, and identical fields with no flow give the field itself.
     #[test]
     fn the_c1_blend_has_no_crease_at_a_slice() {
         let g = grid(80, 10);
-        let fronts = [0.2, 0.26, 0.36];
-        let fields: Vec<Vec<f32>> = fronts
-            .iter()
-            .map(|&f| (0..g.len()).map(|k| (f - g.x(k % g.nx)) as f32).collect())
-            .collect();
-        let flow = |cells: f32| Flow {
-            u: vec![cells; g.len()],
-            v: vec![0.0; g.len()],
-            ..Flow::zero(g.nx, g.ny)
-        };
-        let (f0, f1) = (flow(6.0), flow(10.0));
+        let fields = plane_fronts(&g, &[0.2, 0.26, 0.36]);
+        let (f0, f1) = (uniform_flow(&g, 6.0), uniform_flow(&g, 10.0));
         let mut out = vec![0.0; g.len()];
         let at = |c1: bool, interval: usize, t: f64, out: &mut Vec<f32>| {
             let (a, b, f) = match interval {
@@ -798,8 +812,8 @@ mod tests {
                 false => blend(&g, a, b, f, t, out),
                 true => {
                     let (before, after) = match interval {
-                        0 => (None, Some(&f1)),
-                        _ => (Some(&f0), None),
+                        0 => (None, Some((&f1, 1.0))),
+                        _ => (Some((&f0, 1.0)), None),
                     };
                     blend_c1(&g, a, b, f, before, after, t, out)
                 }
@@ -829,12 +843,64 @@ mod tests {
             &fields[1],
             &fields[1],
             &zero,
-            Some(&zero),
+            Some((&zero, 1.0)),
             None,
             0.4,
             &mut out,
         );
         assert_eq!(out, fields[1]);
+    }
+
+    /// Slices unevenly spaced in z (a member passed through between two slices makes
+    /// intervals of different lengths): a plane front moving 6 cells over an interval of
+    /// length 1, then 20 over one of length 2, moves at 6 then 10 cells per unit of z. With
+    /// each neighbour's flow scaled by the ratio of the lengths the slope in z is continuous at
+    /// the middle slice; counting both flows alike, as on even slices, leaves a jump.
+    #[test]
+    fn the_c1_blend_scales_the_neighbours_flow_by_the_intervals_lengths() {
+        let g = grid(80, 10);
+        let fields = plane_fronts(&g, &[0.2, 0.26, 0.46]);
+        let (f0, f1) = (uniform_flow(&g, 6.0), uniform_flow(&g, 20.0));
+        let lengths = [1.0, 2.0];
+        let jump = |ratios: bool| {
+            let (r0, r1) = match ratios {
+                true => (lengths[0] / lengths[1], lengths[1] / lengths[0]),
+                false => (1.0, 1.0),
+            };
+            let eps = 1e-3;
+            let mut left = vec![0.0; g.len()];
+            let mut right = vec![0.0; g.len()];
+            blend_c1(
+                &g,
+                &fields[0],
+                &fields[1],
+                &f0,
+                None,
+                Some((&f1, r0)),
+                1.0 - eps,
+                &mut left,
+            );
+            blend_c1(
+                &g,
+                &fields[1],
+                &fields[2],
+                &f1,
+                Some((&f0, r1)),
+                None,
+                eps,
+                &mut right,
+            );
+            let k = 5 * g.nx + 30;
+            let mid = fields[1][k] as f64;
+            // Slopes per unit of z on either side.
+            let below = (mid - left[k] as f64) / (eps * lengths[0]);
+            let above = (right[k] as f64 - mid) / (eps * lengths[1]);
+            above - below
+        };
+        let (even, scaled) = (jump(false), jump(true));
+        // Counting both alike: tangents of 13 cells per unit of z below, 6.5 above.
+        assert!((even.abs() - 6.5 * g.cell).abs() < 0.05 * g.cell, "{even}");
+        assert!(scaled.abs() < 0.01 * even.abs(), "{scaled} against {even}");
     }
 
     #[test]

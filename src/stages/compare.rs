@@ -10,6 +10,7 @@ use super::facts::{Conflict, PlanCtx, SceneFacts, Source, agreed};
 use super::{
     Artifact, Ctx, Exporter, Facts, Kind, Output, Params, Port, PortMode, StageError, typed,
 };
+use crate::field::Fields;
 use crate::node::NodeMeta;
 use crate::params::{Invalid, check_range};
 use crate::study::compare::{self, Experiment, FrontSettings};
@@ -373,7 +374,8 @@ impl Kind for Compare {
         // 10: the warp's flows rounded to 1/64 cell (`mesh::warp::VERSION` 2).
         // 11: spacings of `interpolation` and `noise` rows to 12 significant digits, so
         //     that equally spaced triples share one.
-        11
+        // 12: `interpolation` also measures the field through the members in between.
+        12
     }
     fn ports(&self) -> &'static [Port] {
         &[Port {
@@ -691,7 +693,15 @@ fn interpolation_table(
                 continue;
             }
             let f = |i: usize| fields[order[i]];
-            let errors = compare::interpolation_errors(f(m - k), f(m), f(m + k))
+            // The other members between the outer two, placed as `mesh` places them
+            // with `through = "members"`; the middle one is what they are judged against.
+            let inner: Vec<(f64, &Fields)> =
+                crate::mesh::through::between(values, order[m - k], order[m + k])
+                    .into_iter()
+                    .filter(|&(_, i)| i != order[m])
+                    .map(|(t, i)| (t, fields[i]))
+                    .collect();
+            let errors = compare::interpolation_errors(f(m - k), f(m), f(m + k), &inner)
                 .map_err(err)?
                 .to_vec();
             rows.push(Row {

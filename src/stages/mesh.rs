@@ -63,32 +63,131 @@ pub struct MeshKind;
 
 /// The selection and the distance fields a `mesh` node uses, loaded through `ctx.upstream`
 /// ([`used_members`]).
-fn load_used(
-    ctx: &Ctx,
-    inputs: &[Vec<Arc<Output>>],
-) -> Result<(Selection, Vec<Arc<Output>>), StageError> {
+fn load_used(ctx: &Ctx, p: &MeshParams, inputs: &[Vec<Arc<Output>>]) -> Result<Used, StageError> {
     let sel = inputs
         .first()
         .and_then(|v| v.first())
         .ok_or_else(|| StageError("internal: `mesh` got no selection".into()))?
         .selection()?;
-    used_members(sel, ctx.inputs.get(1).map_or(0, Vec::len), |m| {
+    used_members(p, sel, ctx.inputs.get(1).map_or(0, Vec::len), |m| {
         ctx.upstream.load(1, m)
     })
 }
 
+/// Refuses `through = "members"` over a database whose members cannot be placed between
+/// each other: swept in text, or in different parameters. Members of no sweep have nothing
+/// between them to pass through.
+fn through_fits(ctx: &PlanCtx, p: &MeshParams) -> Result<(), Conflict> {
+    let members = ctx.inputs.get(1).map_or(&[][..], Vec::as_slice);
+    if p.through != mesh::Through::Members
+        || members.len() < 2
+        || members.iter().all(|m| m.coords.is_empty())
+    {
+        return Ok(());
+    }
+    let names: Vec<String> = members
+        .iter()
+        .map(|m| crate::features::member_label(&m.id).to_string())
+        .collect();
+    if mesh::through::positions(&names).is_some() {
+        return Ok(());
+    }
+    let upstream = members[0]
+        .sweeps
+        .iter()
+        .flat_map(|site| {
+            site.keys.iter().map(|key| super::facts::Source {
+                node: site.stage.clone(),
+                key: key.clone(),
+            })
+        })
+        .collect();
+    Err(Conflict::new(
+        "through",
+        format!(
+            "`through = \"members\"` places the members between the slices by their swept \
+             values, but `{}` and its neighbours are not all swept in numbers of the same \
+             parameters: sweep numeric parameters of the simulations, or leave `through` out",
+            members[0].id
+        ),
+        upstream,
+    ))
+}
+
+/// A member the field passes through between two slices (`through = "members"`): at
+/// fraction `t` of the interval from the slice before it, shown at its time `shift`.
+#[derive(Clone, Debug)]
+struct Knot {
+    t: f64,
+    member: usize,
+    /// Seconds, as [`selection::SliceChoice::shift`]: the two slices' shifts interpolated at
+    /// `t` (both 0 with `align = "none"`).
+    shift: f64,
+}
+
+/// What a frame is made of: the selection and the members passed through between its slices,
+/// with member indices into `fields`.
+struct Used {
+    sel: Selection,
+    knots: Vec<Vec<Knot>>,
+    fields: Vec<Arc<Output>>,
+}
+
+/// Per slice interval of `sel`, the members `p.through` passes through
+/// ([`mesh::through::between`]) that reach a sample plane ([`mesh::through::used`]); none
+/// when the selection's member names give no numeric values to place them by (a selection
+/// made without names, or a sweep of text values).
+fn knots_of(p: &MeshParams, sel: &Selection) -> Vec<Vec<Knot>> {
+    let intervals = sel.slices.len().saturating_sub(1);
+    let positions = match p.through {
+        mesh::Through::None => None,
+        mesh::Through::Members => mesh::through::positions(&sel.member_ids),
+    };
+    let Some(positions) = positions else {
+        return vec![Vec::new(); intervals];
+    };
+    sel.slices
+        .windows(2)
+        .map(|w| {
+            let on = mesh::through::between(&positions, w[0].member, w[1].member);
+            let ts: Vec<f64> = on.iter().map(|k| k.0).collect();
+            let used = mesh::through::used(&ts, p.z_cells, p.z_blend == mesh::ZBlend::Cubic);
+            on.into_iter()
+                .zip(used)
+                .filter_map(|(k, u)| u.then_some(k))
+                .map(|(t, member)| Knot {
+                    t,
+                    member,
+                    shift: (1.0 - t) * w[0].shift + t * w[1].shift,
+                })
+                .collect()
+        })
+        .collect()
+}
+
 /// Member 0's distance fields (whose frame times and grid the frames follow) and those of
-/// the members `sel`'s slices name, among `n`, loaded by `load` in member order, with the
-/// selection's member indices renumbered into that list. A database of a thousand members
-/// decodes at most its slices' count plus one.
+/// the members `sel`'s slices name and `p.through` passes through ([`knots_of`]), among `n`,
+/// loaded by `load` in member order, with the member indices renumbered into that list. A
+/// database of a thousand members decodes only the members its frames show, plus one.
 fn used_members(
+    p: &MeshParams,
     sel: &Selection,
     n: usize,
     load: impl Fn(usize) -> Result<Arc<Output>, StageError> + Sync,
-) -> Result<(Selection, Vec<Arc<Output>>), StageError> {
+) -> Result<Used, StageError> {
     members_named(sel, n)?;
+    let mut knots = knots_of(p, sel);
+    if let Some(k) = knots.iter().flatten().find(|k| k.member >= n) {
+        return Err(StageError(format!(
+            "the selection names {} members but {n} distance fields reached `mesh` \
+             (member {} is past them): run the pipeline again",
+            sel.member_ids.len(),
+            k.member
+        )));
+    }
     let mut used: Vec<usize> = std::iter::once(0)
         .chain(sel.slices.iter().map(|s| s.member))
+        .chain(knots.iter().flatten().map(|k| k.member))
         .collect();
     used.sort_unstable();
     used.dedup();
@@ -97,10 +196,18 @@ fn used_members(
         .map(|&m| load(m))
         .collect::<Result<Vec<_>, _>>()?;
     let mut sel = sel.clone();
+    let renumber = |m: usize| used.partition_point(|&u| u < m);
     for s in &mut sel.slices {
-        s.member = used.partition_point(|&m| m < s.member);
+        s.member = renumber(s.member);
     }
-    Ok((sel, loaded))
+    for k in knots.iter_mut().flatten() {
+        k.member = renumber(k.member);
+    }
+    Ok(Used {
+        sel,
+        knots,
+        fields: loaded,
+    })
 }
 
 /// The distance fields of loaded `sdf` outputs.
@@ -149,6 +256,7 @@ impl Kind for MeshKind {
             return Ok(Facts::default());
         };
         super::database::members_agree(&inputs[1])?;
+        through_fits(ctx, p)?;
         let Some(scene) = inputs[1].first().and_then(|f| f.scene.as_ref()) else {
             return Ok(Facts::default());
         };
@@ -185,8 +293,8 @@ impl Kind for MeshKind {
         inputs: &[Vec<Arc<Output>>],
     ) -> Result<Output, StageError> {
         let p: &MeshParams = params.get()?;
-        let (sel, outs) = load_used(ctx, inputs)?;
-        let index = mesh_frames(p, &sel, &fields(&outs)?, ctx.progress, None, ctx.aux)?;
+        let used = load_used(ctx, p, inputs)?;
+        let index = mesh_frames(p, &used, ctx.progress, None, ctx.aux)?;
         Ok(Output::Meshes(Box::new(index)))
     }
     fn streams_files(&self) -> bool {
@@ -240,20 +348,13 @@ fn mesh_with_files(
     inputs: &[Vec<Arc<Output>>],
     sink: &dyn ArtifactSink,
 ) -> Result<MeshIndex, StageError> {
-    let (sel, outs) = load_used(ctx, inputs)?;
+    let used = load_used(ctx, p, inputs)?;
     let files = Files {
         sink,
         dir: PathBuf::from(&ctx.node.variant).join("meshes"),
         node: &ctx.node.id,
     };
-    mesh_frames(
-        p,
-        &sel,
-        &fields(&outs)?,
-        ctx.progress,
-        Some(&files),
-        ctx.aux,
-    )
+    mesh_frames(p, &used, ctx.progress, Some(&files), ctx.aux)
 }
 
 /// Where [`mesh_frames`] writes: the engine's sink and the variant's `meshes` directory; the
@@ -280,12 +381,12 @@ struct FrameInfo {
 /// the thread count nor on the file settings.
 fn mesh_frames(
     p: &MeshParams,
-    sel: &Selection,
-    sdfs: &[&Fields],
+    used: &Used,
     progress: &(dyn Fn(u64, u64) + Sync),
     files: Option<&Files>,
     aux: &dyn crate::node::AuxStore,
 ) -> Result<MeshIndex, StageError> {
+    let (sel, knots, sdfs) = (&used.sel, &used.knots, &fields(&used.fields)?);
     check_inputs(sel, sdfs)?;
     let grid = sdfs[0].grid;
     let times = &sdfs[0].times;
@@ -301,7 +402,7 @@ fn mesh_frames(
         .par_iter()
         .enumerate()
         .map(|(k, &f)| {
-            let m = frame_of(p, sel, sdfs, &z, f, aux);
+            let m = frame_of(p, sel, knots, sdfs, &z, f, aux);
             if let Some(out) = files {
                 write_frame(out, p, f, &m)?;
             }
@@ -364,6 +465,7 @@ fn mesh_frames(
 fn frame_of(
     p: &MeshParams,
     sel: &Selection,
+    knots: &[Vec<Knot>],
     sdfs: &[&Fields],
     z: &[f64],
     f: usize,
@@ -371,10 +473,12 @@ fn frame_of(
 ) -> Mesh {
     let times = &sdfs[0].times;
     let t = times[f];
-    let slices: Vec<&[f32]> = sel
-        .slices
+    let at =
+        |member: usize, shift: f64| sdfs[member].frame(selection::member_time(times, t, shift));
+    let slices: Vec<&[f32]> = sel.slices.iter().map(|s| at(s.member, s.shift)).collect();
+    let knots: Vec<Vec<(f64, &[f32])>> = knots
         .iter()
-        .map(|s| sdfs[s.member].frame(selection::member_time(times, t, s.shift)))
+        .map(|ks| ks.iter().map(|k| (k.t, at(k.member, k.shift))).collect())
         .collect();
     let stack = SliceStack {
         grid: sdfs[0].grid,
@@ -382,19 +486,21 @@ fn frame_of(
         slices,
         z_cells: p.z_cells,
     };
-    match p.interpolation {
-        mesh::Interpolation::Linear if p.z_blend == mesh::ZBlend::Cubic => {
-            mesh::extract_cubic(&stack, p.close)
-        }
-        mesh::Interpolation::Linear => mesh::extract(&stack, p.close),
-        mesh::Interpolation::Warp => mesh::extract_warped(
-            &stack,
-            p.close,
-            &mesh::warp::WarpParams::default(),
-            aux,
-            p.z_blend == mesh::ZBlend::Cubic,
-        ),
-    }
+    let cubic = p.z_blend == mesh::ZBlend::Cubic;
+    let blend = match p.interpolation {
+        mesh::Interpolation::Linear if cubic => mesh::Blend::Cubic,
+        mesh::Interpolation::Linear => mesh::Blend::Linear,
+        mesh::Interpolation::Warp if cubic => mesh::Blend::WarpC1,
+        mesh::Interpolation::Warp => mesh::Blend::Warp,
+    };
+    mesh::extract_through(
+        &stack,
+        &knots,
+        blend,
+        &mesh::warp::WarpParams::default(),
+        aux,
+        p.close,
+    )
 }
 
 /// One frame of what the `mesh` stage makes for the selection `sel` among `n` members: the
@@ -411,17 +517,17 @@ pub fn one_frame(
     f: usize,
     aux: &dyn crate::node::AuxStore,
 ) -> Result<Mesh, StageError> {
-    let (sel, outs) = used_members(sel, n, load)?;
-    one_frame_of(p, &sel, &fields(&outs)?, f, aux)
+    let used = used_members(p, sel, n, load)?;
+    one_frame_of(p, &used, f, aux)
 }
 
 fn one_frame_of(
     p: &MeshParams,
-    sel: &Selection,
-    sdfs: &[&Fields],
+    used: &Used,
     f: usize,
     aux: &dyn crate::node::AuxStore,
 ) -> Result<Mesh, StageError> {
+    let (sel, sdfs) = (&used.sel, &fields(&used.fields)?);
     check_inputs(sel, sdfs)?;
     let frames = p
         .frames
@@ -436,7 +542,7 @@ fn one_frame_of(
         )));
     }
     let z: Vec<f64> = sel.slices.iter().map(|s| s.z).collect();
-    Ok(frame_of(p, sel, sdfs, &z, f, aux))
+    Ok(frame_of(p, sel, &used.knots, sdfs, &z, f, aux))
 }
 
 /// Refuses distance fields on different grids or frame counts, and a selection naming a
@@ -665,4 +771,93 @@ fn run_povray(dir: &Path, scene: &str, width: u32, height: u32) -> Result<Vec<u8
         )));
     }
     Ok(mesh::pov::strip_png_metadata(&out.stdout))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::selection::{Inputs, SelectParams, select};
+
+    /// A selection of two slices over four members named by column height, the slices
+    /// holding `members` with time shifts `shifts`.
+    fn two_slices(members: [usize; 2], shifts: [f64; 2]) -> Selection {
+        let params: SelectParams = toml::from_str(
+            "section = 0.0\nslices = 2\nfixed_slice = 0\ntarget = { preset = \"flat\", height = 0.3 }",
+        )
+        .unwrap();
+        let h = [0.1, 0.2, 0.3, 0.4];
+        let series: Vec<Vec<f64>> = h.iter().map(|&x| vec![x]).collect();
+        let inputs = Inputs {
+            section_heights: &h,
+            dissimilarity: &[0.0; 16],
+            times: &[0.0],
+            section_series: &series,
+            heights: &[0.1, 0.2, 0.3, 0.4],
+            nx: 1,
+        };
+        let mut sel = select(&params, &inputs).unwrap();
+        sel.member_ids = ["0.25", "0.3", "0.35", "0.4"]
+            .iter()
+            .map(|v| format!("column_height={v}"))
+            .collect();
+        for (s, (m, t)) in sel.slices.iter_mut().zip(members.into_iter().zip(shifts)) {
+            s.member = m;
+            s.shift = t;
+        }
+        sel
+    }
+
+    /// The members between two slices are passed through at their fractions, playing at the
+    /// slices' shifts interpolated there; `through = "none"`, or names without values, pass
+    /// through none.
+    #[test]
+    fn the_members_between_two_slices_play_at_interpolated_shifts() {
+        let p = MeshParams {
+            z_cells: 3,
+            ..MeshParams::default()
+        };
+        let sel = two_slices([0, 3], [0.3, 0.0]);
+        let knots = knots_of(&p, &sel);
+        assert_eq!(knots.len(), 1);
+        let got: Vec<(usize, f64, f64)> =
+            knots[0].iter().map(|k| (k.member, k.t, k.shift)).collect();
+        assert_eq!(got.len(), 2, "{got:?}");
+        for ((m, t, shift), (wm, wt)) in got.iter().zip([(1, 1.0 / 3.0), (2, 2.0 / 3.0)]) {
+            assert_eq!(*m, wm);
+            assert!(
+                (t - wt).abs() < 1e-12 && (shift - 0.3 * (1.0 - wt)).abs() < 1e-12,
+                "{got:?}"
+            );
+        }
+        // From the taller member down: the same members, the other way round.
+        let down = knots_of(&p, &two_slices([3, 0], [0.0, 0.0]));
+        assert_eq!(down[0].iter().map(|k| k.member).collect::<Vec<_>>(), [2, 1]);
+        let none = MeshParams {
+            through: mesh::Through::None,
+            ..p.clone()
+        };
+        assert!(knots_of(&none, &sel)[0].is_empty());
+        let mut unnamed = sel.clone();
+        unnamed.member_ids.clear();
+        assert!(knots_of(&p, &unnamed)[0].is_empty());
+        // The loaded members: member 0, the slices' and the two passed through, renumbered.
+        let used = used_members(&p, &sel, 4, |m| {
+            Ok(Arc::new(Output::Sdf(Box::new(Fields {
+                grid: crate::field::Grid2 {
+                    origin: [m as f64, 0.0],
+                    cell: 1.0,
+                    nx: 1,
+                    ny: 1,
+                },
+                times: vec![0.0],
+                data: vec![0.0],
+            }))))
+        })
+        .unwrap();
+        assert_eq!(used.fields.len(), 4);
+        assert_eq!(
+            used.knots[0].iter().map(|k| k.member).collect::<Vec<_>>(),
+            [1, 2]
+        );
+    }
 }

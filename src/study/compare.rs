@@ -461,17 +461,54 @@ pub fn interpolation_columns() -> Vec<ErrorColumn> {
             "the largest excess, in any frame, of the warped blend's mean distance over the linear blend's (m)",
             false,
         ),
+        column(
+            "through_mean_m",
+            "the same mean distance for the field that passes through the members between the outer two (the middle one left out), warped between each two (m)",
+            false,
+        ),
+        column(
+            "through_p95_m",
+            "its 95th percentile, averaged over frames (m)",
+            false,
+        ),
+        column(
+            "through_area_rel",
+            "its water area against the middle member's, |ratio - 1|",
+            false,
+        ),
+        column(
+            "through_pieces",
+            "its connected water pieces against the middle member's, |difference|",
+            false,
+        ),
+        column(
+            "through_worst_excess_m",
+            "the largest excess, in any frame, of its mean distance over the linear blend's (m)",
+            false,
+        ),
+        column(
+            "through_linear_mean_m",
+            "the mean distance for the field through the members in between blended linearly between each two (m)",
+            false,
+        ),
+        column(
+            "through_linear_p95_m",
+            "its 95th percentile, averaged over frames (m)",
+            false,
+        ),
     ]
 }
 
-/// The errors of the linear interpolation (`super::interp`) between `low` and `high`,
-/// against `mid`, which was simulated half way between them.
+/// The errors of the interpolations (`super::interp`) between `low` and `high`, against
+/// `mid`, which was simulated half way between them; `inner` are the other members between
+/// the two with their fractions from `low`, for the field that passes through them.
 pub fn interpolation_errors(
     low: &Fields,
     mid: &Fields,
     high: &Fields,
+    inner: &[(f64, &Fields)],
 ) -> Result<[f64; super::interp::TRIPLE_VALUES], CompareError> {
-    super::interp::triple(low, mid, high).ok_or_else(|| {
+    super::interp::triple(low, mid, high, inner).ok_or_else(|| {
         CompareError::Mismatch(
             "the members' distance fields lie on different grids or hold no frame: grid every member alike".into(),
         )

@@ -12,6 +12,7 @@
 
 use crate::field::sdf::{contour_segments, dist2_to_segment};
 use crate::field::{Fields, Grid2};
+use crate::mesh::stack::{self, Blend, SliceStack};
 use crate::mesh::warp;
 use rayon::prelude::*;
 
@@ -165,31 +166,78 @@ pub fn warped(grid: &Grid2, a: &[f32], b: &[f32], w: f64) -> Vec<f32> {
     out
 }
 
+/// The half-way field between `low` and `high` that passes through the members `inner`
+/// (fractions in (0, 1) from `low`, increasing, with their frames), warped between each two
+/// neighbours by `blend`: what the `mesh` stage's `through = "members"` makes half way
+/// between two slices ([`crate::mesh::stack::through_planes`], the same code). Without
+/// `inner` it is [`blend`]'s or [`warped`]'s blend at w = 1/2.
+pub fn through_half(
+    grid: &Grid2,
+    low: &[f32],
+    high: &[f32],
+    inner: &[(f64, &[f32])],
+    blend: Blend,
+) -> Vec<f32> {
+    let z = [0.0, 1.0];
+    let stack = SliceStack {
+        grid: *grid,
+        z: &z,
+        slices: vec![low, high],
+        z_cells: 2,
+    };
+    let mut planes = stack::through_planes(
+        &stack,
+        &[inner.to_vec()],
+        blend,
+        &warp::WarpParams::default(),
+        &crate::node::NoAux,
+    );
+    planes.swap_remove(1)
+}
+
 /// Number of values [`triple`] gives.
-pub const TRIPLE_VALUES: usize = 11;
+pub const TRIPLE_VALUES: usize = 18;
 
 /// The errors of a triple, over every frame the three share, against the middle member: the
 /// linear blend of the outer two at w = 1/2 (mean and 95th percentile distance, |area ratio
 /// − 1|, |pieces difference|), the same four for the warped blend
 /// ([`crate::mesh::warp`]), the nearer outer member itself (mean distance, |area ratio − 1|:
-/// what choosing a neighbour without interpolating gives), and the largest excess of the
-/// warped mean distance over the linear one in any frame. Each value but the last is the mean
-/// over frames.
-pub fn triple(low: &Fields, mid: &Fields, high: &Fields) -> Option<[f64; TRIPLE_VALUES]> {
+/// what choosing a neighbour without interpolating gives), the largest excess of the
+/// warped mean distance over the linear one in any frame; then the same four for the field
+/// that passes through the members `inner` between the outer two ([`through_half`]; the
+/// middle member is not among them, so it is judged against a simulation it never saw), and
+/// its largest excess over the linear blend in any frame; and the mean and 95th percentile
+/// distance of the same field blended linearly between the members. Each value but the two
+/// excesses is the mean over frames.
+pub fn triple(
+    low: &Fields,
+    mid: &Fields,
+    high: &Fields,
+    inner: &[(f64, &Fields)],
+) -> Option<[f64; TRIPLE_VALUES]> {
     let g = &mid.grid;
-    if low.grid != *g || high.grid != *g {
+    if low.grid != *g || high.grid != *g || inner.iter().any(|(_, f)| f.grid != *g) {
         return None;
     }
-    let frames = low.frames().min(mid.frames()).min(high.frames());
+    let frames = inner.iter().fold(
+        low.frames().min(mid.frames()).min(high.frames()),
+        |n, (_, f)| n.min(f.frames()),
+    );
     if frames == 0 {
         return None;
     }
     let far = mid.data.iter().fold(0f32, |m, v| m.max(v.abs())) as f64;
-    // Per frame, every value but the last (which is a largest excess, not a mean).
-    let per_frame: Vec<[f64; TRIPLE_VALUES - 1]> = (0..frames)
+    // Per frame, the means: linear, warped, nearest, through warped, through linear.
+    let per_frame: Vec<[f64; 16]> = (0..frames)
         .into_par_iter()
         .map(|t| {
             let e = frame_errors(g, low.frame(t), mid.frame(t), high.frame(t), far);
+            let inner: Vec<(f64, &[f32])> = inner.iter().map(|(w, f)| (*w, f.frame(t))).collect();
+            let through = |blend: Blend| {
+                let f = through_half(g, low.frame(t), high.frame(t), &inner, blend);
+                compare_frame(g, &f, mid.frame(t), far)
+            };
+            let (th, tl) = (through(Blend::Warp), through(Blend::Linear));
             [
                 e.linear.mean,
                 e.linear.p95,
@@ -201,25 +249,44 @@ pub fn triple(low: &Fields, mid: &Fields, high: &Fields) -> Option<[f64; TRIPLE_
                 e.warp.pieces.unsigned_abs() as f64,
                 e.nearest.mean,
                 e.nearest.area_rel.abs(),
+                th.mean,
+                th.p95,
+                th.area_rel.abs(),
+                th.pieces.unsigned_abs() as f64,
+                tl.mean,
+                tl.p95,
             ]
         })
         .collect();
-    let mut out = [f64::NAN; TRIPLE_VALUES];
-    for k in 0..TRIPLE_VALUES - 1 {
+    let mean = |k: usize| {
         let v: Vec<f64> = per_frame
             .iter()
             .map(|f| f[k])
             .filter(|v| v.is_finite())
             .collect();
-        if !v.is_empty() {
-            out[k] = v.iter().sum::<f64>() / v.len() as f64;
+        match v.is_empty() {
+            true => f64::NAN,
+            false => v.iter().sum::<f64>() / v.len() as f64,
         }
+    };
+    let worst = |k: usize| {
+        per_frame
+            .iter()
+            .map(|f| f[k] - f[0])
+            .filter(|v| v.is_finite())
+            .fold(f64::NAN, f64::max)
+    };
+    let mut out = [f64::NAN; TRIPLE_VALUES];
+    for (k, o) in out.iter_mut().enumerate().take(10) {
+        *o = mean(k);
     }
-    out[TRIPLE_VALUES - 1] = per_frame
-        .iter()
-        .map(|f| f[4] - f[0])
-        .filter(|v| v.is_finite())
-        .fold(f64::NAN, f64::max);
+    out[10] = worst(4);
+    for k in 0..4 {
+        out[11 + k] = mean(10 + k);
+    }
+    out[15] = worst(10);
+    out[16] = mean(14);
+    out[17] = mean(15);
     Some(out)
 }
 
@@ -282,6 +349,45 @@ mod tests {
             nx: 101,
             ny: 61,
         }
+    }
+
+    /// One frame of still water at level `h`.
+    fn still(g: &Grid2, h: f64) -> Fields {
+        Fields {
+            grid: *g,
+            times: vec![0.0],
+            data: level(g, h),
+        }
+    }
+
+    /// Levels h(p) = 0.1 + 0.16 p², members at p = 0, 1/4, 1/2, 3/4, 1, the middle one
+    /// judged: the outer two blended half way give 0.18 (0.04 from the middle's 0.14); through
+    /// the members at 1/4 and 3/4, linearly, (0.11 + 0.19) / 2 = 0.15, 0.01 off; and the
+    /// warped blend of levels is the linear one (a translation normal to a plane).
+    #[test]
+    fn the_field_through_the_members_between_is_judged_against_the_middle_one() {
+        let g = grid();
+        let h = |p: f64| 0.1 + 0.16 * p * p;
+        let f: Vec<Fields> = [0.0, 0.25, 0.5, 0.75, 1.0]
+            .iter()
+            .map(|&p| still(&g, h(p)))
+            .collect();
+        let e = triple(&f[0], &f[2], &f[4], &[(0.25, &f[1]), (0.75, &f[3])]).unwrap();
+        let near = |got: f64, want: f64| (got - want).abs() < 2e-4;
+        assert!(near(e[0], 0.04) && near(e[1], 0.04), "linear {e:?}");
+        assert!(
+            near(e[16], 0.01) && near(e[17], 0.01),
+            "through, linear {e:?}"
+        );
+        assert!(
+            near(e[11], 0.01) && near(e[12], 0.01),
+            "through, warped {e:?}"
+        );
+        // 15 rows of water (y = 0 … 0.14 below 0.15) against 14 (y < 0.14), one piece each.
+        assert!((e[13] - 1.0 / 14.0).abs() < 1e-9 && e[14] == 0.0, "{e:?}");
+        // With no member between, the field through them is the warped blend.
+        let plain = triple(&f[0], &f[2], &f[4], &[]).unwrap();
+        assert_eq!(plain[11..15], plain[4..8]);
     }
 
     #[test]

@@ -206,6 +206,10 @@ pub fn interpolation(c: &Comparison, title: &str) -> Vec<u8> {
         &[
             ("blend_mean_m", "linear blend of the outer two, w = 1/2"),
             ("warp_mean_m", "warped blend of the outer two, w = 1/2"),
+            (
+                "through_mean_m",
+                "warped through the members between them, w = 1/2",
+            ),
             ("nearest_mean_m", "the nearer outer member"),
         ],
         |k| spacings.iter().map(|&s| (s, mean_at(k, s))).collect(),
