@@ -199,13 +199,14 @@ impl MemberFields {
         }
     }
 
-    /// Holds [`MemberFields::HELD`] selections' worth for selections of `slices` slices (an
-    /// edit may change the count).
-    fn hold_for(&self, slices: usize) {
+    /// Holds [`MemberFields::HELD`] selections' worth for selections of `slices` slices whose
+    /// frames use `members` members (an edit may change both; the members passed through
+    /// between slices can outnumber the slices).
+    fn hold_for(&self, slices: usize, members: usize) {
         self.held
             .lock()
             .expect("held")
-            .set_cap(Self::HELD * (slices + 1));
+            .set_cap(Self::HELD * (slices + 1).max(members));
     }
 
     fn len(&self) -> usize {
@@ -787,7 +788,8 @@ impl Session {
             .output
             .selection()
             .map_err(|e| EditError::new(500, e.to_string()))?;
-        m.sdfs.hold_for(sel.slices.len());
+        m.sdfs
+            .hold_for(sel.slices.len(), stages::mesh_members_used(&m.params, sel));
         stages::mesh_one_frame(
             &m.params,
             sel,

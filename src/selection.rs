@@ -48,7 +48,7 @@ use crate::params::{Invalid, check_positive, check_range};
 
 pub use chain::{greedy, neighbour_terms, objective, optimal, pair_terms, shape_terms};
 pub use target::{MAX_POINTS, Target, TargetSyntaxError};
-pub use timing::{Metrics, arrival, arrival_shifts, member_time, metrics};
+pub use timing::{Metrics, arrival, arrival_shifts, member_arrival_shifts, member_time, metrics};
 
 /// Most slices a selection may have; guards memory (N × L terms) against a typo.
 pub const MAX_SLICES: usize = 10_000;
@@ -352,6 +352,11 @@ pub struct Selection {
     pub align: Align,
     /// Fixed slice k used.
     pub fixed_slice: usize,
+    /// With `align = "arrival"`, every member's shift in seconds on the slices' clock
+    /// ([`member_arrival_shifts`]; a slice's own `shift` is its member's): what a member
+    /// passed through between two slices plays at (`mesh.through`). Empty with `"none"`.
+    #[serde(default)]
+    pub member_shifts: Vec<f64>,
     /// Quality of the result.
     pub metrics: Metrics,
 }
@@ -375,6 +380,16 @@ pub fn select(params: &SelectParams, inputs: &Inputs) -> Result<Selection, Selec
     let shifts = match params.align {
         Align::None => vec![0.0; l],
         Align::Arrival => arrival_shifts(
+            inputs.times,
+            inputs.section_series,
+            &assignment,
+            params.fixed_slice,
+            params.arrival_fraction,
+        ),
+    };
+    let member_shifts = match params.align {
+        Align::None => Vec::new(),
+        Align::Arrival => member_arrival_shifts(
             inputs.times,
             inputs.section_series,
             &assignment,
@@ -406,6 +421,7 @@ pub fn select(params: &SelectParams, inputs: &Inputs) -> Result<Selection, Selec
         method: params.method,
         align: params.align,
         fixed_slice: params.fixed_slice,
+        member_shifts,
         metrics,
     })
 }
@@ -507,7 +523,8 @@ fn check_finite<T: Finite>(what: &str, values: &[T]) -> Result<(), SelectError> 
 
 /// The selection as JSON for reports and plots: `slices: [{z, target, member, height,
 /// shape_term, neighbour_term, shift}]`, `section_heights`, `objective`, `alpha`, `method`,
-/// `fixed_slice`, `align`, `metrics: {peak_error, simultaneous_error, simultaneous_time, seam}`.
+/// `fixed_slice`, `align`, `member_shifts`, `metrics: {peak_error, simultaneous_error,
+/// simultaneous_time, seam}`.
 pub fn to_json(sel: &Selection) -> serde_json::Value {
     use serde_json::json;
     let slices: Vec<serde_json::Value> = sel
@@ -542,6 +559,7 @@ pub fn to_json(sel: &Selection) -> serde_json::Value {
         "method": name(sel.method),
         "fixed_slice": sel.fixed_slice,
         "align": align,
+        "member_shifts": sel.member_shifts,
         "metrics": {
             "peak_error": sel.metrics.peak_error,
             "simultaneous_error": sel.metrics.simultaneous_error,

@@ -43,7 +43,7 @@ use crate::params::Invalid;
 
 pub use database::Density;
 pub use facts::{Conflict, Facts, PlanCtx};
-pub use mesh::{MeshIndex, one_frame as mesh_one_frame};
+pub use mesh::{MeshIndex, members_used as mesh_members_used, one_frame as mesh_one_frame};
 pub use render::{ImageSet, VariantSummary};
 
 /// How a port combines upstream nodes.

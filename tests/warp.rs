@@ -156,20 +156,25 @@ fn slice_members(env: &Env) -> Vec<String> {
         .collect()
 }
 
-/// A database swept in text cannot place members between each other: `through = "members"`
-/// over it is refused at plan time, at the key, naming the sweep.
+/// A database swept in a text value as well as a number plans and runs with `through`, by
+/// default and asked for: members lie between two others only where their text values agree
+/// (unit test `members_lie_between_only_where_their_text_values_agree`).
 #[test]
-fn passing_through_members_swept_in_text_is_refused() {
+fn a_database_swept_in_text_values_too_runs_through_its_members() {
     let src = three_members().replace(
         "[stages.simulate]",
         "[stages.simulate]\nsolver = { source = { sweep = [\"mixed\", \"standard\"] } }",
     );
     let env = Env::new(&src);
-    let err = env.wavedb_refused(&["plan", "p.toml", "--set", "stages.mesh.through=\"members\""]);
-    assert!(
-        err.contains("stages.mesh.through") && err.contains("numbers"),
-        "{err}"
-    );
+    env.wavedb_ok(&["plan", "p.toml"]);
+    let rows = env.run_ok(&[
+        "--target",
+        "mesh",
+        "--set",
+        "stages.mesh.through=\"members\"",
+    ]);
+    assert!(rows.iter().any(|r| r.stage == "mesh" && r.status == "ran"));
+    assert_closed_and_outward(&plys(&env.dir.path().join("out/tiny/default/meshes")));
 }
 
 /// `through = "members"` meshes the member between two slices as a slice of its own: two

@@ -603,7 +603,8 @@ pub fn warped_planes(
 
 /// [`warped_planes`] at the places `locs` among `stack`'s slices. `lengths`, one per slice
 /// interval, are the intervals' lengths in z relative to each other (for the C1 path's
-/// tangents, [`super::warp::blend_c1`]); `None` for evenly spaced slices. Only the intervals
+/// tangents, [`super::warp::blend_c1`]); `None` for evenly spaced slices. [`through_planes`]
+/// gives them as fractions of the slice spacing, which `select` keeps even. Only the intervals
 /// a place lies in, and with `c1` their neighbours, are registered.
 fn warped_planes_at(
     stack: &SliceStack,
@@ -636,7 +637,7 @@ fn warped_planes_at(
             })
         })
         .collect();
-    let ratio = |s: usize, n: usize| lengths.map_or(1.0, |l| l[s] / l[n]);
+    let ratio = |s: usize, n: usize| lengths.map_or(0.5, |l| l[s] / (l[s] + l[n]));
     let flow = |n: usize| {
         flows[n]
             .as_deref()
@@ -1147,6 +1148,30 @@ mod tests {
             assert_eq!(on(2), m, "{blend:?}");
             assert_ne!(m, plain, "{blend:?}");
         }
+    }
+
+    /// Two members passed through a thousandth of the interval apart: the C1 warped path's
+    /// tangents stay within the flows, so every plane's front lies between the fronts of
+    /// the two fields around it (a tangent scaled by the ratio of the lengths, 500 here,
+    /// would throw it off the grid).
+    #[test]
+    fn members_close_together_keep_the_c1_path_bounded() {
+        let g = grid(80, 8, 0.01);
+        let slices = [front(&g, 0.2), front(&g, 0.5)];
+        let members = [(0.5, front(&g, 0.35)), (0.501, front(&g, 0.37))];
+        let knots = vec![
+            members
+                .iter()
+                .map(|(t, f)| (*t, f.as_slice()))
+                .collect::<Vec<_>>(),
+        ];
+        let z = [0.0, 1.0];
+        let st = SliceStack::new(g, &z, slices.iter().map(|f| f.as_slice()).collect(), 4).unwrap();
+        let params = super::super::warp::WarpParams::default();
+        let planes = through_planes(&st, &knots, Blend::WarpC1, &params, &crate::node::NoAux);
+        let (below, above) = (crossing(&g, &planes[1]), crossing(&g, &planes[3]));
+        assert!((0.2..=0.35).contains(&below), "{below}");
+        assert!((0.37..=0.5).contains(&above), "{above}");
     }
 
     /// Members that reach no sample plane change no plane: leaving out those

@@ -588,11 +588,13 @@ pub fn blend(grid: &Grid2, a: &[f32], b: &[f32], flow: &Flow, w: f64, out: &mut 
 /// is −∇φ · m there from both sides (s′ = 0 at the ends, and both paths have the slice's
 /// tangent m), so the field is C1 across slice planes where [`blend`] is only C0. `before`
 /// is the flow of the interval before (into `a`), `after` of the one after (out of `b`),
-/// each with the ratio of this interval's length in z to its own: a flow is a displacement
-/// per interval, so a neighbour half as long moves twice as fast per unit of z, and its flow
-/// counts twice in the tangent (Catmull–Rom on a non-uniform grid; a ratio of 1 on evenly
-/// spaced slices). At t = 0 this is `a` and at t = 1 `b`, exactly; with every flow zero it
-/// is the smoothstep blend of the two fields.
+/// each with w = this interval's length in z over the two intervals' together: the tangent
+/// is the secant over both intervals, w (u_neighbour + u), in units of this interval (a flow
+/// is a displacement per interval). On evenly spaced slices w = 1/2, the mean of the two
+/// flows (Catmull–Rom); unevenly spaced (members passed through between slices) the slope in
+/// z still matches on both sides, and a very short interval next to a long one keeps the
+/// tangent within the two flows' sum. At t = 0 this is `a` and at t = 1 `b`, exactly; with
+/// every flow zero it is the smoothstep blend of the two fields.
 #[allow(clippy::too_many_arguments)]
 pub fn blend_c1(
     grid: &Grid2,
@@ -621,10 +623,7 @@ pub fn blend_c1(
     );
     let s = h01;
     let mean = |f: Option<(&Flow, f64)>, k: usize, own: (f64, f64)| match f {
-        Some((f, r)) => (
-            0.5 * (f.u[k] as f64 * r + own.0),
-            0.5 * (f.v[k] as f64 * r + own.1),
-        ),
+        Some((f, w)) => ((f.u[k] as f64 + own.0) * w, (f.v[k] as f64 + own.1) * w),
         None => own,
     };
     for (k, o) in out.iter_mut().enumerate() {
@@ -812,8 +811,8 @@ mod tests {
                 false => blend(&g, a, b, f, t, out),
                 true => {
                     let (before, after) = match interval {
-                        0 => (None, Some((&f1, 1.0))),
-                        _ => (Some((&f0, 1.0)), None),
+                        0 => (None, Some((&f1, 0.5))),
+                        _ => (Some((&f0, 0.5)), None),
                     };
                     blend_c1(&g, a, b, f, before, after, t, out)
                 }
@@ -843,7 +842,7 @@ mod tests {
             &fields[1],
             &fields[1],
             &zero,
-            Some((&zero, 1.0)),
+            Some((&zero, 0.5)),
             None,
             0.4,
             &mut out,
@@ -854,8 +853,8 @@ mod tests {
     /// Slices unevenly spaced in z (a member passed through between two slices makes
     /// intervals of different lengths): a plane front moving 6 cells over an interval of
     /// length 1, then 20 over one of length 2, moves at 6 then 10 cells per unit of z. With
-    /// each neighbour's flow scaled by the ratio of the lengths the slope in z is continuous at
-    /// the middle slice; counting both flows alike, as on even slices, leaves a jump.
+    /// the tangent the secant over both intervals the slope in z is continuous at the middle
+    /// slice; the mean of the two flows, as on even slices, leaves a jump.
     #[test]
     fn the_c1_blend_scales_the_neighbours_flow_by_the_intervals_lengths() {
         let g = grid(80, 10);
@@ -863,9 +862,10 @@ mod tests {
         let (f0, f1) = (uniform_flow(&g, 6.0), uniform_flow(&g, 20.0));
         let lengths = [1.0, 2.0];
         let jump = |ratios: bool| {
+            let total = lengths[0] + lengths[1];
             let (r0, r1) = match ratios {
-                true => (lengths[0] / lengths[1], lengths[1] / lengths[0]),
-                false => (1.0, 1.0),
+                true => (lengths[0] / total, lengths[1] / total),
+                false => (0.5, 0.5),
             };
             let eps = 1e-3;
             let mut left = vec![0.0; g.len()];
@@ -898,7 +898,7 @@ mod tests {
             above - below
         };
         let (even, scaled) = (jump(false), jump(true));
-        // Counting both alike: tangents of 13 cells per unit of z below, 6.5 above.
+        // The mean of the two: tangents of 13 cells per unit of z below, 6.5 above.
         assert!((even.abs() - 6.5 * g.cell).abs() < 0.05 * g.cell, "{even}");
         assert!(scaled.abs() < 0.01 * even.abs(), "{scaled} against {even}");
     }

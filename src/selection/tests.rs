@@ -538,6 +538,15 @@ fn arrival_alignment_recovers_known_offsets_and_reduces_error_and_seams() {
             s.shift
         );
     }
+    // Every member on the same clock (what a member passed through between slices plays at).
+    assert!(none.member_shifts.is_empty());
+    assert_eq!(aligned.member_shifts.len(), 5);
+    for (m, &shift) in aligned.member_shifts.iter().enumerate() {
+        assert!(
+            (shift - (delays[m] as f64 - 12.0) * DT).abs() < 1e-12,
+            "member {m}: {shift}"
+        );
+    }
     // Aligned, every slice peaks together at the reference's peak frame (60 + 12): the shape is
     // met at one instant, to rounding.
     assert!(aligned.metrics.simultaneous_error < 1e-12);

@@ -89,16 +89,44 @@ pub fn arrival_shifts(
         .iter()
         .map(|&m| arrival(times, &section_series[m], fraction))
         .collect();
-    let l = assignment.len();
-    let reference = (0..l)
+    match arrival_reference(&arrivals, fixed) {
+        Some(r) => arrivals.iter().map(|a| a.map_or(0.0, |a| a - r)).collect(),
+        None => vec![0.0; assignment.len()],
+    }
+}
+
+/// The arrival the slices' clock starts from: the fixed slice's, or the nearest slice's that
+/// has one (the left one on a tie).
+fn arrival_reference(arrivals: &[Option<f64>], fixed: usize) -> Option<f64> {
+    let l = arrivals.len();
+    (0..l)
         .flat_map(|r| [fixed.checked_sub(r), fixed.checked_add(r)])
         .flatten()
         .filter(|&i| i < l)
-        .find_map(|i| arrivals[i]);
-    match reference {
-        Some(r) => arrivals.iter().map(|a| a.map_or(0.0, |a| a - r)).collect(),
-        None => vec![0.0; l],
-    }
+        .find_map(|i| arrivals[i])
+}
+
+/// Every member's shift on the clock [`arrival_shifts`] sets for the slices (the same
+/// reference): what a member passed through between two slices plays at (`mesh.through`).
+/// A member with no arrival, or every member when no slice has one, gets 0, as a slice does.
+pub fn member_arrival_shifts(
+    times: &[f64],
+    section_series: &[Vec<f64>],
+    assignment: &[usize],
+    fixed: usize,
+    fraction: f64,
+) -> Vec<f64> {
+    let of_slices: Vec<Option<f64>> = assignment
+        .iter()
+        .map(|&m| arrival(times, &section_series[m], fraction))
+        .collect();
+    let Some(r) = arrival_reference(&of_slices, fixed) else {
+        return vec![0.0; section_series.len()];
+    };
+    section_series
+        .iter()
+        .map(|s| arrival(times, s, fraction).map_or(0.0, |a| a - r))
+        .collect()
 }
 
 /// How well a selection realises the target, for comparing α, methods and alignment.

@@ -683,6 +683,13 @@ fn interpolation_table(
     let mut order: Vec<usize> = (0..fields.len()).collect();
     order.sort_by(|&a, &b| values[a][0].total_cmp(&values[b][0]));
     let v = |i: usize| values[order[i]][0];
+    let places: Vec<crate::mesh::through::Place> = values
+        .iter()
+        .map(|v| crate::mesh::through::Place {
+            numbers: v.clone(),
+            texts: Vec::new(),
+        })
+        .collect();
     let n = order.len();
     let mut rows = Vec::new();
     let mut k = 1;
@@ -696,7 +703,7 @@ fn interpolation_table(
             // The other members between the outer two, placed as `mesh` places them
             // with `through = "members"`; the middle one is what they are judged against.
             let inner: Vec<(f64, &Fields)> =
-                crate::mesh::through::between(values, order[m - k], order[m + k])
+                crate::mesh::through::between(&places, order[m - k], order[m + k])
                     .into_iter()
                     .filter(|&(_, i)| i != order[m])
                     .map(|(t, i)| (t, fields[i]))

@@ -74,54 +74,14 @@ fn load_used(ctx: &Ctx, p: &MeshParams, inputs: &[Vec<Arc<Output>>]) -> Result<U
     })
 }
 
-/// Refuses `through = "members"` over a database whose members cannot be placed between
-/// each other: swept in text, or in different parameters. Members of no sweep have nothing
-/// between them to pass through.
-fn through_fits(ctx: &PlanCtx, p: &MeshParams) -> Result<(), Conflict> {
-    let members = ctx.inputs.get(1).map_or(&[][..], Vec::as_slice);
-    if p.through != mesh::Through::Members
-        || members.len() < 2
-        || members.iter().all(|m| m.coords.is_empty())
-    {
-        return Ok(());
-    }
-    let names: Vec<String> = members
-        .iter()
-        .map(|m| crate::features::member_label(&m.id).to_string())
-        .collect();
-    if mesh::through::positions(&names).is_some() {
-        return Ok(());
-    }
-    let upstream = members[0]
-        .sweeps
-        .iter()
-        .flat_map(|site| {
-            site.keys.iter().map(|key| super::facts::Source {
-                node: site.stage.clone(),
-                key: key.clone(),
-            })
-        })
-        .collect();
-    Err(Conflict::new(
-        "through",
-        format!(
-            "`through = \"members\"` places the members between the slices by their swept \
-             values, but `{}` and its neighbours are not all swept in numbers of the same \
-             parameters: sweep numeric parameters of the simulations, or leave `through` out",
-            members[0].id
-        ),
-        upstream,
-    ))
-}
-
 /// A member the field passes through between two slices (`through = "members"`): at
 /// fraction `t` of the interval from the slice before it, shown at its time `shift`.
 #[derive(Clone, Debug)]
 struct Knot {
     t: f64,
     member: usize,
-    /// Seconds, as [`selection::SliceChoice::shift`]: the two slices' shifts interpolated at
-    /// `t` (both 0 with `align = "none"`).
+    /// Seconds, as [`selection::SliceChoice::shift`]: the member's own shift on the slices'
+    /// clock ([`Selection::member_shifts`]; 0 with `align = "none"`).
     shift: f64,
 }
 
@@ -134,9 +94,10 @@ struct Used {
 }
 
 /// Per slice interval of `sel`, the members `p.through` passes through
-/// ([`mesh::through::between`]) that reach a sample plane ([`mesh::through::used`]); none
-/// when the selection's member names give no numeric values to place them by (a selection
-/// made without names, or a sweep of text values).
+/// ([`mesh::through::between`], each fraction within a rounding unit of a sample plane put on
+/// it) that reach a sample plane ([`mesh::through::used`]); none when the selection's member
+/// names give no numeric values to place them by (a selection made without names, or a
+/// sweep of text values alone, whose members have no order).
 fn knots_of(p: &MeshParams, sel: &Selection) -> Vec<Vec<Knot>> {
     let intervals = sel.slices.len().saturating_sub(1);
     let positions = match p.through {
@@ -149,7 +110,11 @@ fn knots_of(p: &MeshParams, sel: &Selection) -> Vec<Vec<Knot>> {
     sel.slices
         .windows(2)
         .map(|w| {
-            let on = mesh::through::between(&positions, w[0].member, w[1].member);
+            let on: Vec<(f64, usize)> =
+                mesh::through::between(&positions, w[0].member, w[1].member)
+                    .into_iter()
+                    .map(|(t, m)| (mesh::through::snap(t, p.z_cells), m))
+                    .collect();
             let ts: Vec<f64> = on.iter().map(|k| k.0).collect();
             let used = mesh::through::used(&ts, p.z_cells, p.z_blend == mesh::ZBlend::Cubic);
             on.into_iter()
@@ -158,7 +123,7 @@ fn knots_of(p: &MeshParams, sel: &Selection) -> Vec<Vec<Knot>> {
                 .map(|(t, member)| Knot {
                     t,
                     member,
-                    shift: (1.0 - t) * w[0].shift + t * w[1].shift,
+                    shift: sel.member_shifts.get(member).copied().unwrap_or(0.0),
                 })
                 .collect()
         })
@@ -256,7 +221,6 @@ impl Kind for MeshKind {
             return Ok(Facts::default());
         };
         super::database::members_agree(&inputs[1])?;
-        through_fits(ctx, p)?;
         let Some(scene) = inputs[1].first().and_then(|f| f.scene.as_ref()) else {
             return Ok(Facts::default());
         };
@@ -501,6 +465,18 @@ fn frame_of(
         aux,
         p.close,
     )
+}
+
+/// How many members' distance fields [`one_frame`] loads for `sel`: member 0, the slices'
+/// members and those passed through that reach a sample plane, each once.
+pub fn members_used(p: &MeshParams, sel: &Selection) -> usize {
+    let mut used: Vec<usize> = std::iter::once(0)
+        .chain(sel.slices.iter().map(|s| s.member))
+        .chain(knots_of(p, sel).iter().flatten().map(|k| k.member))
+        .collect();
+    used.sort_unstable();
+    used.dedup();
+    used.len()
 }
 
 /// One frame of what the `mesh` stage makes for the selection `sel` among `n` members: the
@@ -778,60 +754,60 @@ mod tests {
     use super::*;
     use crate::selection::{Inputs, SelectParams, select};
 
-    /// A selection of two slices over four members named by column height, the slices
-    /// holding `members` with time shifts `shifts`.
-    fn two_slices(members: [usize; 2], shifts: [f64; 2]) -> Selection {
+    /// A selection of two slices over seven members named by column height (0.25 to 0.4 m),
+    /// the slices holding `members`, every member on the shifts `shifts` (as `align =
+    /// "arrival"` gives them).
+    fn two_slices(members: [usize; 2], shifts: &[f64]) -> Selection {
         let params: SelectParams = toml::from_str(
             "section = 0.0\nslices = 2\nfixed_slice = 0\ntarget = { preset = \"flat\", height = 0.3 }",
         )
         .unwrap();
-        let h = [0.1, 0.2, 0.3, 0.4];
+        let h: Vec<f64> = (0..7).map(|m| 0.1 + 0.05 * m as f64).collect();
         let series: Vec<Vec<f64>> = h.iter().map(|&x| vec![x]).collect();
         let inputs = Inputs {
             section_heights: &h,
-            dissimilarity: &[0.0; 16],
+            dissimilarity: &[0.0; 49],
             times: &[0.0],
             section_series: &series,
-            heights: &[0.1, 0.2, 0.3, 0.4],
+            heights: &[0.0; 7],
             nx: 1,
         };
         let mut sel = select(&params, &inputs).unwrap();
-        sel.member_ids = ["0.25", "0.3", "0.35", "0.4"]
-            .iter()
-            .map(|v| format!("column_height={v}"))
+        sel.member_ids = (0..7)
+            .map(|m| format!("column_height={}", 0.25 + 0.025 * m as f64))
             .collect();
-        for (s, (m, t)) in sel.slices.iter_mut().zip(members.into_iter().zip(shifts)) {
+        sel.member_shifts = shifts.to_vec();
+        for (s, m) in sel.slices.iter_mut().zip(members) {
             s.member = m;
-            s.shift = t;
+            s.shift = shifts.get(m).copied().unwrap_or(0.0);
         }
         sel
     }
 
-    /// The members between two slices are passed through at their fractions, playing at the
-    /// slices' shifts interpolated there; `through = "none"`, or names without values, pass
-    /// through none.
+    /// The members between two slices are passed through at their fractions, each at its
+    /// own shift; `through = "none"`, or names without values, pass through none. The members
+    /// loaded are member 0, the slices' and those passed through, renumbered in that order.
     #[test]
-    fn the_members_between_two_slices_play_at_interpolated_shifts() {
+    fn the_members_between_two_slices_play_at_their_own_shifts() {
         let p = MeshParams {
             z_cells: 3,
             ..MeshParams::default()
         };
-        let sel = two_slices([0, 3], [0.3, 0.0]);
+        let shifts = [0.0, 0.1, 0.2, 0.3, 0.5, 0.4, 0.6];
+        let sel = two_slices([3, 6], &shifts);
         let knots = knots_of(&p, &sel);
         assert_eq!(knots.len(), 1);
         let got: Vec<(usize, f64, f64)> =
             knots[0].iter().map(|k| (k.member, k.t, k.shift)).collect();
         assert_eq!(got.len(), 2, "{got:?}");
-        for ((m, t, shift), (wm, wt)) in got.iter().zip([(1, 1.0 / 3.0), (2, 2.0 / 3.0)]) {
+        for ((m, t, shift), (wm, wt)) in got.iter().zip([(4, 1.0 / 3.0), (5, 2.0 / 3.0)]) {
             assert_eq!(*m, wm);
-            assert!(
-                (t - wt).abs() < 1e-12 && (shift - 0.3 * (1.0 - wt)).abs() < 1e-12,
-                "{got:?}"
-            );
+            assert!((t - wt).abs() < 1e-12 && *shift == shifts[wm], "{got:?}");
         }
         // From the taller member down: the same members, the other way round.
-        let down = knots_of(&p, &two_slices([3, 0], [0.0, 0.0]));
-        assert_eq!(down[0].iter().map(|k| k.member).collect::<Vec<_>>(), [2, 1]);
+        let down = knots_of(&p, &two_slices([6, 3], &[]));
+        assert_eq!(down[0].iter().map(|k| k.member).collect::<Vec<_>>(), [5, 4]);
+        assert!(down[0].iter().all(|k| k.shift == 0.0));
         let none = MeshParams {
             through: mesh::Through::None,
             ..p.clone()
@@ -840,8 +816,7 @@ mod tests {
         let mut unnamed = sel.clone();
         unnamed.member_ids.clear();
         assert!(knots_of(&p, &unnamed)[0].is_empty());
-        // The loaded members: member 0, the slices' and the two passed through, renumbered.
-        let used = used_members(&p, &sel, 4, |m| {
+        let used = used_members(&p, &sel, 7, |m| {
             Ok(Arc::new(Output::Sdf(Box::new(Fields {
                 grid: crate::field::Grid2 {
                     origin: [m as f64, 0.0],
@@ -854,10 +829,19 @@ mod tests {
             }))))
         })
         .unwrap();
-        assert_eq!(used.fields.len(), 4);
+        let origins: Vec<f64> = used
+            .fields
+            .iter()
+            .map(|f| f.sdf().unwrap().grid.origin[0])
+            .collect();
+        assert_eq!(origins, [0.0, 3.0, 4.0, 5.0, 6.0]);
+        assert_eq!(
+            used.sel.slices.iter().map(|s| s.member).collect::<Vec<_>>(),
+            [1, 4]
+        );
         assert_eq!(
             used.knots[0].iter().map(|k| k.member).collect::<Vec<_>>(),
-            [1, 2]
+            [2, 3]
         );
     }
 }

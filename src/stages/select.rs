@@ -19,7 +19,8 @@ impl Kind for Select {
     }
     fn version(&self) -> u32 {
         // 2: the selection names the database's members (`member_ids`).
-        2
+        // 3: and gives every member's arrival shift (`member_shifts`).
+        3
     }
     fn ports(&self) -> &'static [Port] {
         &[Port {

@@ -724,6 +724,7 @@ mod tests {
             method: Method::Greedy,
             align: Align::None,
             fixed_slice: 0,
+            member_shifts: vec![],
             metrics: Metrics {
                 peak_error: 0.01,
                 simultaneous_error: 0.02,
