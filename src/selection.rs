@@ -377,16 +377,7 @@ pub fn select(params: &SelectParams, inputs: &Inputs) -> Result<Selection, Selec
         Method::Optimal => optimal(&shape, d, n, alpha),
     };
     let neighbour = neighbour_terms(d, n, &assignment);
-    let shifts = match params.align {
-        Align::None => vec![0.0; l],
-        Align::Arrival => arrival_shifts(
-            inputs.times,
-            inputs.section_series,
-            &assignment,
-            params.fixed_slice,
-            params.arrival_fraction,
-        ),
-    };
+    // A slice plays at its member's shift (`arrival_shifts`).
     let member_shifts = match params.align {
         Align::None => Vec::new(),
         Align::Arrival => member_arrival_shifts(
@@ -396,6 +387,10 @@ pub fn select(params: &SelectParams, inputs: &Inputs) -> Result<Selection, Selec
             params.fixed_slice,
             params.arrival_fraction,
         ),
+    };
+    let shifts: Vec<f64> = match params.align {
+        Align::None => vec![0.0; l],
+        Align::Arrival => assignment.iter().map(|&m| member_shifts[m]).collect(),
     };
     let metrics = metrics(inputs, &assignment, &targets, &shifts);
     let slices = (0..l)

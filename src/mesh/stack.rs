@@ -1047,6 +1047,23 @@ mod tests {
             .collect()
     }
 
+    /// The knots of a stack's one interval: `members`' fractions and fields.
+    fn one_interval(members: &[(f64, Vec<f32>)]) -> Vec<Vec<(f64, &[f32])>> {
+        vec![members.iter().map(|(t, f)| (*t, f.as_slice())).collect()]
+    }
+
+    /// Two slices at z = 0 and 1, `z_cells` cells apart.
+    fn unit_stack<'a>(g: Grid2, slices: &'a [Vec<f32>], z_cells: usize) -> SliceStack<'a> {
+        const UNIT: [f64; 2] = [0.0, 1.0];
+        SliceStack::new(
+            g,
+            &UNIT,
+            slices.iter().map(|f| f.as_slice()).collect(),
+            z_cells,
+        )
+        .unwrap()
+    }
+
     /// Where the zero crossing of `phi` lies along the grid's middle row (linear between the
     /// two samples around it).
     fn crossing(g: &Grid2, phi: &[f32]) -> f64 {
@@ -1074,14 +1091,8 @@ mod tests {
             .iter()
             .map(|&p| (p, front(&g, x(p))))
             .collect();
-        let knots = vec![
-            members
-                .iter()
-                .map(|(t, f)| (*t, f.as_slice()))
-                .collect::<Vec<_>>(),
-        ];
-        let z = [0.0, 1.0];
-        let st = SliceStack::new(g, &z, slices.iter().map(|f| f.as_slice()).collect(), 8).unwrap();
+        let knots = one_interval(&members);
+        let st = unit_stack(g, &slices, 8);
         let params = super::super::warp::WarpParams::default();
         for blend in [Blend::Linear, Blend::Cubic, Blend::Warp, Blend::WarpC1] {
             let planes = through_planes(&st, &knots, blend, &params, &crate::node::NoAux);
@@ -1159,14 +1170,8 @@ mod tests {
         let g = grid(80, 8, 0.01);
         let slices = [front(&g, 0.2), front(&g, 0.5)];
         let members = [(0.5, front(&g, 0.35)), (0.501, front(&g, 0.37))];
-        let knots = vec![
-            members
-                .iter()
-                .map(|(t, f)| (*t, f.as_slice()))
-                .collect::<Vec<_>>(),
-        ];
-        let z = [0.0, 1.0];
-        let st = SliceStack::new(g, &z, slices.iter().map(|f| f.as_slice()).collect(), 4).unwrap();
+        let knots = one_interval(&members);
+        let st = unit_stack(g, &slices, 4);
         let params = super::super::warp::WarpParams::default();
         let planes = through_planes(&st, &knots, Blend::WarpC1, &params, &crate::node::NoAux);
         let (below, above) = (crossing(&g, &planes[1]), crossing(&g, &planes[3]));

@@ -74,7 +74,7 @@ pub fn positions(names: &[String]) -> Option<Vec<Place>> {
             }
         }
         match &shape {
-            Some(s) if *s != (labels.clone(), numeric.clone()) => return None,
+            Some((l, n)) if *l != labels || *n != numeric => return None,
             Some(_) => {}
             None => shape = Some((labels, numeric)),
         }

@@ -85,14 +85,8 @@ pub fn arrival_shifts(
     fixed: usize,
     fraction: f64,
 ) -> Vec<f64> {
-    let arrivals: Vec<Option<f64>> = assignment
-        .iter()
-        .map(|&m| arrival(times, &section_series[m], fraction))
-        .collect();
-    match arrival_reference(&arrivals, fixed) {
-        Some(r) => arrivals.iter().map(|a| a.map_or(0.0, |a| a - r)).collect(),
-        None => vec![0.0; assignment.len()],
-    }
+    let all = member_arrival_shifts(times, section_series, assignment, fixed, fraction);
+    assignment.iter().map(|&m| all[m]).collect()
 }
 
 /// The arrival the slices' clock starts from: the fixed slice's, or the nearest slice's that

@@ -150,12 +150,7 @@ fn used_members(
             k.member
         )));
     }
-    let mut used: Vec<usize> = std::iter::once(0)
-        .chain(sel.slices.iter().map(|s| s.member))
-        .chain(knots.iter().flatten().map(|k| k.member))
-        .collect();
-    used.sort_unstable();
-    used.dedup();
+    let used = members_of(sel, &knots);
     let loaded = used
         .par_iter()
         .map(|&m| load(m))
@@ -470,13 +465,19 @@ fn frame_of(
 /// How many members' distance fields [`one_frame`] loads for `sel`: member 0, the slices'
 /// members and those passed through that reach a sample plane, each once.
 pub fn members_used(p: &MeshParams, sel: &Selection) -> usize {
+    members_of(sel, &knots_of(p, sel)).len()
+}
+
+/// Member 0, the slices' members and the members of `knots`, in increasing order, each once:
+/// the members a frame of `sel` loads.
+fn members_of(sel: &Selection, knots: &[Vec<Knot>]) -> Vec<usize> {
     let mut used: Vec<usize> = std::iter::once(0)
         .chain(sel.slices.iter().map(|s| s.member))
-        .chain(knots_of(p, sel).iter().flatten().map(|k| k.member))
+        .chain(knots.iter().flatten().map(|k| k.member))
         .collect();
     used.sort_unstable();
     used.dedup();
-    used.len()
+    used
 }
 
 /// One frame of what the `mesh` stage makes for the selection `sel` among `n` members: the
